@@ -1,0 +1,1 @@
+"""One module per ``cell`` subcommand; see :mod:`cell.cli` for the naming rule."""

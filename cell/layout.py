@@ -1,0 +1,181 @@
+"""The cell layout, ``urdf/cell.toml``, loaded into frozen dataclasses at the boundary.
+
+Every station, camera and the lighting mode come from here; nothing else in the project hard-codes
+a position. A bad file raises :class:`cell.exceptions.CellConfigError` naming file, field, value
+and, for unknown names, the valid choices.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+from cell.camera import LIGHTING_MODES, CameraSpec, Lighting
+from cell.exceptions import CellConfigError
+from kinematics._toml import Fields, load_toml
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+URDF_DIR = REPO_ROOT / "urdf"
+DEFAULT_CELL_CONFIG = URDF_DIR / "cell.toml"
+TOOLS = ("suction", "gripper")
+
+
+@dataclass(frozen=True)
+class ArmPlacement:
+    config: str  # arm name under urdf/arms/ or a path relative to the cell file
+    base_xyz: tuple[float, float, float]
+    base_rpy: tuple[float, float, float]
+    tool: str
+
+
+@dataclass(frozen=True)
+class Box:
+    center_xyz: tuple[float, float, float]
+    size_xyz: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class Conveyor:
+    start_xy: tuple[float, float]
+    end_xy: tuple[float, float]
+    width: float  # [m]
+    top_z: float  # [m]
+    speed: float  # [m/s]
+    spawn_height: float  # [m]
+
+
+@dataclass(frozen=True)
+class PlaceStation:
+    xy: tuple[float, float]
+    pedestal_size_xyz: tuple[float, float, float]
+
+    @property
+    def top_z(self) -> float:
+        return self.pedestal_size_xyz[2]
+
+
+@dataclass(frozen=True)
+class RejectBin:
+    xy: tuple[float, float]
+    size_xyz: tuple[float, float, float]
+    drop_height: float  # [m]
+
+
+@dataclass(frozen=True)
+class CellConfig:
+    file: Path | None
+    arm: ArmPlacement
+    table: Box
+    conveyor: Conveyor
+    input_xy: tuple[float, float]
+    place: PlaceStation
+    reject_bin: RejectBin
+    camera1: CameraSpec
+    camera1_frames: int
+    camera2: CameraSpec
+    lighting: Lighting
+    timestep: float  # [s]
+
+    def with_lighting(self, mode: str) -> CellConfig:
+        if mode not in LIGHTING_MODES:
+            raise CellConfigError(
+                "unknown lighting mode", field="lighting.mode", value=mode, choices=LIGHTING_MODES
+            )
+        return replace(self, lighting=replace(self.lighting, mode=mode))
+
+    def resolve_arm_config(self) -> str | Path:
+        """The arm config: a name under ``urdf/arms/`` or a path relative to the cell file."""
+        text = self.arm.config
+        if text.endswith(".toml") or "/" in text:
+            base = self.file.parent if self.file is not None else URDF_DIR
+            return (base / text).resolve()
+        return text
+
+
+def _camera(f: Fields, name: str) -> CameraSpec:
+    return CameraSpec(
+        name=name,
+        eye_xyz=f.vector("eye_xyz", 3),
+        target_xyz=f.vector("target_xyz", 3),
+        up_xyz=f.vector("up_xyz", 3),
+        fov_deg=f.number("fov_deg", positive=True),
+        width=f.integer("width", minimum=16),
+        height=f.integer("height", minimum=16),
+        near=f.number("near", positive=True),
+        far=f.number("far", positive=True),
+    )
+
+
+def load_cell_config(path: str | Path | None = None) -> CellConfig:
+    """Load and validate a cell layout file (default ``urdf/cell.toml``)."""
+    file = Path(path) if path is not None else DEFAULT_CELL_CONFIG
+    top = Fields(load_toml(file, CellConfigError), file, error=CellConfigError)
+    sections = (
+        "arm",
+        "table",
+        "conveyor",
+        "input_station",
+        "place_station",
+        "reject_bin",
+        "camera1",
+        "camera2",
+        "lighting",
+        "physics",
+    )
+    top.unknown_keys(sections)
+
+    a = top.sub("arm")
+    arm = ArmPlacement(
+        config=a.string("config", "panda"),
+        base_xyz=a.vector("base_xyz", 3, (0.0, 0.0, 0.0)),
+        base_rpy=a.vector("base_rpy", 3, (0.0, 0.0, 0.0)),
+        tool=a.string("tool", "suction", choices=TOOLS),
+    )
+    t = top.sub("table")
+    table = Box(t.vector("center_xyz", 3), t.vector("size_xyz", 3, positive=True))
+    c = top.sub("conveyor")
+    conveyor = Conveyor(
+        start_xy=c.vector("start_xy", 2),
+        end_xy=c.vector("end_xy", 2),
+        width=c.number("width", positive=True),
+        top_z=c.number("top_z", nonnegative=True),
+        speed=c.number("speed", positive=True),
+        spawn_height=c.number("spawn_height", positive=True),
+    )
+    place_f = top.sub("place_station")
+    place = PlaceStation(
+        place_f.vector("xy", 2), place_f.vector("pedestal_size_xyz", 3, positive=True)
+    )
+    r = top.sub("reject_bin")
+    reject = RejectBin(
+        r.vector("xy", 2),
+        r.vector("size_xyz", 3, positive=True),
+        r.number("drop_height", positive=True),
+    )
+    c1 = top.sub("camera1")
+    light = top.sub("lighting")
+    diffuse = light.vector("diffuse_range", 2, (0.5, 0.9))
+    if not 0.0 <= diffuse[0] <= diffuse[1]:
+        light.fail("diffuse_range", "must be [low, high] with 0 <= low <= high", list(diffuse))
+    lighting = Lighting(
+        mode=light.string("mode", "uncontrolled", choices=LIGHTING_MODES),
+        rgb_noise_std=light.number("rgb_noise_std", 4.0, nonnegative=True),
+        depth_noise_std=light.number("depth_noise_std", 0.001, nonnegative=True),
+        min_elevation_deg=light.number("min_elevation_deg", 35.0, nonnegative=True),
+        diffuse_range=diffuse,
+    )
+    physics = top.sub("physics", required=False)
+    return CellConfig(
+        file=file.resolve(),
+        arm=arm,
+        table=table,
+        conveyor=conveyor,
+        input_xy=top.sub("input_station").vector("xy", 2),
+        place=place,
+        reject_bin=reject,
+        camera1=_camera(c1, "camera1"),
+        camera1_frames=c1.integer("frames", 6, minimum=1),
+        camera2=_camera(top.sub("camera2"), "camera2"),
+        lighting=lighting,
+        timestep=physics.number("timestep", 1.0 / 240.0, positive=True),
+    )
