@@ -11,11 +11,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import NamedTuple
 
 import numpy as np
 
 from cell._pybullet import p
+from perception.frames import RGBDFrame, pixel_to_world
+
+__all__ = ["CameraSpec", "Frame", "Lighting", "LIGHTING_MODES", "pixel_to_world", "render"]
 
 LIGHTING_MODES = ("controlled", "uncontrolled")
 
@@ -88,20 +90,7 @@ class Lighting:
     diffuse_range: tuple[float, float] = (0.5, 0.9)
 
 
-class Frame(NamedTuple):
-    """One RGB-D frame, as a real camera would deliver it.
-
-    Attributes:
-        rgb: (H, W, 3) uint8 image.
-        depth_m: (H, W) float32 metric depth along the optical axis [m].
-        K: (3, 3) intrinsics [px].
-        T_world_camera: (4, 4) camera pose, OpenCV axes.
-    """
-
-    rgb: np.ndarray
-    depth_m: np.ndarray
-    K: np.ndarray
-    T_world_camera: np.ndarray
+Frame = RGBDFrame  # what the cell's cameras deliver is perception's input type
 
 
 def render(
@@ -160,11 +149,3 @@ def render(
         rgb = np.clip(np.rint(noisy), 0, 255).astype(np.uint8)
         depth = depth + rng.normal(0.0, lighting.depth_noise_std, depth.shape)
     return Frame(rgb.copy(), depth.astype(np.float32), spec.K, spec.T_world_camera)
-
-
-def pixel_to_world(frame: Frame, u: float, v: float) -> np.ndarray:
-    """Back-project pixel (u, v) with its depth to a world point [m]."""
-    z = float(frame.depth_m[int(round(v)), int(round(u))])
-    K = frame.K
-    xyz_camera = np.array([(u - K[0, 2]) * z / K[0, 0], (v - K[1, 2]) * z / K[1, 1], z])
-    return frame.T_world_camera[:3, :3] @ xyz_camera + frame.T_world_camera[:3, 3]
