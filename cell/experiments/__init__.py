@@ -1,0 +1,1 @@
+"""Experiments behind `cell experiment ...`: seeded runs that write JSON, CSV and PNG."""
