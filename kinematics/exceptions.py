@@ -44,3 +44,77 @@ class ConfigError(KinematicsError, ValueError):
             more = "" if len(self.choices) <= 40 else f", ... ({len(self.choices)} in all)"
             text += f"; valid choices: {shown}{more}"
         super().__init__(text)
+
+
+class UnknownNameError(KinematicsError, ValueError):
+    """A frame, joint or IK backend name that does not exist.
+
+    Attributes:
+        kind: What was looked up ("frame", "IK backend", ...).
+        name: The unknown name.
+        choices: The valid names.
+    """
+
+    def __init__(self, kind: str, name: object, choices: object) -> None:
+        self.kind = kind
+        self.name = name
+        self.choices = sorted(map(str, choices))
+        shown = ", ".join(self.choices[:40])
+        more = "" if len(self.choices) <= 40 else f", ... ({len(self.choices)} in all)"
+        super().__init__(f"unknown {kind} {name!r}; valid choices: {shown}{more}")
+
+
+class InvalidConfigurationError(KinematicsError, ValueError):
+    """A joint configuration of the wrong size, or with NaN/Inf entries."""
+
+
+class InvalidTargetError(KinematicsError, ValueError):
+    """An IK target that is not a finite 4x4 rigid transform."""
+
+
+class RotationError(KinematicsError, ValueError):
+    """A rotation, quaternion or transform argument that is malformed (shape, NaN, not orthonormal).
+
+    Attributes:
+        value: The bad value, when there is one.
+    """
+
+    def __init__(self, message: str, *, value: object | None = None) -> None:
+        self.value = value
+        super().__init__(message if value is None else f"{message} (got {value!r})")
+
+
+class TrajectoryError(KinematicsError, ValueError):
+    """A trajectory request that cannot be planned: bad states or limits, or an infeasible motion.
+
+    Attributes:
+        field: The offending argument (``"q_goal"``, ``"limits.v_max"``, ...), or ``None``.
+        value: The bad value, when there is one.
+    """
+
+    def __init__(
+        self, message: str, *, field: str | None = None, value: object | None = None
+    ) -> None:
+        self.field = field
+        self.value = value
+        text = f"{field}: {message}" if field is not None else message
+        if value is not None:
+            text += f" (got {value!r})"
+        super().__init__(text)
+
+
+class CartesianPathError(TrajectoryError):
+    """A straight-line Cartesian path that IK could not track.
+
+    Attributes:
+        fraction: Path fraction ``s`` in [0, 1] of the first point that failed.
+        reason: ``"ik"`` (IK did not converge) or ``"jump"`` (a joint moved further between two
+            neighbouring path points than the continuity bound allows).
+        q_last: The last joint configuration that tracked the path, shape (nq,).
+    """
+
+    def __init__(self, message: str, *, fraction: float, reason: str, q_last: object) -> None:
+        self.fraction = float(fraction)
+        self.reason = reason
+        self.q_last = q_last
+        super().__init__(f"{message} at path fraction {self.fraction:.3f} ({reason})")
