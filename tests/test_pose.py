@@ -1,0 +1,192 @@
+"""Tests of perception.pose: part pose from depth, on ray-cast synthetic images and one render."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from perception.exceptions import InvalidInputError, PerceptionError
+from perception.frames import RGBDFrame
+from perception.pose import NoPartFoundError, PartEstimate, estimate_part_pose
+
+# Camera 1 of urdf/cell.toml: overhead, image up = world +x.
+EYE = np.array([0.45, -0.30, 0.30])
+SIZE = 160
+FOV_DEG = 25.0
+
+
+def _camera() -> tuple[np.ndarray, np.ndarray]:
+    f = 0.5 * SIZE / math.tan(math.radians(FOV_DEG) / 2.0)
+    K = np.array([[f, 0.0, SIZE / 2 - 0.5], [0.0, f, SIZE / 2 - 0.5], [0.0, 0.0, 1.0]])
+    forward = np.array([0.0, 0.0, -1.0])
+    right = np.cross(forward, [1.0, 0.0, 0.0])
+    down = np.cross(forward, right)
+    T = np.eye(4)
+    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = right, down, forward, EYE
+    return K, T
+
+
+def _ray_cast(K, T_world_camera, support_z, box=None):
+    """Metric depth of a plane at support_z, with an optional box (center, yaw, size) on it."""
+    v, u = np.mgrid[0:SIZE, 0:SIZE].astype(float)
+    d_cam = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u)], -1)
+    d_world = d_cam @ T_world_camera[:3, :3].T  # ray direction per unit optical depth
+    o = T_world_camera[:3, 3]
+    t_plane = (support_z - o[2]) / d_world[..., 2]
+    depth = t_plane.copy()
+    if box is not None:
+        center, yaw, size = box
+        c, s = math.cos(yaw), math.sin(yaw)
+        R = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+        o_b = R.T @ (o - center)
+        d_b = d_world @ R  # R^T d per pixel
+        half = np.asarray(size) / 2.0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t1 = (-half - o_b) / d_b
+            t2 = (half - o_b) / d_b
+        t_near = np.max(np.minimum(t1, t2), axis=-1)
+        t_far = np.min(np.maximum(t1, t2), axis=-1)
+        hit = (t_near <= t_far) & (t_near > 0)
+        depth = np.where(hit, np.minimum(t_near, depth), depth)
+    return depth.astype(np.float32)
+
+
+def _frame(depth, K, T):
+    return RGBDFrame(np.zeros((SIZE, SIZE, 3), np.uint8), depth, K, T)
+
+
+def _yaw_error(a, b):
+    """In-plane angle difference modulo a half turn (a box's x axis has no sign)."""
+    d = (a - b) % math.pi
+    return min(d, math.pi - d)
+
+
+@pytest.mark.parametrize(
+    ("center_xy", "yaw", "size", "support_z"),
+    [
+        ((0.45, -0.30), 0.3, (0.05, 0.03, 0.04), 0.02),
+        ((0.47, -0.28), -1.2, (0.04, 0.025, 0.03), 0.02),
+        ((0.43, -0.31), 1.5, (0.06, 0.035, 0.02), 0.0),
+        ((0.45, -0.30), -0.05, (0.045, 0.02, 0.035), 0.11),
+    ],
+)
+def test_pose_of_a_synthetic_box(center_xy, yaw, size, support_z):
+    K, T = _camera()
+    center = np.array([*center_xy, support_z + size[2] / 2])
+    empty = _ray_cast(K, T, support_z)
+    depth = _ray_cast(K, T, support_z, (center, yaw, size))
+    est = estimate_part_pose(_frame(depth, K, T), empty)
+    assert isinstance(est, PartEstimate)
+    np.testing.assert_allclose(est.T_world_part[:3, 3], center, atol=0.002)
+    np.testing.assert_allclose(est.extents_xyz, size, atol=0.002)
+    assert est.top_z == pytest.approx(support_z + size[2], abs=0.001)
+    assert est.support_z == pytest.approx(support_z, abs=0.001)
+    assert _yaw_error(est.yaw, yaw) < math.radians(2.0)
+    assert -math.pi / 2 < est.yaw <= math.pi / 2
+    R = est.T_world_part[:3, :3]
+    np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-9)
+    np.testing.assert_allclose(R[:, 2], [0, 0, 1], atol=1e-12)
+    assert est.extents_xyz[0] >= est.extents_xyz[1]
+    u, v = est.pixel_centroid
+    assert 0 <= u < SIZE and 0 <= v < SIZE
+
+
+def test_image_up_is_world_x():
+    """A part displaced along world +x appears above the image centre (smaller v)."""
+    K, T = _camera()
+    empty = _ray_cast(K, T, 0.02)
+    depth = _ray_cast(K, T, 0.02, (np.array([0.49, -0.30, 0.04]), 0.0, (0.03, 0.03, 0.04)))
+    est = estimate_part_pose(_frame(depth, K, T), empty)
+    assert est.pixel_centroid[1] < SIZE / 2 - 10
+    assert abs(est.pixel_centroid[0] - (SIZE / 2 - 0.5)) < 2
+
+
+def test_noise_and_holes_are_tolerated():
+    K, T = _camera()
+    rng = np.random.default_rng(0)
+    empty = _ray_cast(K, T, 0.02)
+    depth = _ray_cast(K, T, 0.02, (np.array([0.45, -0.30, 0.04]), 0.7, (0.05, 0.03, 0.04)))
+    depth = depth + rng.normal(0, 0.001, depth.shape).astype(np.float32)
+    depth[rng.random(depth.shape) < 0.01] = np.nan
+    est = estimate_part_pose(_frame(depth, K, T), empty)
+    np.testing.assert_allclose(est.extents_xyz, (0.05, 0.03, 0.04), atol=0.004)
+    assert _yaw_error(est.yaw, 0.7) < math.radians(4.0)
+
+
+def test_caller_mask_is_used():
+    K, T = _camera()
+    empty = _ray_cast(K, T, 0.02)
+    depth = _ray_cast(K, T, 0.02, (np.array([0.45, -0.30, 0.04]), 0.0, (0.04, 0.03, 0.04)))
+    mask = np.zeros(depth.shape, bool)
+    with pytest.raises(NoPartFoundError):
+        estimate_part_pose(_frame(depth, K, T), empty, mask=mask)
+    with pytest.raises(InvalidInputError, match="mask has shape"):
+        estimate_part_pose(_frame(depth, K, T), empty, mask=mask[:10])
+
+
+def test_empty_scene_raises_no_part_found():
+    K, T = _camera()
+    empty = _ray_cast(K, T, 0.02)
+    with pytest.raises(NoPartFoundError):
+        estimate_part_pose(_frame(empty.copy(), K, T), empty)
+    assert issubclass(NoPartFoundError, PerceptionError)
+
+
+def test_bad_inputs_raise_invalid_input():
+    K, T = _camera()
+    empty = _ray_cast(K, T, 0.02)
+    nan = np.full_like(empty, np.nan)
+    with pytest.raises(InvalidInputError, match="no finite positive"):
+        estimate_part_pose(_frame(nan, K, T), empty)
+    with pytest.raises(InvalidInputError, match="empty_depth_m has shape"):
+        estimate_part_pose(_frame(empty, K, T), empty[:-1])
+    with pytest.raises(InvalidInputError, match="2-D"):
+        estimate_part_pose(_frame(empty[None], K, T), empty)
+    with pytest.raises(InvalidInputError, match="K must be"):
+        estimate_part_pose(_frame(empty, np.zeros((3, 3)), T), empty)
+    with pytest.raises(InvalidInputError, match="T_world_camera"):
+        estimate_part_pose(_frame(empty, K, np.full((4, 4), np.nan)), empty)
+    with pytest.raises(InvalidInputError, match="min_height"):
+        estimate_part_pose(_frame(empty, K, T), empty, min_height=0.0)
+
+
+def test_rendered_box_in_pybullet():
+    """One real TinyRenderer frame of a box on the table, through the cell's camera 1."""
+    from cell._pybullet import p
+    from cell.camera import Lighting, render
+    from cell.layout import load_cell_config
+
+    spec = load_cell_config().camera1
+    client = p.connect(p.DIRECT)
+    try:
+        half = [0.025, 0.015, 0.02]
+        p.createMultiBody(
+            0,
+            p.createCollisionShape(
+                p.GEOM_BOX, halfExtents=[0.3, 0.3, 0.01], physicsClientId=client
+            ),
+            p.createVisualShape(p.GEOM_BOX, halfExtents=[0.3, 0.3, 0.01], physicsClientId=client),
+            basePosition=[0.45, -0.30, 0.01],
+            physicsClientId=client,
+        )
+        empty = render(client, spec, Lighting("controlled")).depth_m
+        yaw = 0.5
+        p.createMultiBody(
+            0,
+            p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=client),
+            p.createVisualShape(
+                p.GEOM_BOX, halfExtents=half, rgbaColor=[0.8, 0.2, 0.2, 1], physicsClientId=client
+            ),
+            basePosition=[0.455, -0.295, 0.02 + half[2]],
+            baseOrientation=p.getQuaternionFromEuler([0, 0, yaw]),
+            physicsClientId=client,
+        )
+        frame = render(client, spec, Lighting("controlled"))
+    finally:
+        p.disconnect(client)
+    est = estimate_part_pose(frame, empty)
+    np.testing.assert_allclose(est.T_world_part[:3, 3], [0.455, -0.295, 0.04], atol=0.003)
+    np.testing.assert_allclose(est.extents_xyz, 2 * np.array(half), atol=0.003)
+    assert _yaw_error(est.yaw, yaw) < math.radians(3.0)
