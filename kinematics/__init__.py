@@ -26,3 +26,55 @@ __all__ = [
     "available_arms",
     "load_arm_config",
 ]
+
+# Rotations, trajectories and Cartesian segments (appended separately to keep edits apart).
+from kinematics.cartesian import CartesianPath, cartesian_segment  # noqa: E402
+from kinematics.exceptions import CartesianPathError, RotationError, TrajectoryError  # noqa: E402
+from kinematics.rotations import (  # noqa: E402
+    exp3,
+    invert_T,
+    log3,
+    make_T,
+    matrix_to_quat_xyzw,
+    matrix_to_rpy,
+    quat_xyzw_to_matrix,
+    rotation_distance,
+    rpy_to_matrix,
+    slerp_matrix,
+)
+from kinematics.trajectory import (  # noqa: E402
+    DEFAULT_DT,
+    JointLimits,
+    LimitViolation,
+    Trajectory,
+    TrajectoryState,
+    check_limits,
+    plan_chain,
+    plan_segment,
+)
+
+__all__ += [
+    "DEFAULT_DT",
+    "CartesianPath",
+    "CartesianPathError",
+    "JointLimits",
+    "LimitViolation",
+    "RotationError",
+    "Trajectory",
+    "TrajectoryError",
+    "TrajectoryState",
+    "cartesian_segment",
+    "check_limits",
+    "exp3",
+    "invert_T",
+    "log3",
+    "make_T",
+    "matrix_to_quat_xyzw",
+    "matrix_to_rpy",
+    "plan_chain",
+    "plan_segment",
+    "quat_xyzw_to_matrix",
+    "rotation_distance",
+    "rpy_to_matrix",
+    "slerp_matrix",
+]
