@@ -5,5 +5,21 @@ simulator ground truth.
 """
 
 from learning.exceptions import LearningError
+from learning.openended import (
+    DISTANCE_NAMES,
+    InstanceMemory,
+    OpenEndedExperiment,
+    cross_validate,
+    distance,
+    open_dataset,
+)
 
-__all__ = ["LearningError"]
+__all__ = [
+    "LearningError",
+    "DISTANCE_NAMES",
+    "InstanceMemory",
+    "OpenEndedExperiment",
+    "cross_validate",
+    "distance",
+    "open_dataset",
+]

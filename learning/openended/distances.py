@@ -1,0 +1,454 @@
+"""Distance functions between descriptors, after Cha's survey of measures between PDFs.
+
+Where it sits: the instance memory (:mod:`learning.openended.knn`) compares a query descriptor
+with every stored descriptor through one of these functions; the offline evaluation and the
+simulated teacher choose the function by name.
+
+Reference: S.-H. Cha, "Comprehensive Survey on Distance/Similarity Measures between Probability
+Density Functions", Int. J. Math. Models and Methods in Applied Sciences 1(4), 2007. Each
+function's docstring gives its formula, with ``P`` the query and ``Q`` a stored instance, both
+``d``-bin histograms. The measures are meant for PDFs (non-negative, summing to 1); the memory
+normalises descriptors to unit sum before it stores or compares them (see
+:func:`learning.openended.knn.as_pdf`).
+
+Every function takes arrays that broadcast against each other with the bins on the last axis and
+sums over that axis, so one definition serves a single pair, a query against the whole memory
+``(d,)`` vs ``(M, d)`` -> ``(M,)``, and a block of queries ``(A, 1, d)`` vs ``(1, M, d)`` ->
+``(A, M)``.
+
+Similarities are turned into distances explicitly, as each docstring says. Zero bins: terms of
+the form 0/0 are 0 (the bin is empty in both histograms, so it carries no difference); logs and
+ratios with a zero in the denominator use :data:`EPSILON`, added to both histograms, so that
+``d(P, P)`` stays exactly the minimum.
+
+Unlike the public reference code this follows Cha: "euclidean" is the L2 norm (not Manhattan)
+and "cosine" is registered like every other name.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from typing import NamedTuple
+
+import numpy as np
+
+from learning.exceptions import UnknownDistanceError
+
+__all__ = [
+    "DISTANCE_NAMES",
+    "EPSILON",
+    "DistanceFunction",
+    "DistanceSpec",
+    "distance",
+    "distance_matrix",
+    "distance_spec",
+    "iter_distances",
+    "register_distance",
+]
+
+EPSILON = 1e-10  # added to both histograms where a log or a ratio would divide by zero
+
+DistanceFunction = Callable[[np.ndarray, np.ndarray], np.ndarray]
+
+
+class DistanceSpec(NamedTuple):
+    """One registered distance.
+
+    Attributes:
+        name: Registry name ("chiSquared").
+        function: ``f(P, Q) -> d`` broadcasting over leading axes, bins on the last axis.
+        symmetric: Whether ``f(P, Q) == f(Q, P)`` by definition.
+        minimum: The value of ``f(P, P)`` for a PDF ``P`` (the least value it takes).
+        pairwise: Optional ``g(A (n, d), B (m, d)) -> (n, m)``, the same formula rearranged
+            for whole matrices (BLAS products, SciPy ``cdist``); equal to ``function`` up to
+            rounding (tests check it), used by :func:`distance_matrix`.
+    """
+
+    name: str
+    function: DistanceFunction
+    symmetric: bool
+    minimum: float
+    pairwise: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None
+
+
+_REGISTRY: dict[str, DistanceSpec] = {}
+
+
+def register_distance(
+    name: str, *, symmetric: bool, minimum: float = 0.0
+) -> Callable[[DistanceFunction], DistanceFunction]:
+    """Decorator that registers ``f(P, Q)`` under ``name``."""
+
+    def decorate(function: DistanceFunction) -> DistanceFunction:
+        if name in _REGISTRY:
+            raise ValueError(f"distance {name!r} is registered twice")
+        _REGISTRY[name] = DistanceSpec(name, function, symmetric, minimum)
+        return function
+
+    return decorate
+
+
+def _register_pairwise(name: str):
+    """Decorator attaching a whole-matrix form to the already registered ``name``."""
+
+    def decorate(pairwise):
+        _REGISTRY[name] = _REGISTRY[name]._replace(pairwise=pairwise)
+        return pairwise
+
+    return decorate
+
+
+def distance_spec(name: str) -> DistanceSpec:
+    """The registered distance ``name``; unknown names raise :class:`UnknownDistanceError`."""
+    try:
+        return _REGISTRY[name]
+    except (KeyError, TypeError):
+        raise UnknownDistanceError(name, [s.name for s in iter_distances()]) from None
+
+
+def distance(name: str) -> DistanceFunction:
+    """The function ``f(query (d,), memory (M, d)) -> (M,)`` registered under ``name``."""
+    return distance_spec(name).function
+
+
+def distance_matrix(
+    name: str,
+    queries: np.ndarray,
+    memory: np.ndarray,
+    *,
+    block_bytes: int = 64 << 20,
+    whole_matrix_form: bool = True,
+) -> np.ndarray:
+    """All distances from each query row to each memory row, ``(A, d), (M, d) -> (A, M)``.
+
+    Uses the distance's whole-matrix form when it has one (and ``whole_matrix_form``);
+    otherwise the queries are taken in blocks so the ``(block, M, d)`` broadcast intermediate
+    stays under about ``block_bytes``.
+    """
+    spec = distance_spec(name)
+    queries = np.asarray(queries, float)
+    memory = np.asarray(memory, float)
+    if spec.pairwise is not None and whole_matrix_form:
+        return spec.pairwise(queries, memory)
+    f = spec.function
+    out = np.empty((queries.shape[0], memory.shape[0]))
+    rows = max(1, block_bytes // max(1, 8 * memory.size))
+    for start in range(0, queries.shape[0], rows):
+        block = queries[start : start + rows]
+        out[start : start + rows] = f(block[:, None, :], memory[None, :, :])
+    return out
+
+
+def _safe_divide(numerator: np.ndarray, denominator: np.ndarray) -> np.ndarray:
+    """numerator / denominator with 0/0 -> 0 (an empty bin in both histograms)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = numerator / denominator
+    return np.where(denominator > 0, ratio, 0.0)
+
+
+@register_distance("euclidean", symmetric=True)
+def euclidean(P: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    r"""Euclidean L2 distance.
+
+    .. math:: d_{Euc} = \sqrt{\sum_i |P_i - Q_i|^2}
+    """
+    diff = P - Q
+    return np.sqrt(np.sum(diff * diff, axis=-1))
+
+
+@register_distance("sorensen", symmetric=True)
+def sorensen(P: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    r"""Sørensen (Bray-Curtis) distance, L1 family.
+
+    .. math:: d_{sor} = \frac{\sum_i |P_i - Q_i|}{\sum_i (P_i + Q_i)}
+
+    In [0, 1]; 0/0 (both histograms empty) is 0.
+    """
+    return _safe_divide(np.sum(np.abs(P - Q), axis=-1), np.sum(P + Q, axis=-1))
+
+
+@register_distance("gower", symmetric=True)
+def gower(P: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    r"""Gower distance, L1 family: the mean absolute bin difference.
+
+    .. math:: d_{gow} = \frac{1}{d} \sum_i |P_i - Q_i|
+    """
+    return np.mean(np.abs(P - Q), axis=-1)
+
+
+@register_distance("canberra", symmetric=True)
+def canberra(P: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    r"""Canberra distance, L1 family.
+
+    .. math:: d_{Can} = \sum_i \frac{|P_i - Q_i|}{P_i + Q_i}
+
+    A bin empty in both histograms contributes 0.
+    """
+    return np.sum(_safe_divide(np.abs(P - Q), P + Q), axis=-1)
+
+
+@register_distance("intersection", symmetric=True)
+def intersection(P: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    r"""Intersection distance, intersection family.
+
+    The similarity is :math:`s_{IS} = \sum_i \min(P_i, Q_i)`; the distance is its complement,
+    which Cha writes in the form that needs no normalisation:
+
+    .. math:: d_{non-IS} = 1 - \sum_i \min(P_i, Q_i) = \frac{1}{2} \sum_i |P_i - Q_i|
+
+    (the two forms are equal for PDFs, since :math:`\min(a, b) = (a + b - |a - b|)/2`).
+    """
+    return 0.5 * np.sum(np.abs(P - Q), axis=-1)
+
+
+@register_distance("motyka", symmetric=True, minimum=0.5)
+def motyka(P: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    r"""Motyka distance, intersection family (Cha; seed 001 eq. 1).
+
+    The similarity is :math:`s_{Mot} = \sum_i \min(P_i, Q_i) / \sum_i (P_i + Q_i)`, at most 1/2;
+    the distance is :math:`1 - s_{Mot}`:
+
+    .. math:: d_{Mot} = \frac{\sum_i \max(P_i, Q_i)}{\sum_i (P_i + Q_i)}
+
+    In [1/2, 1]: ``d(P, P) = 1/2`` is its minimum, as in Cha (not rescaled to [0, 1]).
+    """
+    return _safe_divide(np.sum(np.maximum(P, Q), axis=-1), np.sum(P + Q, axis=-1))
+
+
+@register_distance("cosine", symmetric=True)
+def cosine(P: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    r"""Cosine distance, inner-product family.
+
+    The similarity is the cosine of the angle between the vectors; the distance is
+    :math:`1 - s_{Cos}`:
+
+    .. math:: d_{Cos} = 1 - \frac{\sum_i P_i Q_i}{\sqrt{\sum_i P_i^2}\,\sqrt{\sum_i Q_i^2}}
+
+    A zero vector has similarity 0 to everything (distance 1).
+    """
+    norms = np.sqrt(np.sum(P * P, axis=-1)) * np.sqrt(np.sum(Q * Q, axis=-1))
+    return 1.0 - _safe_divide(np.sum(P * Q, axis=-1), norms)
+
+
+@register_distance("dice", symmetric=True)
+def dice(P: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    r"""Dice distance, inner-product family.
+
+    The similarity is :math:`s_{Dice} = 2\sum_i P_i Q_i / (\sum_i P_i^2 + \sum_i Q_i^2)`; the
+    distance is :math:`1 - s_{Dice}`:
+
+    .. math:: d_{Dice} = \frac{\sum_i (P_i - Q_i)^2}{\sum_i P_i^2 + \sum_i Q_i^2}
+    """
+    diff = P - Q
+    return _safe_divide(np.sum(diff * diff, axis=-1), np.sum(P * P, axis=-1) + np.sum(Q * Q, -1))
+
+
+@register_distance("bhattacharyya", symmetric=True)
+def bhattacharyya(P: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    r"""Bhattacharyya distance, fidelity family.
+
+    .. math:: d_B = -\ln \sum_i \sqrt{P_i Q_i}
+
+    The Bhattacharyya coefficient :math:`\sum_i \sqrt{P_i Q_i}` is floored at :data:`EPSILON`
+    so that disjoint histograms get a large finite distance, not infinity. ``d(P, P) = 0`` for a
+    PDF.
+    """
+    coefficient = np.sum(np.sqrt(P * Q), axis=-1)
+    return -np.log(np.maximum(coefficient, EPSILON))
+
+
+@register_distance("pearson", symmetric=False)
+def pearson(P: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    r"""Pearson :math:`\chi^2` divergence, squared-L2 family. Not symmetric.
+
+    .. math:: d_P = \sum_i \frac{(P_i - Q_i)^2}{Q_i + \varepsilon}
+
+    with :math:`\varepsilon` = :data:`EPSILON` (a stored bin that is empty would divide by 0).
+    ``P`` is the query, ``Q`` the stored instance.
+    """
+    diff = P - Q
+    return np.sum(diff * diff / (Q + EPSILON), axis=-1)
+
+
+@register_distance("neyman", symmetric=False)
+def neyman(P: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    r"""Neyman :math:`\chi^2` divergence, squared-L2 family. Not symmetric.
+
+    .. math:: d_N = \sum_i \frac{(P_i - Q_i)^2}{P_i + \varepsilon}
+
+    with :math:`\varepsilon` = :data:`EPSILON`. ``P`` is the query, ``Q`` the stored instance.
+    """
+    diff = P - Q
+    return np.sum(diff * diff / (P + EPSILON), axis=-1)
+
+
+@register_distance("chiSquared", symmetric=True)
+def chi_squared(P: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    r"""Squared :math:`\chi^2` distance, squared-L2 family, the symmetric
+    :math:`\chi^2` used for histograms.
+
+    .. math:: d_{SqChi} = \sum_i \frac{(P_i - Q_i)^2}{P_i + Q_i}
+
+    A bin empty in both histograms contributes 0. (Cha's probabilistic symmetric
+    :math:`\chi^2` is twice this; the factor does not change any ranking.)
+    """
+    diff = P - Q
+    return np.sum(_safe_divide(diff * diff, P + Q), axis=-1)
+
+
+@register_distance("kLDivergance", symmetric=False)
+def kl_divergence(P: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    r"""Kullback-Leibler divergence, Shannon-entropy family. Not symmetric.
+    (The registry keeps the seed's spelling, "kLDivergance".)
+
+    .. math:: d_{KL} = \sum_i P'_i \ln \frac{P'_i}{Q'_i}, \quad P' = P + \varepsilon,\;
+        Q' = Q + \varepsilon
+
+    with :math:`\varepsilon` = :data:`EPSILON`, so an empty stored bin gives a large finite
+    term instead of infinity and empty query bins contribute about 0. ``P`` is the query.
+    """
+    P_ = P + EPSILON
+    Q_ = Q + EPSILON
+    return np.sum(P_ * np.log(P_ / Q_), axis=-1)
+
+
+@register_distance("symmetricKL", symmetric=True)
+def symmetric_kl(P: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    r"""Jeffreys divergence, the symmetric Kullback-Leibler divergence.
+
+    .. math:: d_J = \sum_i (P_i - Q_i) \ln \frac{P_i + \varepsilon}{Q_i + \varepsilon}
+        = d_{KL}(P\|Q) + d_{KL}(Q\|P) \text{ (for } \varepsilon \to 0)
+
+    Every term is >= 0, so ``d(P, P) = 0`` is the minimum. :math:`\varepsilon` =
+    :data:`EPSILON`.
+    """
+    return np.sum((P - Q) * np.log((P + EPSILON) / (Q + EPSILON)), axis=-1)
+
+
+# Whole-matrix forms, for the offline sweep (1200 x 1200 views x 14 distances). Each is the
+# formula of the function above rearranged: sums of products become matrix products, and the
+# L1 measures come from SciPy's C ``cdist``. Products are clipped at the measure's minimum,
+# since rounding in the expanded forms can dip a hair below it.
+
+
+def _l1(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    from scipy.spatial.distance import cdist
+
+    return cdist(A, B, "cityblock")
+
+
+@_register_pairwise("euclidean")
+def _euclidean_pairwise(A, B):
+    from scipy.spatial.distance import cdist
+
+    return cdist(A, B, "euclidean")
+
+
+@_register_pairwise("gower")
+def _gower_pairwise(A, B):
+    return _l1(A, B) / A.shape[1]
+
+
+@_register_pairwise("intersection")
+def _intersection_pairwise(A, B):
+    return 0.5 * _l1(A, B)
+
+
+@_register_pairwise("sorensen")
+def _sorensen_pairwise(A, B):
+    return _safe_divide(_l1(A, B), A.sum(1)[:, None] + B.sum(1)[None, :])
+
+
+@_register_pairwise("motyka")
+def _motyka_pairwise(A, B):
+    # sum max(P, Q) = (sum P + sum Q + sum |P - Q|) / 2
+    total = A.sum(1)[:, None] + B.sum(1)[None, :]
+    return _safe_divide(0.5 * (total + _l1(A, B)), total)
+
+
+@_register_pairwise("canberra")
+def _canberra_pairwise(A, B):
+    from scipy.spatial.distance import cdist
+
+    # SciPy's canberra is sum |u - v| / (|u| + |v|) with 0/0 -> 0: the same for histograms.
+    return cdist(A, B, "canberra")
+
+
+@_register_pairwise("cosine")
+def _cosine_pairwise(A, B):
+    norms = np.sqrt((A * A).sum(1))[:, None] * np.sqrt((B * B).sum(1))[None, :]
+    return np.maximum(1.0 - _safe_divide(A @ B.T, norms), 0.0)
+
+
+@_register_pairwise("dice")
+def _dice_pairwise(A, B):
+    a2, b2 = (A * A).sum(1)[:, None], (B * B).sum(1)[None, :]
+    return np.maximum(_safe_divide(a2 + b2 - 2.0 * (A @ B.T), a2 + b2), 0.0)
+
+
+@_register_pairwise("bhattacharyya")
+def _bhattacharyya_pairwise(A, B):
+    return -np.log(np.maximum(np.sqrt(A) @ np.sqrt(B).T, EPSILON))
+
+
+@_register_pairwise("pearson")
+def _pearson_pairwise(A, B):
+    # sum (P - Q)^2 / Q' = sum P^2 / Q' - 2 sum P Q / Q' + sum Q^2 / Q',  Q' = Q + eps
+    inv = 1.0 / (B + EPSILON)
+    d = (A * A) @ inv.T - 2.0 * (A @ (B * inv).T) + ((B * B) * inv).sum(1)[None, :]
+    return np.maximum(d, 0.0)
+
+
+@_register_pairwise("neyman")
+def _neyman_pairwise(A, B):
+    return _pearson_pairwise(B, A).T
+
+
+@_register_pairwise("kLDivergance")
+def _kl_pairwise(A, B):
+    A_, B_ = A + EPSILON, B + EPSILON
+    return np.maximum((A_ * np.log(A_)).sum(1)[:, None] - A_ @ np.log(B_).T, 0.0)
+
+
+@_register_pairwise("symmetricKL")
+def _jeffreys_pairwise(A, B):
+    # sum (P - Q)(ln P' - ln Q') = sum P ln P' + sum Q ln Q' - P . ln Q' - Q . ln P'
+    lnA, lnB = np.log(A + EPSILON), np.log(B + EPSILON)
+    d = (A * lnA).sum(1)[:, None] + (B * lnB).sum(1)[None, :] - A @ lnB.T - lnA @ B.T
+    return np.maximum(d, 0.0)
+
+
+@_register_pairwise("chiSquared")
+def _chi_squared_pairwise(A, B):
+    from sklearn.metrics.pairwise import additive_chi2_kernel
+
+    # scikit-learn's Cython loop computes -sum (P - Q)^2 / (P + Q), skipping 0/0 bins.
+    return np.maximum(-additive_chi2_kernel(A, B), 0.0)
+
+
+DISTANCE_NAMES: tuple[str, ...] = (
+    "cosine",
+    "gower",
+    "chiSquared",
+    "kLDivergance",
+    "symmetricKL",
+    "motyka",
+    "euclidean",
+    "intersection",
+    "dice",
+    "bhattacharyya",
+    "sorensen",
+    "canberra",
+    "pearson",
+    "neyman",
+)
+assert set(DISTANCE_NAMES) == set(_REGISTRY), "every listed distance is registered"
+
+
+def iter_distances() -> Iterator[DistanceSpec]:
+    """Every registered distance, in the order of :data:`DISTANCE_NAMES` then any extras."""
+    for name in DISTANCE_NAMES:
+        yield _REGISTRY[name]
+    for name, spec in _REGISTRY.items():
+        if name not in DISTANCE_NAMES:
+            yield spec

@@ -1,0 +1,76 @@
+"""Run independent experiment runs in parallel: a local process pool, or Ray when installed.
+
+Where it sits: the experiments call :func:`run_parallel` with a picklable function of one item
+(an experiment definition's ``run`` and the run indices). The same definition runs unchanged on
+either backend; results come back in the order of the items.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from typing import TypeVar
+
+from learning.exceptions import ExperimentError
+
+__all__ = ["BACKENDS", "ray_available", "run_parallel"]
+
+BACKENDS = ("process", "ray")
+T = TypeVar("T")
+R = TypeVar("R")
+
+
+def ray_available() -> bool:
+    """Whether the optional ``ray`` package can be imported."""
+    try:
+        import ray  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def run_parallel(
+    function: Callable[[T], R],
+    items: Sequence[T],
+    *,
+    workers: int | None = None,
+    backend: str = "process",
+) -> list[R]:
+    """``[function(item) for item in items]``, spread over worker processes.
+
+    Args:
+        function: A picklable callable (a module-level function or a bound method of a
+            picklable object).
+        items: The inputs, one task each.
+        workers: Worker processes (default: the CPU count, at most ``len(items)``); 1 runs
+            in this process.
+        backend: "process" (``concurrent.futures.ProcessPoolExecutor``) or "ray" (needs the
+            ``ray`` package; it connects to a running cluster or starts a local one).
+
+    Raises:
+        ExperimentError: an unknown backend, ``workers < 1``, or Ray asked for but not installed.
+    """
+    if backend not in BACKENDS:
+        raise ExperimentError(f"unknown backend {backend!r}; valid choices: {', '.join(BACKENDS)}")
+    if workers is not None and workers < 1:
+        raise ExperimentError(f"workers must be >= 1, got {workers}")
+    items = list(items)
+    if backend == "ray":
+        if not ray_available():
+            raise ExperimentError(
+                "backend 'ray' needs the optional 'ray' package, which is not installed "
+                "(pip install ray); use --backend process"
+            )
+        import ray
+
+        if not ray.is_initialized():
+            ray.init(address=os.environ.get("RAY_ADDRESS"), num_cpus=workers, log_to_driver=False)
+        remote = ray.remote(lambda f, item: f(item))
+        f_ref = ray.put(function)
+        return list(ray.get([remote.remote(f_ref, item) for item in items]))
+    workers = min(workers or os.cpu_count() or 1, max(1, len(items)))
+    if workers == 1:
+        return [function(item) for item in items]
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        return list(pool.map(function, items))
