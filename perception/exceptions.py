@@ -9,3 +9,69 @@ class PerceptionError(Exception):
 
 class InvalidInputError(PerceptionError, ValueError):
     """An image, depth map or point cloud has the wrong shape, dtype or values."""
+
+
+class PCDError(PerceptionError, ValueError):
+    """A PCD file is missing, corrupt, truncated, of an unsupported layout, or holds no points.
+
+    Attributes:
+        path: the file that failed.
+        reason: what is wrong with it.
+    """
+
+    def __init__(self, path: object, reason: str) -> None:
+        self.path = str(path)
+        self.reason = reason
+        super().__init__(f"{self.path}: {reason}")
+
+
+class UnknownDescriberError(PerceptionError, KeyError):
+    """A cloud describer name is not registered.
+
+    Attributes:
+        name: the name asked for.
+        choices: the registered names.
+    """
+
+    def __init__(self, name: str, choices: list[str]) -> None:
+        self.name = name
+        self.choices = list(choices)
+        super().__init__(f"unknown cloud describer {name!r}; choose one of {', '.join(choices)}")
+
+    def __str__(self) -> str:  # KeyError would quote the whole message
+        return self.args[0]
+
+
+class DescriberUnavailableError(PerceptionError, ImportError):
+    """A describer needs an optional extra that is not installed."""
+
+
+class NoObjectError(PerceptionError):
+    """No object was found in any frame of a series (empty scene, all background).
+
+    Attributes:
+        n_frames: how many frames were looked at.
+        reason: why no frame held an object.
+    """
+
+    def __init__(self, n_frames: int, reason: str) -> None:
+        self.n_frames = int(n_frames)
+        self.reason = reason
+        super().__init__(f"no object found in {self.n_frames} frame(s): {reason}")
+
+
+class UnknownFaceDescriberError(PerceptionError, KeyError):
+    """A face (2-D image) describer name is not registered.
+
+    Attributes:
+        name: the name asked for.
+        choices: the registered names.
+    """
+
+    def __init__(self, name: str, choices: list[str]) -> None:
+        self.name = name
+        self.choices = list(choices)
+        super().__init__(f"unknown face describer {name!r}; choose one of {', '.join(choices)}")
+
+    def __str__(self) -> str:  # KeyError would quote the whole message
+        return self.args[0]

@@ -1,0 +1,235 @@
+"""The face-describer interface and its registry: what the cell's perception service wraps.
+
+Where it sits: camera frames -> a :class:`FaceDescriber` -> a :class:`FaceDescriptor` (JSON-able,
+stored by learning's memory in SQLite) -> :meth:`FaceDescriber.match` against stored
+descriptors -> ranked :class:`Match` results. Learning uses perception only through this module's
+names and the descriptors' public fields.
+
+Describers are chosen by name: :func:`make_describer` knows the built-ins (``mln``, ``sift``,
+``brisk``, ``orb``, ``zernike``, ``histogram``) and every class that third-party packages
+register under the entry-point group ``robot_cell.perception`` (an entry point names a
+:class:`FaceDescriber` subclass, or a module that registers one with
+:func:`register_describer`).
+"""
+
+from __future__ import annotations
+
+import inspect
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Sequence
+from importlib import import_module
+from importlib.metadata import entry_points
+from typing import ClassVar, NamedTuple
+
+import numpy as np
+
+from perception.exceptions import InvalidInputError, UnknownFaceDescriberError
+from perception.frames import RGBDFrame
+from perception.segmentation import Background, ObjectGeometry
+
+__all__ = [
+    "DEFAULT_DESCRIBER",
+    "ENTRY_POINT_GROUP",
+    "FaceDescriber",
+    "FaceDescriptor",
+    "Match",
+    "SharedAtom",
+    "describer_names",
+    "descriptor_from_dict",
+    "make_describer",
+    "register_describer",
+]
+
+ENTRY_POINT_GROUP = "robot_cell.perception"
+DEFAULT_DESCRIBER = "mln"  # the cell's perception unless its config names another
+
+_BUILTIN_MODULES = (
+    "perception.mln",
+    "perception.baselines.sift",
+    "perception.baselines.brisk",
+    "perception.baselines.orb",
+    "perception.baselines.zernike",
+    "perception.baselines.histogram",
+)
+_REGISTRY: dict[str, type[FaceDescriber]] = {}
+_loaded = False
+
+
+class SharedAtom(NamedTuple):
+    """A key atom (formula) that a query and a stored descriptor share.
+
+    Attributes:
+        label: Colour label of the key atom.
+        neighbours: Labels in its formula ``ne(label, b)``.
+        weight: The formula's weight in the stored descriptor.
+        centroid_query_px: Centroid relative to the object centre, in the query [px].
+        centroid_candidate_px: The same in the stored descriptor [px].
+        centroid_query_m: Centroid relative to the object centre on the table plane, query [m].
+        centroid_candidate_m: The same in the stored descriptor [m].
+    """
+
+    label: int
+    neighbours: tuple[int, ...]
+    weight: float
+    centroid_query_px: tuple[float, float]
+    centroid_candidate_px: tuple[float, float]
+    centroid_query_m: tuple[float, float]
+    centroid_candidate_m: tuple[float, float]
+
+
+class Match(NamedTuple):
+    """One candidate's result, best first in :meth:`FaceDescriber.match`.
+
+    Attributes:
+        index: Index of the candidate in the list given to ``match``.
+        score: Similarity in [0, 1] (higher is better; comparable within one describer).
+        identified: ``score >= threshold`` of the describer.
+        shared: Shared key atoms (MLN only; empty for the baselines).
+    """
+
+    index: int
+    score: float
+    identified: bool
+    shared: tuple[SharedAtom, ...] = ()
+
+
+class FaceDescriptor(ABC):
+    """What a describer makes of one arrival series: serialisable to plain JSON-able dicts.
+
+    Every descriptor carries ``geometry`` (:class:`perception.segmentation.ObjectGeometry`):
+    where the object is on the table and its in-plane angle, from the genuine frame.
+    """
+
+    describer: ClassVar[str] = ""
+    geometry: ObjectGeometry
+
+    @abstractmethod
+    def to_dict(self) -> dict:
+        """Plain dict of str/int/float/list/None, with ``"describer"`` naming its describer."""
+
+    @classmethod
+    @abstractmethod
+    def from_dict(cls, d: dict) -> FaceDescriptor:
+        """Inverse of :meth:`to_dict`."""
+
+
+class FaceDescriber(ABC):
+    """Turns an arrival series into a descriptor and ranks stored descriptors against a query.
+
+    Attributes:
+        name: Registry name (set by :func:`register_describer`).
+        descriptor_type: Class of the descriptors it makes.
+        threshold: Scores below it are *unidentified*.
+    """
+
+    name: ClassVar[str] = ""
+    descriptor_type: ClassVar[type[FaceDescriptor]]
+
+    def __init__(self, threshold: float) -> None:
+        if not 0.0 <= float(threshold) <= 1.0:
+            raise InvalidInputError(f"threshold must be in [0, 1], got {threshold}")
+        self.threshold = float(threshold)
+
+    @abstractmethod
+    def describe(
+        self, frames: Sequence[RGBDFrame], background: Background | None = None
+    ) -> FaceDescriptor:
+        """Describe the object of an arrival series.
+
+        Raises:
+            InvalidInputError: Malformed frames.
+            NoObjectError: No frame holds an object.
+        """
+
+    @abstractmethod
+    def similarity(self, query: FaceDescriptor, candidate: FaceDescriptor) -> float:
+        """Similarity in [0, 1] of two descriptors of this describer."""
+
+    def _check(self, descriptor: object, where: str) -> None:
+        if not isinstance(descriptor, self.descriptor_type):
+            raise InvalidInputError(
+                f"{where}: {self.name} matches {self.descriptor_type.__name__} objects, "
+                f"got {type(descriptor).__name__}"
+            )
+
+    def match(self, query: FaceDescriptor, candidates: Sequence[FaceDescriptor]) -> list[Match]:
+        """Rank candidates against the query, best first (ties keep the candidates' order)."""
+        self._check(query, "query")
+        for i, c in enumerate(candidates):
+            self._check(c, f"candidates[{i}]")
+        scores = [float(self.similarity(query, c)) for c in candidates]
+        order = sorted(range(len(scores)), key=lambda i: -scores[i])
+        return [Match(i, scores[i], scores[i] >= self.threshold) for i in order]
+
+    def descriptor_from_dict(self, d: dict) -> FaceDescriptor:
+        return self.descriptor_type.from_dict(d)
+
+
+def register_describer(name: str) -> Callable[[type[FaceDescriber]], type[FaceDescriber]]:
+    """Class decorator: register a :class:`FaceDescriber` subclass under ``name``."""
+
+    def decorate(cls: type[FaceDescriber]) -> type[FaceDescriber]:
+        if not (inspect.isclass(cls) and issubclass(cls, FaceDescriber)):
+            raise TypeError(f"register_describer({name!r}) needs a FaceDescriber subclass")
+        cls.name = name
+        _REGISTRY[name] = cls
+        return cls
+
+    return decorate
+
+
+def _load() -> None:
+    global _loaded
+    if _loaded:
+        return
+    _loaded = True
+    for module in _BUILTIN_MODULES:
+        import_module(module)
+    for ep in entry_points(group=ENTRY_POINT_GROUP):
+        obj = ep.load()
+        if inspect.isclass(obj) and issubclass(obj, FaceDescriber) and obj.name not in _REGISTRY:
+            register_describer(obj.name or ep.name)(obj)
+
+
+def describer_names() -> list[str]:
+    """Registered describer names (built-ins and entry points), sorted."""
+    _load()
+    return sorted(_REGISTRY)
+
+
+def make_describer(name: str, **kwargs) -> FaceDescriber:
+    """Build a describer by registry name.
+
+    Raises:
+        UnknownFaceDescriberError: Unknown name (the message lists the known ones).
+        InvalidInputError: Arguments the describer does not take, or bad values.
+    """
+    _load()
+    if name not in _REGISTRY:
+        raise UnknownFaceDescriberError(name, sorted(_REGISTRY))
+    cls = _REGISTRY[name]
+    params = inspect.signature(cls.__init__).parameters
+    unknown = sorted(k for k in kwargs if k not in params or k == "self")
+    if unknown:
+        accepted = [k for k in params if k != "self"]
+        raise InvalidInputError(
+            f"describer {name!r} takes no argument(s) {', '.join(unknown)}; "
+            f"valid: {', '.join(accepted)}"
+        )
+    return cls(**kwargs)
+
+
+def descriptor_from_dict(d: dict) -> FaceDescriptor:
+    """Rebuild any registered describer's descriptor from its :meth:`FaceDescriptor.to_dict`."""
+    _load()
+    if not isinstance(d, dict) or "describer" not in d:
+        raise InvalidInputError("descriptor dict: expected a dict with a 'describer' field")
+    name = d["describer"]
+    if name not in _REGISTRY:
+        raise UnknownFaceDescriberError(name, sorted(_REGISTRY))
+    return _REGISTRY[name].descriptor_type.from_dict(d)
+
+
+def _as_list(array: np.ndarray) -> list:
+    """A numpy array as nested lists of Python scalars (JSON-able)."""
+    return np.asarray(array).tolist()

@@ -1,0 +1,123 @@
+"""The shared machinery of the keypoint baselines (SIFT, BRISK, ORB): detect, describe, match.
+
+Where it sits: genuine-frame patch (:mod:`perception.baselines.crop`) -> OpenCV keypoints and
+descriptors -> a :class:`KeypointDescriptor` -> matching with Lowe's ratio test. The similarity
+of two descriptors is the Dice ratio of ratio-test survivors,
+``2 * good / (n_query + n_candidate)``, in [0, 1]; a face with fewer than two keypoints (a plain
+face) has similarity 0 to everything, which is exactly the weakness seed 000 points out.
+"""
+
+from __future__ import annotations
+
+from abc import abstractmethod
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from perception.base import FaceDescriber, FaceDescriptor
+from perception.baselines.crop import object_patch
+from perception.exceptions import InvalidInputError
+from perception.frames import RGBDFrame
+from perception.segmentation import Background, ObjectGeometry, segment_series
+
+__all__ = ["KeypointDescriber", "KeypointDescriptor"]
+
+
+@dataclass(frozen=True, eq=False)
+class KeypointDescriptor(FaceDescriptor):
+    """Keypoint descriptors of the genuine frame.
+
+    Attributes:
+        geometry: The object's geometry.
+        descriptors: (N, D) float32 (SIFT) or uint8 (binary) descriptors; N may be 0.
+        points_px: (N, 2) keypoint positions in the scale-normalised patch [px].
+        describer: The describer's name ("sift", "brisk" or "orb").
+    """
+
+    geometry: ObjectGeometry
+    descriptors: np.ndarray
+    points_px: np.ndarray
+    describer: str = "sift"
+
+    def to_dict(self) -> dict:
+        return {
+            "describer": self.describer,
+            "geometry": self.geometry.to_dict(),
+            "dtype": str(self.descriptors.dtype),
+            "width": int(self.descriptors.shape[1]) if self.descriptors.ndim == 2 else 0,
+            "descriptors": self.descriptors.tolist(),
+            "points_px": self.points_px.tolist(),
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict) -> KeypointDescriptor:
+        try:
+            dtype = np.dtype(d["dtype"])
+            if dtype not in (np.float32, np.uint8):
+                raise ValueError(f"dtype {dtype}")
+            desc = np.asarray(d["descriptors"], dtype=dtype).reshape(-1, int(d["width"]))
+            points = np.asarray(d["points_px"], dtype=np.float32).reshape(-1, 2)
+            return cls(ObjectGeometry.from_dict(d["geometry"]), desc, points, str(d["describer"]))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise InvalidInputError(
+                f"KeypointDescriptor.from_dict: malformed dict ({exc!r})"
+            ) from None
+
+
+class KeypointDescriber(FaceDescriber):
+    """Base of the keypoint baselines.
+
+    Args:
+        threshold: Similarity below which a query is unidentified.
+        ratio: Lowe's ratio-test threshold, in (0, 1].
+        side_px: Length of the patch's longer side [px].
+    """
+
+    descriptor_type = KeypointDescriptor
+    norm: int = cv2.NORM_L2
+
+    def __init__(self, threshold: float = 0.1, ratio: float = 0.8, side_px: int = 128) -> None:
+        super().__init__(threshold)
+        if not 0.0 < ratio <= 1.0:
+            raise InvalidInputError(f"ratio must be in (0, 1], got {ratio}")
+        if int(side_px) < 16:
+            raise InvalidInputError(f"side_px must be >= 16, got {side_px}")
+        self.ratio = float(ratio)
+        self.side_px = int(side_px)
+        self._matcher = cv2.BFMatcher(self.norm, crossCheck=False)
+
+    @abstractmethod
+    def _detector(self):
+        """An OpenCV Feature2D."""
+
+    def describe(
+        self, frames: Sequence[RGBDFrame], background: Background | None = None
+    ) -> KeypointDescriptor:
+        series = segment_series(frames, background)
+        patch = object_patch(series.genuine_view, self.side_px)
+        mask = cv2.dilate(patch.mask.astype(np.uint8) * 255, np.ones((5, 5), np.uint8))
+        keypoints, desc = self._detector().detectAndCompute(patch.grey, mask)
+        dtype = np.uint8 if self.norm == cv2.NORM_HAMMING else np.float32
+        if desc is None or len(keypoints) == 0:
+            width = self._width()
+            desc = np.zeros((0, width), dtype)
+            points = np.zeros((0, 2), np.float32)
+        else:
+            desc = np.asarray(desc, dtype)
+            points = np.array([k.pt for k in keypoints], np.float32)
+        return KeypointDescriptor(series.geometry, desc, points, self.name)
+
+    def _width(self) -> int:
+        return int(self._detector().descriptorSize())
+
+    def similarity(self, query: KeypointDescriptor, candidate: KeypointDescriptor) -> float:
+        nq, nc = len(query.descriptors), len(candidate.descriptors)
+        if nq < 2 or nc < 2:
+            return 0.0
+        good = 0
+        for pair in self._matcher.knnMatch(query.descriptors, candidate.descriptors, k=2):
+            if len(pair) == 2 and pair[0].distance < self.ratio * pair[1].distance:
+                good += 1
+        return 2.0 * good / (nq + nc)

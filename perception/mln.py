@@ -1,0 +1,728 @@
+"""The MLN-based face descriptor of seed 000, §III: formulas, weights (eq. 4-6), matching (eq. 7-8).
+
+Where it sits: camera 1's arrival series -> :mod:`perception.segmentation` (object, genuine frame,
+colour correction) -> :mod:`perception.quantize` (labels 1..64) -> :mod:`perception.predicates`
+(key atoms, ``ne``) -> here: an :class:`MLNDescriptor` that learning stores (as a plain dict) and
+matches, and whose shared key atoms give learning its displacement vectors V = V^T - V^in (eq. 9).
+
+The Markov logic network of one descriptor.
+    *Ground atoms* are the neighbour relations ``ne(a, b)`` seen in any frame of the series, as
+    unordered label pairs {a, b} (``ne(1,2)`` and ``ne(2,1)`` are one relation, Algorithm 1).
+    A frame is a *world* x in {0, 1}^J: which relations hold in it. Each key atom gives a
+    *formula* F_i = AND_{b in N_i} ne(a_i, b) (Table I); n_i(x) = 1 when all its atoms hold.
+    P(x) = exp(sum_i w_i n_i(x)) / Z (eq. 4).
+
+Weights (eq. 5-6). The pseudo-log-likelihood of the series' worlds x^k,
+    PLL(w) = sum_k sum_j log P(X_j = x^k_j | MB(X_j)) - |w|^2 / (2 sigma^2),
+    P(X_j = 1 | MB) = sigmoid(s_j),  s_j = sum_{i : j in F_i} w_i m_ij(x),
+where m_ij(x) = n_i(x with X_j = 1) (all other atoms of F_i hold; a conjunction is false when
+X_j = 0, so n_i(x with X_j = 0) = 0). Its gradient is eq. 6,
+    dPLL/dw_i = sum_k sum_{j in F_i} [n_i(x^k) - P(X_j=0|MB) n_i(X_j=0) - P(X_j=1|MB) n_i(X_j=1)]
+              - w_i / sigma^2,
+maximised with scipy's L-BFGS. The Gaussian prior (as in Alchemy's PLL learning) keeps the
+weight of a formula that holds in every frame finite; such a formula ends up heavier than one
+seen once, which the frames where it fails pull down.
+
+Matching (eq. 7-8). A query's worlds are scored under a stored descriptor's MLN, over the
+stored descriptor's atoms and the query's: an atom of the candidate's world contributes
+log P_c(X_j = x_j | MB) (its Markov blanket is the candidate's formulas that contain it, evaluated
+on the query's world); a query atom the candidate never saw contributes log ``p_unseen`` (the
+candidate's world is closed). The mean over atoms and query frames is the log pseudo-likelihood
+per atom. Two attribute terms, both from depth so they do not change with distance, make
+faces of equal colour layout but different size or shade separable: the object's footprint
+(area, length, width on the table) and, for each shared formula, its key atom's area, mean
+colour and distance from the object centre. The similarity is exp(PLL + geometry + attributes);
+the argmax over candidates is the match (eq. 8), below ``threshold`` the query is unidentified,
+and :meth:`MLNDescriber.co_clusters` ranks candidates by the KL divergence of predicate
+distributions when nothing matches.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import defaultdict
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import NamedTuple
+
+import cv2
+import numpy as np
+from scipy.optimize import minimize
+
+from perception.base import (
+    FaceDescriber,
+    FaceDescriptor,
+    Match,
+    SharedAtom,
+    register_describer,
+)
+from perception.exceptions import InvalidInputError
+from perception.frames import RGBDFrame
+from perception.predicates import segment_atoms
+from perception.quantize import GLOBAL_PALETTE, Palette, fit_palette, label_image
+from perception.segmentation import Background, ObjectGeometry, ObjectView, segment_series
+
+__all__ = [
+    "AtomRecord",
+    "CoCluster",
+    "Formula",
+    "MLNDescriber",
+    "MLNDescriptor",
+    "YawEstimate",
+    "learn_weights",
+    "pseudo_log_likelihood",
+    "relative_yaw",
+]
+
+PALETTES = ("global", "series")
+
+
+class AtomRecord(NamedTuple):
+    """One key atom in one frame.
+
+    Attributes:
+        frame: Index of the frame in the input series.
+        label: Colour label 1..64.
+        neighbours: Labels of its formula ``ne(label, b)``, background 0 last.
+        area_px: Area [px].
+        area_m2: Area on the table plane, sum of (z/fx)(z/fy) over its pixels [m^2].
+        centroid_px: Centroid relative to the object centre in that frame (du, dv) [px].
+        centroid_m: Centroid relative to the object centre on the table plane (dx, dy), world
+            axes [m].
+        rgb: Mean colour-corrected colour [8-bit levels].
+    """
+
+    frame: int
+    label: int
+    neighbours: tuple[int, ...]
+    area_px: int
+    area_m2: float
+    centroid_px: tuple[float, float]
+    centroid_m: tuple[float, float]
+    rgb: tuple[float, float, float]
+
+    @property
+    def key(self) -> tuple[int, tuple[int, ...]]:
+        return (self.label, self.neighbours)
+
+    def to_list(self) -> list:
+        return [
+            self.frame,
+            self.label,
+            list(self.neighbours),
+            self.area_px,
+            self.area_m2,
+            list(self.centroid_px),
+            list(self.centroid_m),
+            list(self.rgb),
+        ]
+
+    @classmethod
+    def from_list(cls, v: list) -> AtomRecord:
+        return cls(
+            int(v[0]),
+            int(v[1]),
+            tuple(int(b) for b in v[2]),
+            int(v[3]),
+            float(v[4]),
+            (float(v[5][0]), float(v[5][1])),
+            (float(v[6][0]), float(v[6][1])),
+            (float(v[7][0]), float(v[7][1]), float(v[7][2])),
+        )
+
+
+class Formula(NamedTuple):
+    """One weighted formula: the conjunction of one key atom's predicates.
+
+    Attributes:
+        label: The key atom's colour label.
+        neighbours: Labels b of its predicates ``ne(label, b)``.
+        weight: Learned weight (eq. 5).
+        frames: Number of frames in which a key atom with this formula was seen.
+        multiplicity: Key atoms with this formula in the representative frame (pairs of
+            centroids are unambiguous only when it is 1).
+        atom: The representative key atom (genuine frame if seen there, else the largest).
+    """
+
+    label: int
+    neighbours: tuple[int, ...]
+    weight: float
+    frames: int
+    multiplicity: int
+    atom: AtomRecord
+
+    @property
+    def key(self) -> tuple[int, tuple[int, ...]]:
+        return (self.label, self.neighbours)
+
+    @property
+    def pairs(self) -> tuple[tuple[int, int], ...]:
+        """Its ground atoms as unordered label pairs."""
+        return tuple(_pair(self.label, b) for b in self.neighbours)
+
+    def predicates(self) -> list[str]:
+        return [f"ne({self.label},{b})" for b in self.neighbours]
+
+
+class CoCluster(NamedTuple):
+    """A stored descriptor close to the query in predicate distribution (KL divergence)."""
+
+    index: int
+    kl: float
+
+
+class YawEstimate(NamedTuple):
+    """In-plane rotation that takes the query's key atoms onto the reference's.
+
+    Attributes:
+        yaw_rad: Angle about world +z with R(yaw) c_query ~ c_reference, in (-pi, pi] [rad].
+        n_pairs: Shared key atoms used (0 for the footprint fallback).
+        residual_m: RMS distance of the rotated query centroids to the reference's [m].
+        ambiguous: True for the fallback from the footprints' long axes (known modulo pi).
+    """
+
+    yaw_rad: float
+    n_pairs: int
+    residual_m: float
+    ambiguous: bool
+
+
+def _pair(a: int, b: int) -> tuple[int, int]:
+    return (a, b) if a <= b else (b, a)
+
+
+class _Model(NamedTuple):
+    """A compiled MLN: ground atoms, formula-atom incidence, weights."""
+
+    atoms: tuple[tuple[int, int], ...]
+    index: dict[tuple[int, int], int]
+    inc_formula: np.ndarray  # (P,) formula of each incidence entry
+    inc_atom: np.ndarray  # (P,) atom of each incidence entry
+    sizes: np.ndarray  # (I,) atoms per formula
+    weights: np.ndarray  # (I,)
+
+
+def _compile(formula_pairs: Sequence[Sequence[tuple[int, int]]], weights: np.ndarray) -> _Model:
+    atoms = tuple(sorted({p for pairs in formula_pairs for p in pairs}))
+    index = {p: j for j, p in enumerate(atoms)}
+    inc_f = np.array([i for i, pairs in enumerate(formula_pairs) for _ in pairs], np.int64)
+    inc_a = np.array([index[p] for pairs in formula_pairs for p in pairs], np.int64)
+    sizes = np.array([len(pairs) for pairs in formula_pairs], np.int64)
+    return _Model(atoms, index, inc_f, inc_a, sizes, np.asarray(weights, float))
+
+
+def _blanket_terms(model: _Model, worlds: np.ndarray):
+    """For each world k and incidence entry p: m_kp = n_i(x with X_j = 1), and n_i(x^k)."""
+    worlds = worlds.astype(np.int64)
+    counts = np.zeros((worlds.shape[0], len(model.sizes)), np.int64)
+    for k in range(worlds.shape[0]):
+        counts[k] = np.bincount(
+            model.inc_formula, weights=worlds[k, model.inc_atom], minlength=len(model.sizes)
+        ).astype(np.int64)
+    x_p = worlds[:, model.inc_atom]  # (K, P)
+    others = counts[:, model.inc_formula] - x_p
+    m = (others == (model.sizes[model.inc_formula] - 1)[None, :]).astype(float)
+    return m, x_p.astype(float)
+
+
+def pseudo_log_likelihood(
+    weights: np.ndarray,
+    formula_pairs: Sequence[Sequence[tuple[int, int]]],
+    worlds: np.ndarray,
+    prior_var: float = 1.0,
+) -> tuple[float, np.ndarray]:
+    """Pseudo-log-likelihood of worlds (eq. 5) and its gradient (eq. 6), with a Gaussian prior.
+
+    Args:
+        weights: (I,) formula weights.
+        formula_pairs: Ground atoms (label pairs) of each formula, in the order of the weights.
+        worlds: (K, J) bool, truth of each ground atom (sorted label pairs, as
+            :func:`_compile` orders them) in each world.
+        prior_var: Variance sigma^2 of the zero-mean Gaussian prior on each weight
+            (``inf`` for none).
+
+    Returns:
+        (PLL, dPLL/dw).
+    """
+    model = _compile(formula_pairs, weights)
+    worlds = np.asarray(worlds, bool)
+    if worlds.ndim != 2 or worlds.shape[1] != len(model.atoms):
+        raise InvalidInputError(
+            f"worlds: expected shape (K, {len(model.atoms)}), got {worlds.shape}"
+        )
+    m, x_p = _blanket_terms(model, worlds)
+    w = np.asarray(weights, float)
+    return _pll_from_terms(w, model, m, x_p, worlds.astype(float), prior_var)
+
+
+def _pll_from_terms(w, model, m, x_p, worlds_f, prior_var):
+    n_atoms = len(model.atoms)
+    s = np.zeros(worlds_f.shape)
+    wm = m * w[model.inc_formula][None, :]
+    for k in range(worlds_f.shape[0]):
+        s[k] = np.bincount(model.inc_atom, weights=wm[k], minlength=n_atoms)
+    # log P(X_j = x | MB) = x s - log(1 + e^s), since the s of X_j = 0 is 0 (conjunctions)
+    pll = float(np.sum(worlds_f * s - np.logaddexp(0.0, s)))
+    p1 = 1.0 / (1.0 + np.exp(-s))  # P(X_j = 1 | MB), (K, J)
+    # eq. 6: n_i(x) - P(X_j=0) * 0 - P(X_j=1) * n_i(X_j=1) per (world, atom of F_i)
+    per_entry = x_p * m - p1[:, model.inc_atom] * m
+    grad = np.bincount(model.inc_formula, weights=per_entry.sum(axis=0), minlength=len(w))
+    if math.isfinite(prior_var):
+        pll -= float(np.dot(w, w)) / (2.0 * prior_var)
+        grad = grad - w / prior_var
+    return pll, grad
+
+
+def learn_weights(
+    formula_pairs: Sequence[Sequence[tuple[int, int]]],
+    worlds: np.ndarray,
+    prior_var: float = 1.0,
+) -> np.ndarray:
+    """Maximise the pseudo-log-likelihood (eq. 5) with L-BFGS and the analytic gradient (eq. 6).
+
+    Args:
+        formula_pairs: Ground atoms of each formula.
+        worlds: (K, J) bool truth of each ground atom (sorted pairs) in each frame.
+        prior_var: Gaussian prior variance on the weights.
+
+    Returns:
+        (I,) weights.
+    """
+    if not formula_pairs:
+        return np.zeros(0)
+    model = _compile(formula_pairs, np.zeros(len(formula_pairs)))
+    worlds = np.asarray(worlds, bool)
+    m, x_p = _blanket_terms(model, worlds)
+    worlds_f = worlds.astype(float)
+
+    def negative(w):
+        value, grad = _pll_from_terms(w, model, m, x_p, worlds_f, prior_var)
+        return -value, -grad
+
+    result = minimize(
+        negative,
+        np.zeros(len(formula_pairs)),
+        jac=True,
+        method="L-BFGS-B",
+        options={"maxiter": 200},
+    )
+    return np.asarray(result.x, float)
+
+
+@dataclass(frozen=True, eq=False)
+class MLNDescriptor(FaceDescriptor):
+    """The MLN-based descriptor of one face (one arrival series).
+
+    Attributes:
+        geometry: The object's geometry in the genuine frame.
+        formulas: Weighted formulas, one per distinct key-atom formula of the series.
+        frames: Key atoms of every frame used, in frame order (the oblique arrival frames show
+            side faces; learning uses them too).
+        genuine: Index into ``frames`` of the genuine frame.
+        palette: The colour palette the labels come from.
+    """
+
+    describer = "mln"
+    geometry: ObjectGeometry
+    formulas: tuple[Formula, ...]
+    frames: tuple[tuple[AtomRecord, ...], ...]
+    genuine: int
+    palette: Palette = field(default=GLOBAL_PALETTE)
+
+    @property
+    def key_atoms(self) -> tuple[AtomRecord, ...]:
+        """Key atoms of the genuine frame."""
+        return self.frames[self.genuine]
+
+    def predicates(self, frame: int | None = None) -> list[str]:
+        """``ne(a,b)`` strings of a frame's key atoms (default: the genuine frame)."""
+        atoms = self.frames[self.genuine if frame is None else frame]
+        return [f"ne({a.label},{b})" for a in atoms for b in a.neighbours]
+
+    @cached_property
+    def worlds(self) -> np.ndarray:
+        """(K, J) truth of the descriptor's ground atoms (``model.atoms``) in each frame."""
+        model = self.model
+        worlds = np.zeros((len(self.frames), len(model.atoms)), bool)
+        for k, atoms in enumerate(self.frames):
+            for a in atoms:
+                for b in a.neighbours:
+                    worlds[k, model.index[_pair(a.label, b)]] = True
+        return worlds
+
+    @cached_property
+    def frame_pairs(self) -> tuple[frozenset, ...]:
+        return tuple(
+            frozenset(_pair(a.label, b) for a in atoms for b in a.neighbours)
+            for atoms in self.frames
+        )
+
+    @cached_property
+    def model(self) -> _Model:
+        return _compile([f.pairs for f in self.formulas], [f.weight for f in self.formulas])
+
+    @cached_property
+    def by_key(self) -> dict:
+        return {f.key: f for f in self.formulas}
+
+    def predicate_distribution(self) -> dict[tuple[int, int], float]:
+        """Frequency of each ground atom over the frames, normalised to sum 1."""
+        counts: dict[tuple[int, int], float] = defaultdict(float)
+        for pairs in self.frame_pairs:
+            for p in pairs:
+                counts[p] += 1.0
+        total = sum(counts.values())
+        return {p: c / total for p, c in counts.items()}
+
+    def to_dict(self) -> dict:
+        return {
+            "describer": self.describer,
+            "version": 1,
+            "geometry": self.geometry.to_dict(),
+            "palette": self.palette.to_dict(),
+            "genuine": self.genuine,
+            "frames": [[a.to_list() for a in atoms] for atoms in self.frames],
+            "formulas": [
+                {
+                    "label": f.label,
+                    "neighbours": list(f.neighbours),
+                    "weight": f.weight,
+                    "frames": f.frames,
+                    "multiplicity": f.multiplicity,
+                    "atom": f.atom.to_list(),
+                }
+                for f in self.formulas
+            ],
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict) -> MLNDescriptor:
+        if not isinstance(d, dict) or d.get("describer") != cls.describer:
+            raise InvalidInputError("MLNDescriptor.from_dict: not an 'mln' descriptor dict")
+        try:
+            formulas = tuple(
+                Formula(
+                    int(f["label"]),
+                    tuple(int(b) for b in f["neighbours"]),
+                    float(f["weight"]),
+                    int(f["frames"]),
+                    int(f["multiplicity"]),
+                    AtomRecord.from_list(f["atom"]),
+                )
+                for f in d["formulas"]
+            )
+            frames = tuple(tuple(AtomRecord.from_list(a) for a in atoms) for atoms in d["frames"])
+            return cls(
+                geometry=ObjectGeometry.from_dict(d["geometry"]),
+                formulas=formulas,
+                frames=frames,
+                genuine=int(d["genuine"]),
+                palette=Palette.from_dict(d["palette"]),
+            )
+        except (KeyError, IndexError, TypeError, ValueError) as exc:
+            raise InvalidInputError(f"MLNDescriptor.from_dict: malformed dict ({exc!r})") from None
+
+
+def relative_yaw(query: MLNDescriptor, reference: MLNDescriptor) -> YawEstimate:
+    """In-plane yaw between two descriptors from their shared key atoms' centroids.
+
+    With shared key atoms c (unambiguous, away from the centre) at q_c (query) and r_c
+    (reference), relative to each object's centre on the table plane, the weighted 2-D
+    Procrustes angle is yaw = atan2(sum w (q x r), sum w (q . r)). With fewer than two such atoms
+    it falls back to the difference of the footprints' long axes (ambiguous by pi).
+    """
+    q_list, r_list, w_list = [], [], []
+    for f in reference.formulas:
+        g = query.by_key.get(f.key)
+        if g is None or f.multiplicity != 1 or g.multiplicity != 1:
+            continue
+        q, r = np.asarray(g.atom.centroid_m), np.asarray(f.atom.centroid_m)
+        if np.linalg.norm(q) < 0.002 or np.linalg.norm(r) < 0.002:
+            continue  # too close to the centre to carry an angle
+        q_list.append(q)
+        r_list.append(r)
+        w_list.append(max(f.weight, 0.0) + 0.1)
+    if len(q_list) >= 2:
+        Q, R, W = np.array(q_list), np.array(r_list), np.array(w_list)
+        cross = float(np.sum(W * (Q[:, 0] * R[:, 1] - Q[:, 1] * R[:, 0])))
+        dot = float(np.sum(W * np.sum(Q * R, axis=1)))
+        yaw = math.atan2(cross, dot)
+        c, s = math.cos(yaw), math.sin(yaw)
+        rotated = Q @ np.array([[c, s], [-s, c]])
+        residual = float(np.sqrt(np.mean(np.sum((rotated - R) ** 2, axis=1))))
+        return YawEstimate(yaw, len(q_list), residual, False)
+    yaw = reference.geometry.yaw_rad - query.geometry.yaw_rad
+    yaw = (yaw + math.pi / 2) % math.pi - math.pi / 2
+    return YawEstimate(yaw, 0, float("nan"), True)
+
+
+def _frame_atoms(view: ObjectView, palette: Palette, min_segment_frac: float) -> list[AtomRecord]:
+    rgb = cv2.medianBlur(view.rgb, 3)  # quantisation speckle from sensor noise
+    mask = cv2.erode(view.mask.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    if mask.sum() < 4:
+        mask = view.mask  # anti-aliased rim off only when the object is big enough
+    labels = label_image(rgb, mask, palette)
+    min_px = max(4, int(round(min_segment_frac * mask.sum())))
+    atoms, segments = segment_atoms(labels, min_px)
+    if not atoms:
+        return []
+    K = view.frame.K
+    flat = segments.ravel()
+    n = int(segments.max()) + 1
+    z = view.frame.depth_m.astype(np.float64).ravel()
+    area_m2 = np.bincount(flat, weights=z * z, minlength=n) / (K[0, 0] * K[1, 1])
+    xyz = view.xyz_world.reshape(-1, 3)
+    counts = np.maximum(np.bincount(flat, minlength=n), 1)
+    cx = np.bincount(flat, weights=xyz[:, 0], minlength=n) / counts
+    cy = np.bincount(flat, weights=xyz[:, 1], minlength=n) / counts
+    colours = view.rgb.reshape(-1, 3).astype(np.float64)
+    mean_rgb = np.stack(
+        [np.bincount(flat, weights=colours[:, c], minlength=n) / counts for c in range(3)], axis=1
+    )
+    u0, v0 = view.centre_px
+    x0, y0 = view.centre_world[0], view.centre_world[1]
+    return [
+        AtomRecord(
+            frame=view.frame_index,
+            label=a.label,
+            neighbours=a.neighbours,
+            area_px=a.area_px,
+            area_m2=float(area_m2[a.segment]),
+            centroid_px=(a.centroid_px[0] - u0, a.centroid_px[1] - v0),
+            centroid_m=(float(cx[a.segment] - x0), float(cy[a.segment] - y0)),
+            rgb=tuple(float(c) for c in mean_rgb[a.segment]),
+        )
+        for a in atoms
+    ]
+
+
+@register_describer("mln")
+class MLNDescriber(FaceDescriber):
+    """Seed 000's MLN-based descriptor (see the module docstring for the maths).
+
+    Args:
+        threshold: Similarity below which a query is unidentified.
+        palette: "global" (fixed 4-level grid per channel, comparable across descriptors) or
+            "series" (1-D k-means per channel fitted on the series); see
+            :mod:`perception.quantize`.
+        min_segment_frac: Segments smaller than this fraction of the object are merged into a
+            neighbour (quantisation speckle).
+        prior_var: Gaussian prior variance sigma^2 of the weights.
+        p_unseen: Probability that a relation the stored descriptor never saw holds.
+        geometry_sigma: Std-dev of the log-ratio of footprint area, length and width.
+        attribute_weight: Weight of the shared key atoms' attribute term.
+        border_frames: Also learn from frames in which the object touches the image border.
+    """
+
+    descriptor_type = MLNDescriptor
+
+    def __init__(
+        self,
+        threshold: float = 0.3,
+        palette: str = "global",
+        min_segment_frac: float = 0.02,
+        prior_var: float = 1.0,
+        p_unseen: float = 0.1,
+        geometry_sigma: float = 0.12,
+        attribute_weight: float = 1.0,
+        border_frames: bool = False,
+    ) -> None:
+        super().__init__(threshold)
+        if palette not in PALETTES:
+            raise InvalidInputError(
+                f"palette must be one of {', '.join(PALETTES)}, got {palette!r}"
+            )
+        if not 0.0 <= min_segment_frac < 0.5:
+            raise InvalidInputError(f"min_segment_frac must be in [0, 0.5), got {min_segment_frac}")
+        if not prior_var > 0:
+            raise InvalidInputError(f"prior_var must be > 0, got {prior_var}")
+        if not 0.0 < p_unseen < 1.0:
+            raise InvalidInputError(f"p_unseen must be in (0, 1), got {p_unseen}")
+        if not geometry_sigma > 0:
+            raise InvalidInputError(f"geometry_sigma must be > 0, got {geometry_sigma}")
+        if not attribute_weight >= 0:
+            raise InvalidInputError(f"attribute_weight must be >= 0, got {attribute_weight}")
+        self.palette = palette
+        self.min_segment_frac = float(min_segment_frac)
+        self.prior_var = float(prior_var)
+        self.p_unseen = float(p_unseen)
+        self.geometry_sigma = float(geometry_sigma)
+        self.attribute_weight = float(attribute_weight)
+        self.border_frames = bool(border_frames)
+
+    def describe(
+        self, frames: Sequence[RGBDFrame], background: Background | None = None
+    ) -> MLNDescriptor:
+        series = segment_series(frames, background)
+        views = [v for v in series.views if self.border_frames or not v.touches_border]
+        if not views:  # every view is clipped by the border: better than nothing
+            views = list(series.views)
+        genuine_index = series.genuine_view.frame_index
+        if self.palette == "series":
+            pixels = np.concatenate([v.rgb[v.mask] for v in views])
+            palette = fit_palette(pixels)
+        else:
+            palette = GLOBAL_PALETTE
+        per_frame = [_frame_atoms(v, palette, self.min_segment_frac) for v in views]
+        kept = [(v, atoms) for v, atoms in zip(views, per_frame, strict=False) if atoms]
+        if not kept:
+            kept = [(views[0], [])]
+        genuine = next((k for k, (v, _) in enumerate(kept) if v.frame_index == genuine_index), 0)
+        frame_atoms = [tuple(atoms) for _, atoms in kept]
+        formulas = self._formulas(frame_atoms, genuine)
+        return MLNDescriptor(
+            geometry=series.geometry,
+            formulas=formulas,
+            frames=tuple(frame_atoms),
+            genuine=genuine,
+            palette=palette,
+        )
+
+    def _formulas(self, frame_atoms, genuine: int) -> tuple[Formula, ...]:
+        groups: dict[tuple, list[tuple[int, AtomRecord]]] = defaultdict(list)
+        for k, atoms in enumerate(frame_atoms):
+            for a in atoms:
+                groups[a.key].append((k, a))
+        keys = sorted(groups)
+        if not keys:
+            return ()
+        pairs = [tuple(_pair(label, b) for b in nb) for label, nb in keys]
+        model = _compile(pairs, np.zeros(len(keys)))
+        worlds = np.zeros((len(frame_atoms), len(model.atoms)), bool)
+        for k, atoms in enumerate(frame_atoms):
+            for a in atoms:
+                for b in a.neighbours:
+                    worlds[k, model.index[_pair(a.label, b)]] = True
+        weights = learn_weights(pairs, worlds, self.prior_var)
+        formulas = []
+        for key, w in zip(keys, weights, strict=False):
+            members = groups[key]
+            in_genuine = [a for k, a in members if k == genuine]
+            pool = in_genuine or [a for _, a in members]
+            rep = max(pool, key=lambda a: a.area_px)
+            multiplicity = sum(1 for _, a in members if a.frame == rep.frame)
+            formulas.append(
+                Formula(key[0], key[1], float(w), len({k for k, _ in members}), multiplicity, rep)
+            )
+        return tuple(formulas)
+
+    # -- matching ---------------------------------------------------------------------------
+
+    def log_pseudo_likelihood(self, query: MLNDescriptor, candidate: MLNDescriptor) -> float:
+        """Mean log pseudo-likelihood per ground atom of the query's frames under the candidate.
+
+        Atoms of the candidate's world: log P_c(X_j = x_j | MB_c(X_j)) on the query's world;
+        query atoms outside it: log ``p_unseen`` (eq. 7, Markov blanket of shared predicates).
+        """
+        model = candidate.model
+        if not model.atoms:
+            return math.log(self.p_unseen)
+        worlds = np.zeros((len(query.frames), len(model.atoms)), bool)
+        outside = np.zeros(len(query.frames))
+        for k, pairs in enumerate(query.frame_pairs):
+            for p in pairs:
+                j = model.index.get(p)
+                if j is None:
+                    outside[k] += 1
+                else:
+                    worlds[k, j] = True
+        m, _ = _blanket_terms(model, worlds)
+        wm = m * model.weights[model.inc_formula][None, :]
+        total = 0.0
+        for k in range(worlds.shape[0]):
+            s = np.bincount(model.inc_atom, weights=wm[k], minlength=len(model.atoms))
+            ll = float(np.sum(worlds[k] * s - np.logaddexp(0.0, s)))
+            ll += outside[k] * math.log(self.p_unseen)
+            total += ll / (len(model.atoms) + outside[k])
+        return total / worlds.shape[0]
+
+    def log_geometry(self, query: MLNDescriptor, candidate: MLNDescriptor) -> float:
+        """Gaussian log-kernel on the log-ratios of footprint area, length and width."""
+        gq, gc = query.geometry, candidate.geometry
+        ratios = [
+            math.log(max(gq.area_m2, 1e-9) / max(gc.area_m2, 1e-9)),
+            math.log(max(gq.size_m[0], 1e-6) / max(gc.size_m[0], 1e-6)),
+            math.log(max(gq.size_m[1], 1e-6) / max(gc.size_m[1], 1e-6)),
+        ]
+        return -0.5 * sum((r / self.geometry_sigma) ** 2 for r in ratios) / len(ratios)
+
+    def log_attributes(self, query: MLNDescriptor, candidate: MLNDescriptor) -> float:
+        """Weighted mean log-kernel over shared formulas: key atom area, colour, radius."""
+        total, norm = 0.0, 0.0
+        for f in candidate.formulas:
+            g = query.by_key.get(f.key)
+            if g is None:
+                continue
+            a, b = f.atom, g.atom
+            la = math.log(max(a.area_m2, 1e-9) / max(b.area_m2, 1e-9)) / 0.35
+            dc = float(np.linalg.norm(np.subtract(a.rgb, b.rgb))) / 14.0
+            dr = (math.hypot(*a.centroid_m) - math.hypot(*b.centroid_m)) / 0.004
+            wf = 1.0 / (1.0 + math.exp(-f.weight))
+            total += wf * (-0.5) * (la * la + dc * dc + dr * dr) / 3.0
+            norm += wf
+        return total / norm if norm > 0 else -1.0
+
+    def similarity(self, query: MLNDescriptor, candidate: MLNDescriptor) -> float:
+        log_score = (
+            self.log_pseudo_likelihood(query, candidate)
+            + self.log_geometry(query, candidate)
+            + self.attribute_weight * self.log_attributes(query, candidate)
+        )
+        return float(math.exp(max(log_score, -700.0)))
+
+    def shared_atoms(
+        self, query: MLNDescriptor, candidate: MLNDescriptor
+    ) -> tuple[SharedAtom, ...]:
+        """Formulas of both descriptors with their key atoms' centroids, heaviest first."""
+        shared = []
+        for f in candidate.formulas:
+            g = query.by_key.get(f.key)
+            if g is not None:
+                shared.append(
+                    SharedAtom(
+                        f.label,
+                        f.neighbours,
+                        f.weight,
+                        g.atom.centroid_px,
+                        f.atom.centroid_px,
+                        g.atom.centroid_m,
+                        f.atom.centroid_m,
+                    )
+                )
+        shared.sort(key=lambda s: -s.weight)
+        return tuple(shared)
+
+    def match(self, query: MLNDescriptor, candidates: Sequence[MLNDescriptor]) -> list[Match]:
+        """Rank candidates by similarity (eq. 8), with the shared key atoms of each."""
+        ranked = super().match(query, candidates)
+        return [m._replace(shared=self.shared_atoms(query, candidates[m.index])) for m in ranked]
+
+    def co_clusters(
+        self,
+        query: MLNDescriptor,
+        candidates: Sequence[MLNDescriptor],
+        max_kl: float | None = None,
+        eps: float = 1e-3,
+    ) -> list[CoCluster]:
+        """Candidates ranked by KL(P_query || P_candidate) of their predicate distributions.
+
+        ``KL = sum_p P_q(p) log(P_q(p) / P_c(p))`` over the union of ground atoms, both
+        distributions smoothed by ``eps`` and renormalised. Used when nothing is identified:
+        the closest stored descriptors form the query's co-cluster.
+        """
+        self._check(query, "query")
+        pq = query.predicate_distribution()
+        out = []
+        for i, c in enumerate(candidates):
+            self._check(c, f"candidates[{i}]")
+            pc = c.predicate_distribution()
+            support = sorted(set(pq) | set(pc))
+            a = np.array([pq.get(p, 0.0) for p in support]) + eps
+            b = np.array([pc.get(p, 0.0) for p in support]) + eps
+            a, b = a / a.sum(), b / b.sum()
+            kl = float(np.sum(a * np.log(a / b)))
+            if max_kl is None or kl <= max_kl:
+                out.append(CoCluster(i, kl))
+        out.sort(key=lambda c: c.kl)
+        return out

@@ -1,0 +1,436 @@
+"""Segmentation: camera frames in, the object's pixels, its genuine frame and its geometry out.
+
+Where it sits: camera 1's arrival series (RGB-D frames) -> :class:`Background` (trained on
+empty-scene frames) -> one object blob per frame -> :class:`SegmentedSeries`, which every face
+describer (the MLN descriptor and the 2-D baselines) consumes. Seed 000, §III-A: "the background
+of input image are subtracted through MOG ... the genuine image is the image which center of
+object is closest to center of camera".
+
+Foreground. OpenCV's MOG2 is trained on empty-scene RGB frames. An RGB-D camera also gives depth,
+so a per-pixel depth model (median of the empty frames) is trained alongside it. A pixel is
+foreground when it stands clearly above the empty scene (``min_height_m``), or when MOG2 calls it
+foreground and it stands at least a little above the scene (``mog_height_m``). Depth alone would
+miss nothing tall; MOG2 alone would call every pixel foreground when the random light of
+"uncontrolled" mode is brighter than anything it was trained on. Connected components then give
+the isolated objects; blobs under ``min_blob_px`` are dropped and the largest blob is the object
+(seed 000 assumes one, unoccluded object per series).
+
+Photometric correction. The belt and the table are lit like a part's top face (same normal), so
+the ratio between the empty scene's mean colour and the colour of the background pixels of a
+frame is a per-channel gain that undoes the light's intensity and colour. Descriptors see the
+corrected colours, which is what keeps colour labels stable under uncontrolled light.
+
+This module never imports pybullet or cell; it sees arrays only.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import NamedTuple
+
+import cv2
+import numpy as np
+
+from perception.exceptions import InvalidInputError, NoObjectError
+from perception.frames import RGBDFrame
+
+__all__ = [
+    "Background",
+    "ObjectGeometry",
+    "ObjectView",
+    "SegmentedSeries",
+    "check_frame",
+    "segment_series",
+    "world_points",
+]
+
+
+def check_frame(frame: object, where: str = "frame") -> RGBDFrame:
+    """Validate one RGB-D frame, raising :class:`InvalidInputError` naming the bad field.
+
+    Args:
+        frame: Should be an :class:`RGBDFrame` (or a 4-tuple in its field order).
+        where: Name of the frame in error messages ("frames[2]").
+
+    Returns:
+        The frame as an :class:`RGBDFrame`.
+    """
+    if not isinstance(frame, tuple) or len(frame) != 4:
+        raise InvalidInputError(
+            f"{where}: expected an RGBDFrame(rgb, depth_m, K, T_world_camera), "
+            f"got {type(frame).__name__}"
+        )
+    rgb, depth, K, T = frame
+    if not isinstance(rgb, np.ndarray) or rgb.ndim != 3 or rgb.shape[2] != 3:
+        shape = getattr(rgb, "shape", None)
+        raise InvalidInputError(f"{where}.rgb: expected an (H, W, 3) array, got shape {shape}")
+    if rgb.dtype != np.uint8:
+        raise InvalidInputError(f"{where}.rgb: expected dtype uint8, got {rgb.dtype}")
+    if rgb.shape[0] < 8 or rgb.shape[1] < 8:
+        raise InvalidInputError(f"{where}.rgb: image too small, shape {rgb.shape}")
+    if not isinstance(depth, np.ndarray) or depth.shape != rgb.shape[:2]:
+        shape = getattr(depth, "shape", None)
+        raise InvalidInputError(
+            f"{where}.depth_m: expected shape {rgb.shape[:2]} (as rgb), got {shape}"
+        )
+    if not np.issubdtype(depth.dtype, np.floating):
+        raise InvalidInputError(f"{where}.depth_m: expected a float array [m], got {depth.dtype}")
+    bad = ~np.isfinite(depth)
+    if bad.any():
+        raise InvalidInputError(
+            f"{where}.depth_m: {int(bad.sum())} pixel(s) are NaN or infinite; "
+            "depth must be finite everywhere"
+        )
+    if (depth <= 0).any():
+        raise InvalidInputError(f"{where}.depth_m: depth must be > 0 m, min is {depth.min()}")
+    K = np.asarray(K, dtype=float)
+    if K.shape != (3, 3) or not np.isfinite(K).all() or K[0, 0] <= 0 or K[1, 1] <= 0:
+        raise InvalidInputError(f"{where}.K: expected finite 3x3 intrinsics with fx, fy > 0")
+    T = np.asarray(T, dtype=float)
+    if T.shape != (4, 4) or not np.isfinite(T).all():
+        raise InvalidInputError(f"{where}.T_world_camera: expected a finite 4x4 pose")
+    return RGBDFrame(rgb, depth, K, T)
+
+
+def world_points(frame: RGBDFrame) -> np.ndarray:
+    """Back-project every pixel with its depth to world coordinates.
+
+    For pixel (u, v) with depth z: ``p_camera = z * ((u - cx) / fx, (v - cy) / fy, 1)`` and
+    ``p_world = R_world_camera p_camera + t_world_camera`` (the vectorised
+    :func:`perception.frames.pixel_to_world`).
+
+    Returns:
+        (H, W, 3) world points [m].
+    """
+    h, w = frame.depth_m.shape
+    K = frame.K
+    u = (np.arange(w, dtype=np.float64) - K[0, 2]) / K[0, 0]
+    v = (np.arange(h, dtype=np.float64) - K[1, 2]) / K[1, 1]
+    z = frame.depth_m.astype(np.float64)
+    xyz_camera = np.stack([z * u[None, :], z * v[:, None], z], axis=-1)
+    T = frame.T_world_camera
+    return xyz_camera @ T[:3, :3].T + T[:3, 3]
+
+
+class Background:
+    """The empty scene as one camera sees it: MOG2 on RGB plus a per-pixel depth model.
+
+    Args:
+        var_threshold: MOG2 squared Mahalanobis threshold.
+        min_height_m: Height above the empty scene that alone makes a pixel foreground [m].
+        mog_height_m: Smaller height that makes a MOG2-foreground pixel foreground [m].
+        min_blob_px: Connected blobs smaller than this are dropped [px].
+
+    Use :meth:`fit` to train it on empty-scene frames.
+    """
+
+    def __init__(
+        self,
+        *,
+        var_threshold: float = 16.0,
+        min_height_m: float = 0.004,
+        mog_height_m: float = 0.0015,
+        min_blob_px: int = 40,
+    ) -> None:
+        if not var_threshold > 0:
+            raise InvalidInputError(f"var_threshold must be > 0, got {var_threshold}")
+        if not min_height_m > 0:
+            raise InvalidInputError(f"min_height_m must be > 0 m, got {min_height_m}")
+        if not 0 <= mog_height_m <= min_height_m:
+            raise InvalidInputError(
+                f"mog_height_m must be in [0, min_height_m={min_height_m}], got {mog_height_m}"
+            )
+        if int(min_blob_px) < 1:
+            raise InvalidInputError(f"min_blob_px must be >= 1, got {min_blob_px}")
+        self.var_threshold = float(var_threshold)
+        self.min_height_m = float(min_height_m)
+        self.mog_height_m = float(mog_height_m)
+        self.min_blob_px = int(min_blob_px)
+        self._mog = None
+        self.depth_m: np.ndarray | None = None  # median empty-scene depth [m]
+        self.mean_rgb: np.ndarray | None = None  # mean empty-scene colour (H, W, 3)
+        self.support_z_m: float | None = None  # median world height of the empty scene [m]
+
+    @classmethod
+    def fit(cls, empty_frames: Sequence[RGBDFrame], **kwargs) -> Background:
+        """Train on frames of the empty scene (same camera, same pose).
+
+        Args:
+            empty_frames: At least one empty-scene frame; a few under the lighting the camera
+                will see make MOG2 tolerant to it.
+            **kwargs: Constructor arguments.
+        """
+        background = cls(**kwargs)
+        frames = [check_frame(f, f"empty_frames[{i}]") for i, f in enumerate(empty_frames)]
+        if not frames:
+            raise InvalidInputError("Background.fit needs at least one empty-scene frame")
+        shape = frames[0].rgb.shape
+        for i, f in enumerate(frames):
+            if f.rgb.shape != shape:
+                raise InvalidInputError(
+                    f"empty_frames[{i}].rgb: shape {f.rgb.shape} differs from {shape}"
+                )
+        mog = cv2.createBackgroundSubtractorMOG2(
+            history=max(len(frames), 2), varThreshold=background.var_threshold, detectShadows=False
+        )
+        for f in frames:
+            mog.apply(f.rgb, learningRate=-1)
+        background._mog = mog
+        background.depth_m = np.median(np.stack([f.depth_m for f in frames]), axis=0)
+        background.mean_rgb = np.mean(np.stack([f.rgb for f in frames]).astype(np.float32), axis=0)
+        empty = RGBDFrame(frames[0].rgb, background.depth_m, frames[0].K, frames[0].T_world_camera)
+        background.support_z_m = float(np.median(world_points(empty)[..., 2]))
+        return background
+
+    @property
+    def fitted(self) -> bool:
+        return self._mog is not None
+
+    def foreground(self, frame: RGBDFrame) -> np.ndarray:
+        """Foreground mask of a frame (before blob filtering), (H, W) bool."""
+        if not self.fitted:
+            raise InvalidInputError("Background is not fitted: call Background.fit(empty_frames)")
+        if frame.rgb.shape[:2] != self.depth_m.shape:
+            raise InvalidInputError(
+                f"frame shape {frame.rgb.shape[:2]} differs from the background's "
+                f"{self.depth_m.shape}"
+            )
+        height = self.depth_m - frame.depth_m  # overhead camera: depth drop ~ height [m]
+        mog = self._mog.apply(frame.rgb, learningRate=0) > 0
+        return (height > self.min_height_m) | (mog & (height > self.mog_height_m))
+
+    def colour_gain(self, frame: RGBDFrame, object_mask: np.ndarray) -> np.ndarray:
+        """Per-channel gain that maps the frame's light back to the empty scene's mean light.
+
+        ``gain_c = sum(mean_rgb_c) / sum(rgb_c)`` over background pixels away from the object.
+        """
+        far = ~cv2.dilate(object_mask.astype(np.uint8), np.ones((7, 7), np.uint8)).astype(bool)
+        if far.sum() < 50:
+            return np.ones(3)
+        observed = frame.rgb[far].astype(np.float64).sum(axis=0)
+        reference = self.mean_rgb[far].astype(np.float64).sum(axis=0)
+        return np.clip(reference / np.maximum(observed, 1.0), 0.25, 4.0)
+
+
+def _fallback_foreground(frame: RGBDFrame, min_height_m: float) -> np.ndarray:
+    """Without a background: pixels clearly nearer than the image border's median depth."""
+    d = frame.depth_m
+    border = np.concatenate([d[0], d[-1], d[:, 0], d[:, -1]])
+    return (np.median(border) - d) > min_height_m
+
+
+class ObjectGeometry(NamedTuple):
+    """Where the object is and how big, from the genuine frame.
+
+    Attributes:
+        centre_px: Object centre (u, v) in the genuine frame [px].
+        centre_world: Object centre in the world (mean of its back-projected pixels) [m].
+        area_px: Object area in the genuine frame [px].
+        area_m2: Object area on the table plane, sum of (z/fx)(z/fy) over its pixels [m^2].
+        size_m: (length, width) of the minimum-area rectangle of its world xy points [m].
+        yaw_rad: In-plane angle of the rectangle's long side from world +x, in [-pi/2, pi/2)
+            [rad]. Ambiguous by pi (and by pi/2 for square footprints); use
+            :func:`perception.mln.relative_yaw` between two MLN descriptors for a full angle.
+        height_m: Median height of the object's pixels above the empty scene [m] (NaN
+            without a background).
+        genuine_frame: Index in the input series of the genuine frame.
+        n_frames: Frames of the series in which the object was found.
+    """
+
+    centre_px: tuple[float, float]
+    centre_world: tuple[float, float, float]
+    area_px: int
+    area_m2: float
+    size_m: tuple[float, float]
+    yaw_rad: float
+    height_m: float
+    genuine_frame: int
+    n_frames: int
+
+    def to_dict(self) -> dict:
+        d = self._asdict()
+        d["height_m"] = None if math.isnan(self.height_m) else self.height_m
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> ObjectGeometry:
+        return cls(
+            centre_px=tuple(float(x) for x in d["centre_px"]),
+            centre_world=tuple(float(x) for x in d["centre_world"]),
+            area_px=int(d["area_px"]),
+            area_m2=float(d["area_m2"]),
+            size_m=tuple(float(x) for x in d["size_m"]),
+            yaw_rad=float(d["yaw_rad"]),
+            height_m=float("nan") if d["height_m"] is None else float(d["height_m"]),
+            genuine_frame=int(d["genuine_frame"]),
+            n_frames=int(d["n_frames"]),
+        )
+
+
+class ObjectView(NamedTuple):
+    """The object in one frame.
+
+    Attributes:
+        frame_index: Index of the frame in the input series.
+        frame: The frame itself.
+        mask: (H, W) bool object pixels.
+        rgb: (H, W, 3) uint8 colour-corrected image (see the module docstring).
+        xyz_world: (H, W, 3) back-projected world points [m].
+        centre_px: Mean (u, v) of the mask [px].
+        centre_world: Mean world point of the mask [m].
+        touches_border: Whether the blob reaches the image border (partly out of view).
+    """
+
+    frame_index: int
+    frame: RGBDFrame
+    mask: np.ndarray
+    rgb: np.ndarray
+    xyz_world: np.ndarray
+    centre_px: tuple[float, float]
+    centre_world: tuple[float, float, float]
+    touches_border: bool
+
+
+class SegmentedSeries(NamedTuple):
+    """The object across a series: one view per frame in which it was found.
+
+    Attributes:
+        views: The views, in frame order.
+        genuine: Index into ``views`` of the genuine view (centre closest to the image centre,
+            preferring views that do not touch the border).
+        geometry: The object's geometry in the genuine view.
+    """
+
+    views: tuple[ObjectView, ...]
+    genuine: int
+    geometry: ObjectGeometry
+
+    @property
+    def genuine_view(self) -> ObjectView:
+        return self.views[self.genuine]
+
+
+def _largest_blob(mask: np.ndarray, min_blob_px: int) -> np.ndarray | None:
+    mask = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    if n <= 1:
+        return None
+    areas = stats[1:, cv2.CC_STAT_AREA]
+    best = int(np.argmax(areas))
+    if areas[best] < min_blob_px:
+        return None
+    blob = labels == best + 1
+    # Holes inside the object (a face colour MOG2 took for belt) belong to the object.
+    contours, _ = cv2.findContours(blob.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    filled = np.zeros(mask.shape, np.uint8)
+    cv2.drawContours(filled, contours, -1, 1, thickness=cv2.FILLED)
+    return filled.astype(bool)
+
+
+def _geometry(view: ObjectView, background: Background | None, genuine: int, n: int):
+    K = view.frame.K
+    z = view.frame.depth_m[view.mask].astype(np.float64)
+    area_m2 = float(np.sum(z * z) / (K[0, 0] * K[1, 1]))
+    xy = view.xyz_world[view.mask][:, :2].astype(np.float32)
+    (_, _), (w, h), angle_deg = cv2.minAreaRect(xy)
+    length, width, yaw = (w, h, math.radians(angle_deg))
+    if h > w:
+        length, width, yaw = h, w, yaw + math.pi / 2
+    yaw = (yaw + math.pi / 2) % math.pi - math.pi / 2
+    if background is not None and background.support_z_m is not None:
+        height = float(np.median(view.xyz_world[view.mask][:, 2]) - background.support_z_m)
+    else:
+        height = float("nan")
+    return ObjectGeometry(
+        centre_px=view.centre_px,
+        centre_world=view.centre_world,
+        area_px=int(view.mask.sum()),
+        area_m2=area_m2,
+        size_m=(float(length), float(width)),
+        yaw_rad=float(yaw),
+        height_m=height,
+        genuine_frame=view.frame_index,
+        n_frames=n,
+    )
+
+
+def segment_series(
+    frames: Sequence[RGBDFrame],
+    background: Background | None = None,
+    *,
+    min_blob_px: int | None = None,
+    fallback_min_height_m: float = 0.004,
+) -> SegmentedSeries:
+    """Find the object in every frame of a series and pick the genuine frame.
+
+    Args:
+        frames: The series (at least one frame), all of one camera.
+        background: The camera's empty scene. Without one, foreground is whatever is clearly
+            nearer than the median depth of the image border, and colours are not corrected.
+        min_blob_px: Blobs smaller than this are dropped (default: the background's).
+        fallback_min_height_m: Height threshold of the no-background rule [m].
+
+    Raises:
+        InvalidInputError: A frame is malformed (shape, dtype, NaN depth, ...).
+        NoObjectError: No frame holds an object.
+    """
+    if isinstance(frames, tuple) and len(frames) == 4 and isinstance(frames[0], np.ndarray):
+        raise InvalidInputError("frames: expected a sequence of RGBDFrame, got a single frame")
+    checked = [check_frame(f, f"frames[{i}]") for i, f in enumerate(frames)]
+    if not checked:
+        raise InvalidInputError("frames: the series is empty; give at least one RGBDFrame")
+    if background is not None and not isinstance(background, Background):
+        raise InvalidInputError(
+            f"background: expected a Background or None, got {type(background).__name__}"
+        )
+    if min_blob_px is None:
+        min_blob_px = background.min_blob_px if background is not None else 40
+    views: list[ObjectView] = []
+    for index, frame in enumerate(checked):
+        if background is not None:
+            fg = background.foreground(frame)
+        else:
+            fg = _fallback_foreground(frame, fallback_min_height_m)
+        mask = _largest_blob(fg, min_blob_px)
+        if mask is None:
+            continue
+        if background is not None:
+            gain = background.colour_gain(frame, mask)
+            rgb = np.clip(frame.rgb.astype(np.float32) * gain.astype(np.float32), 0, 255)
+            rgb = rgb.astype(np.uint8)
+        else:
+            rgb = frame.rgb
+        xyz = world_points(frame)
+        vs, us = np.nonzero(mask)
+        touches = bool(
+            vs.min() == 0
+            or us.min() == 0
+            or vs.max() == mask.shape[0] - 1
+            or us.max() == mask.shape[1] - 1
+        )
+        views.append(
+            ObjectView(
+                frame_index=index,
+                frame=frame,
+                mask=mask,
+                rgb=rgb,
+                xyz_world=xyz,
+                centre_px=(float(us.mean()), float(vs.mean())),
+                centre_world=tuple(float(c) for c in xyz[mask].mean(axis=0)),
+                touches_border=touches,
+            )
+        )
+    if not views:
+        raise NoObjectError(len(checked), f"no foreground blob of at least {min_blob_px} px")
+
+    def off_centre(view: ObjectView) -> tuple[bool, float]:
+        K = view.frame.K
+        return (
+            view.touches_border,
+            math.hypot(view.centre_px[0] - K[0, 2], view.centre_px[1] - K[1, 2]),
+        )
+
+    genuine = min(range(len(views)), key=lambda i: off_centre(views[i]))
+    geometry = _geometry(views[genuine], background, views[genuine].frame_index, len(views))
+    return SegmentedSeries(tuple(views), genuine, geometry)
