@@ -16,6 +16,7 @@ class CellConfigError(CellError, ConfigError):
     every bad-config case of the project in one place.
     """
 
+
 class PartError(CellError, ValueError):
     """A workpiece request is invalid: an unknown part id, a bad output folder, a broken file.
 
@@ -36,3 +37,59 @@ class PartError(CellError, ValueError):
             text += f"; valid choices: {', '.join(map(str, self.choices))}"
         super().__init__(text)
 
+
+class TrackingError(CellError):
+    """The arm left its commanded trajectory (a collision, a blocked motion).
+
+    Attributes:
+        error: The tracking error that tripped the watch [rad].
+        time: When, from the trajectory's start [s].
+        contacts: (body, arm link) pairs in contact at that moment.
+    """
+
+    def __init__(self, message: str, *, error: float, time: float, contacts=()) -> None:
+        self.error = float(error)
+        self.time = float(time)
+        self.contacts = list(contacts)
+        super().__init__(message)
+
+
+class IllegalTransitionError(CellError):
+    """A state-machine trigger that is not allowed from the current state.
+
+    Attributes:
+        state: The current state.
+        trigger: The trigger that was pulled.
+        allowed: The triggers allowed from ``state``.
+    """
+
+    def __init__(self, state: str, trigger: str, allowed) -> None:
+        self.state = state
+        self.trigger = trigger
+        self.allowed = sorted(allowed)
+        super().__init__(
+            f"trigger {trigger!r} is not allowed in state {state!r}; allowed: "
+            f"{', '.join(self.allowed) or 'none'}"
+        )
+
+
+class UnknownServiceError(CellError):
+    """A perception or learning service name that no registry or entry point provides.
+
+    Attributes:
+        kind: "perception" or "learning".
+        name: The unknown name.
+        choices: The known names.
+    """
+
+    def __init__(self, kind: str, name: str, choices) -> None:
+        self.kind = kind
+        self.name = name
+        self.choices = sorted(choices)
+        super().__init__(
+            f"unknown {kind} service {name!r}; valid choices: {', '.join(self.choices)}"
+        )
+
+
+class MemoryFileError(CellError):
+    """The learner's SQLite memory file is corrupt, foreign or cannot be opened."""

@@ -62,6 +62,40 @@ class RejectBin:
 
 
 @dataclass(frozen=True)
+class SuctionConfig:
+    """The suction cup (``[suction]``, optional): see :class:`cell.tool.SuctionSpec`."""
+
+    length: float = 0.03  # [m] lip beyond the arm's tool point
+    radius: float = 0.012  # [m]
+    attach_distance: float = 0.006  # [m]
+    attach_angle_deg: float = 20.0  # [deg]
+    max_force: float = 60.0  # [N]
+
+
+@dataclass(frozen=True)
+class CycleConfig:
+    """How the cycle runs (``[cycle]``, optional).
+
+    Attributes:
+        max_attempts: Placements of one part (hypotheses tried) before it is rejected.
+        perception: Perception service name (see :func:`cell.services.perception_names`).
+        learning: Learning service name (see :func:`cell.services.learning_names`).
+        settle_s: Time the part settles after spawning, before the belt starts [s].
+        arrival_spacing: Belt travel between two frames of camera 1's arrival series [m].
+        max_tracking_error: Tracking error that aborts a motion [rad].
+        validation_threshold: Camera 2 similarity at or above which a placement succeeds.
+    """
+
+    max_attempts: int = 4
+    perception: str = "histogram"
+    learning: str = "eliminate"
+    settle_s: float = 0.3
+    arrival_spacing: float = 0.012
+    max_tracking_error: float = 0.15
+    validation_threshold: float = 0.5
+
+
+@dataclass(frozen=True)
 class CellConfig:
     file: Path | None
     arm: ArmPlacement
@@ -75,6 +109,8 @@ class CellConfig:
     camera2: CameraSpec
     lighting: Lighting
     timestep: float  # [s]
+    suction: SuctionConfig = SuctionConfig()
+    cycle: CycleConfig = CycleConfig()
 
     def with_lighting(self, mode: str) -> CellConfig:
         if mode not in LIGHTING_MODES:
@@ -121,6 +157,8 @@ def load_cell_config(path: str | Path | None = None) -> CellConfig:
         "camera2",
         "lighting",
         "physics",
+        "suction",
+        "cycle",
     )
     top.unknown_keys(sections)
 
@@ -165,6 +203,33 @@ def load_cell_config(path: str | Path | None = None) -> CellConfig:
         diffuse_range=diffuse,
     )
     physics = top.sub("physics", required=False)
+    su = top.sub("suction", required=False)
+    su.unknown_keys(("length", "radius", "attach_distance", "attach_angle_deg", "max_force"))
+    d = SuctionConfig()
+    suction = SuctionConfig(
+        length=su.number("length", d.length, positive=True),
+        radius=su.number("radius", d.radius, positive=True),
+        attach_distance=su.number("attach_distance", d.attach_distance, positive=True),
+        attach_angle_deg=su.number("attach_angle_deg", d.attach_angle_deg, positive=True),
+        max_force=su.number("max_force", d.max_force, positive=True),
+    )
+    if not suction.attach_angle_deg < 90.0:
+        su.fail("attach_angle_deg", "must be < 90", suction.attach_angle_deg)
+    cy = top.sub("cycle", required=False)
+    cy.unknown_keys(tuple(CycleConfig.__dataclass_fields__))
+    dc = CycleConfig()
+    threshold = cy.number("validation_threshold", dc.validation_threshold, positive=True)
+    if not threshold < 1.0:
+        cy.fail("validation_threshold", "must be in (0, 1)", threshold)
+    cycle = CycleConfig(
+        max_attempts=cy.integer("max_attempts", dc.max_attempts, minimum=1),
+        perception=cy.string("perception", dc.perception),
+        learning=cy.string("learning", dc.learning),
+        settle_s=cy.number("settle_s", dc.settle_s, positive=True),
+        arrival_spacing=cy.number("arrival_spacing", dc.arrival_spacing, positive=True),
+        max_tracking_error=cy.number("max_tracking_error", dc.max_tracking_error, positive=True),
+        validation_threshold=threshold,
+    )
     return CellConfig(
         file=file.resolve(),
         arm=arm,
@@ -178,4 +243,6 @@ def load_cell_config(path: str | Path | None = None) -> CellConfig:
         camera2=_camera(top.sub("camera2"), "camera2"),
         lighting=lighting,
         timestep=physics.number("timestep", 1.0 / 240.0, positive=True),
+        suction=suction,
+        cycle=cycle,
     )

@@ -1,0 +1,157 @@
+"""Executes joint trajectories on the simulated arm through PyBullet's position-controlled motors.
+
+Where it sits: the planner (:mod:`kinematics`) hands the state machine a Ruckig
+:class:`~kinematics.trajectory.Trajectory` sampled at the control period; this controller feeds
+it to the motors one sample per physics step (240 Hz) and watches the tracking error
+``|q_measured - q_commanded|``. A large error (a collision, a part in the way) stops the arm where
+it is and raises :class:`cell.exceptions.TrackingError`, which the state machine turns into the
+``recover`` state.
+
+Every commanded sample is also checked against the arm's position limits and recorded, so tests
+and the benchmark can prove that nothing outside the limits was ever sent.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from cell.exceptions import CellError, TrackingError
+
+__all__ = ["ExecutionResult", "JointController"]
+
+
+class ExecutionResult(NamedTuple):
+    """What one trajectory execution did.
+
+    Attributes:
+        steps: Physics steps taken.
+        duration: Simulated time [s].
+        max_tracking_error: Largest ``|q - q_cmd|`` over joints and samples [rad].
+        final_error: ``|q - q_goal|`` after settling [rad].
+    """
+
+    steps: int
+    duration: float
+    max_tracking_error: float
+    final_error: float
+
+
+class JointController:
+    """Feeds trajectories to the arm's motors and watches tracking.
+
+    Args:
+        world: The :class:`cell.world.CellWorld`.
+        q_min, q_max: The arm's position limits [rad], model order.
+        max_tracking_error: Abort threshold on ``|q - q_cmd|`` [rad].
+        settle_tolerance: After the last sample, wait until ``|q - q_goal|`` is below this [rad].
+        settle_timeout: Longest wait for that [s].
+    """
+
+    def __init__(
+        self,
+        world,
+        q_min: np.ndarray,
+        q_max: np.ndarray,
+        max_tracking_error: float = 0.12,
+        settle_tolerance: float = 0.01,
+        settle_timeout: float = 0.5,
+    ) -> None:
+        if not max_tracking_error > 0:
+            raise CellError(f"max_tracking_error must be > 0, got {max_tracking_error!r}")
+        if not settle_tolerance > 0 or not settle_timeout >= 0:
+            raise CellError("settle_tolerance must be > 0 and settle_timeout >= 0")
+        self.world = world
+        self.q_min = np.asarray(q_min, float)
+        self.q_max = np.asarray(q_max, float)
+        if self.q_min.shape != (len(world.joint_ids),) or self.q_max.shape != self.q_min.shape:
+            raise CellError(
+                f"limits must have {len(world.joint_ids)} entries, got {self.q_min.shape}"
+            )
+        self.max_tracking_error = float(max_tracking_error)
+        self.settle_tolerance = float(settle_tolerance)
+        self.settle_timeout = float(settle_timeout)
+        self.q_cmd = world.joint_state().q
+        self.commanded_samples = 0
+        self.limit_violations = 0  # commanded samples outside [q_min, q_max]
+        self.planned_time = 0.0  # [s] sum of executed trajectories' durations
+        self.executed_time = 0.0  # [s] sum of simulated time spent executing them
+        self.hold()
+
+    def hold(self, q: np.ndarray | None = None) -> None:
+        """Command the arm to stay at ``q`` (default the last command)."""
+        if q is not None:
+            self.q_cmd = np.asarray(q, float)
+        self.world.command(self.q_cmd, np.zeros_like(self.q_cmd))
+
+    def execute(self, trajectory, watch=None) -> ExecutionResult:
+        """Run ``trajectory`` (samples at the world's control period) to its end.
+
+        Args:
+            trajectory: A :class:`kinematics.trajectory.Trajectory`.
+            watch: Optional ``callback(step_index) -> None`` called after every step (the state
+                machine uses it to notice a drop); it may raise to abort.
+
+        Raises:
+            TrackingError: The measured joints left the commanded ones by more than
+                ``max_tracking_error``; the arm is held where it is.
+            CellError: The trajectory has another joint count or control period than the arm.
+        """
+        world = self.world
+        q_traj, qd_traj = np.asarray(trajectory.q), np.asarray(trajectory.qd)
+        if q_traj.shape[1] != len(world.joint_ids):
+            raise CellError(
+                f"trajectory has {q_traj.shape[1]} joints, the arm {len(world.joint_ids)}"
+            )
+        if len(trajectory.t) > 1:
+            dt = float(trajectory.t[1] - trajectory.t[0])
+            if abs(dt - world.dt) > 1e-9:
+                raise CellError(
+                    f"trajectory is sampled at {dt} s but the world steps at {world.dt} s"
+                )
+        start_steps = world.steps
+        worst = 0.0
+        tol = 1e-9 * (self.q_max - self.q_min)
+        below = (q_traj < self.q_min - tol) | (q_traj > self.q_max + tol)
+        self.limit_violations += int(np.count_nonzero(below.any(axis=1)))
+        self.commanded_samples += len(q_traj)
+        # Sample 0 is the start state: command from sample 1 on.
+        for k in range(1, len(q_traj)):
+            self.q_cmd = q_traj[k]
+            world.command(q_traj[k], qd_traj[k])
+            world.step()
+            q = world.joint_state().q
+            error = float(np.max(np.abs(q - q_traj[k])))
+            worst = max(worst, error)
+            if error > self.max_tracking_error:
+                self.hold(q)
+                self.executed_time += (world.steps - start_steps) * world.dt
+                raise TrackingError(
+                    f"tracking error {error:.3f} rad exceeds {self.max_tracking_error} rad "
+                    f"at t={k * world.dt:.3f} s of {trajectory.duration:.3f} s",
+                    error=error,
+                    time=k * world.dt,
+                    contacts=world.arm_contacts(),
+                )
+            if watch is not None:
+                watch(k)
+        final = self.settle(q_traj[-1])
+        self.planned_time += float(trajectory.duration)
+        self.executed_time += (world.steps - start_steps) * world.dt
+        return ExecutionResult(
+            world.steps - start_steps, (world.steps - start_steps) * world.dt, worst, final
+        )
+
+    def settle(self, q_goal: np.ndarray) -> float:
+        """Hold ``q_goal`` until the arm is within ``settle_tolerance`` of it (or timeout)."""
+        self.hold(q_goal)
+        world = self.world
+        limit = int(round(self.settle_timeout / world.dt))
+        error = float(np.max(np.abs(world.joint_state().q - q_goal)))
+        for _ in range(limit):
+            if error < self.settle_tolerance:
+                break
+            world.step()
+            error = float(np.max(np.abs(world.joint_state().q - q_goal)))
+        return error

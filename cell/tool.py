@@ -1,0 +1,361 @@
+"""The end-of-arm tools: a suction cup (default, every arm) and Panda's parallel gripper.
+
+Where it sits: the state machine (:mod:`cell.state_machine`) asks the tool to grip after the
+controller has brought the tool point onto a face, and to release at the place pose. The tool is
+physical: the cup is a body rigidly fixed to the arm's tool link, and a part is held only while
+a fixed constraint joins it to the cup. That constraint is created **only** when the cup really
+touches a face: PyBullet reports a point of the part within ``attach_distance`` of the cup's lip
+and the face normal there is aligned with the cup axis within ``attach_angle_deg``. Otherwise
+:meth:`SuctionCup.grip` reports a miss and nothing is held.
+
+The tool point of the kinematic model is the cup's lip (:func:`tool_point_offset`), so IK and the
+planner aim the lip, not the flange, at the face.
+
+A vacuum sensor is what a real cup has; :attr:`SuctionCup.holding` plays that role (the constraint
+exists and the part has not torn off), so a drop in transfer is noticed without ground truth.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from cell._pybullet import p
+from cell.exceptions import CellError
+
+__all__ = [
+    "GripResult",
+    "ParallelGripper",
+    "SuctionCup",
+    "SuctionSpec",
+    "Tool",
+    "make_tool",
+    "tool_point_offset",
+]
+
+
+@dataclass(frozen=True)
+class SuctionSpec:
+    """The suction cup's geometry and its attach tolerances.
+
+    Attributes:
+        length: How far the cup's lip sits beyond the arm's tool point along tool z [m].
+        radius: Cup radius [m].
+        attach_distance: Largest lip-to-face gap that still seals [m].
+        attach_angle_deg: Largest angle between the face normal and the cup axis [deg].
+        max_force: Holding force of the vacuum [N]; a heavier pull tears the part off.
+    """
+
+    length: float = 0.03
+    radius: float = 0.012
+    attach_distance: float = 0.006
+    attach_angle_deg: float = 20.0
+    max_force: float = 60.0
+
+    def __post_init__(self) -> None:
+        for name in ("length", "radius", "attach_distance", "max_force"):
+            if not getattr(self, name) > 0:
+                raise CellError(f"suction {name} must be > 0, got {getattr(self, name)!r}")
+        if not 0 < self.attach_angle_deg < 90:
+            raise CellError(
+                f"suction attach_angle_deg must be in (0, 90), got {self.attach_angle_deg!r}"
+            )
+
+
+def tool_point_offset(spec: SuctionSpec) -> np.ndarray:
+    """``T_toolpoint_lip``: the cup's lip, ``spec.length`` along the arm tool point's z axis."""
+    T = np.eye(4)
+    T[2, 3] = spec.length
+    return T
+
+
+class GripResult(NamedTuple):
+    """What a grip attempt found.
+
+    Attributes:
+        success: A part is now held.
+        body: The part's body id, or -1.
+        distance: Smallest lip-to-part distance seen [m] (inf when nothing was near).
+        angle_deg: Angle between that point's face normal and the cup axis [deg].
+        reason: Why it failed ("" on success).
+    """
+
+    success: bool
+    body: int
+    distance: float
+    angle_deg: float
+    reason: str
+
+
+class Tool(ABC):
+    """An end-of-arm tool in a :class:`cell.world.CellWorld`."""
+
+    @abstractmethod
+    def grip(self, candidates: list[int]) -> GripResult:
+        """Try to take hold of one of ``candidates`` (part bodies) where the tool is now."""
+
+    @abstractmethod
+    def release(self) -> None:
+        """Let go of whatever is held."""
+
+    @property
+    @abstractmethod
+    def holding(self) -> bool:
+        """The tool's own sensor: something is held."""
+
+    @property
+    @abstractmethod
+    def held_body(self) -> int:
+        """Body id of the held part, -1 when none."""
+
+
+class SuctionCup(Tool):
+    """A suction cup on the arm's tool link.
+
+    Args:
+        world: The :class:`cell.world.CellWorld`.
+        spec: Geometry and tolerances.
+    """
+
+    def __init__(self, world, spec: SuctionSpec | None = None) -> None:
+        self.world = world
+        self.spec = spec if spec is not None else SuctionSpec()
+        c = world.client
+        s = self.spec
+        # The cup is a cylinder between the arm's tool point and the lip (plus a stub behind the
+        # tool point so the cup visibly meets the hand).
+        stub = 0.01
+        height = s.length + stub
+        col = p.createCollisionShape(
+            p.GEOM_CYLINDER, radius=s.radius, height=height, physicsClientId=c
+        )
+        vis = p.createVisualShape(
+            p.GEOM_CYLINDER,
+            radius=s.radius,
+            length=height,
+            rgbaColor=[0.15, 0.45, 0.85, 1.0],
+            physicsClientId=c,
+        )
+        # Cup frame: origin at the lip centre, z along the tool's z (out of the cup).
+        T_world_lip = world.T_world_tool() @ tool_point_offset(s)
+        centre_in_cup = [0.0, 0.0, -height / 2]
+        T_world_centre = T_world_lip.copy()
+        T_world_centre[:3, 3] = T_world_lip[:3, :3] @ centre_in_cup + T_world_lip[:3, 3]
+        from kinematics.rotations import matrix_to_quat_xyzw
+
+        self.body = p.createMultiBody(
+            baseMass=0.02,
+            baseCollisionShapeIndex=col,
+            baseVisualShapeIndex=vis,
+            basePosition=T_world_centre[:3, 3].tolist(),
+            baseOrientation=matrix_to_quat_xyzw(T_world_centre[:3, :3]).tolist(),
+            physicsClientId=c,
+        )
+        self._T_centre_lip = np.eye(4)
+        self._T_centre_lip[2, 3] = height / 2
+        # Rigid mount on the tool link, in the link's frame.
+        T_link_centre = world.T_link_tool @ tool_point_offset(s)
+        T_link_centre[:3, 3] = T_link_centre[:3, :3] @ centre_in_cup + T_link_centre[:3, 3]
+        self.mount = p.createConstraint(
+            world.robot_id,
+            world.tool_link,
+            self.body,
+            -1,
+            p.JOINT_FIXED,
+            [0.0, 0.0, 0.0],
+            T_link_centre[:3, 3].tolist(),
+            [0.0, 0.0, 0.0],
+            parentFrameOrientation=matrix_to_quat_xyzw(T_link_centre[:3, :3]).tolist(),
+            physicsClientId=c,
+        )
+        p.changeConstraint(self.mount, maxForce=5000.0, physicsClientId=c)
+        for link in range(-1, p.getNumJoints(world.robot_id, physicsClientId=c)):
+            p.setCollisionFilterPair(world.robot_id, self.body, link, -1, 0, physicsClientId=c)
+        self._grip: int | None = None
+        self._held = -1
+        self.attach_count = 0
+
+    # ------------------------------------------------------------------ geometry
+
+    def T_world_lip(self) -> np.ndarray:
+        """Measured pose of the cup's lip (origin at the lip centre, z out of the cup)."""
+        xyz, quat = p.getBasePositionAndOrientation(self.body, physicsClientId=self.world.client)
+        T = np.eye(4)
+        T[:3, :3] = np.array(p.getMatrixFromQuaternion(quat)).reshape(3, 3)
+        T[:3, 3] = xyz
+        return T @ self._T_centre_lip
+
+    # ------------------------------------------------------------------ gripping
+
+    def probe(self, candidates: list[int]) -> GripResult:
+        """Would the cup seal on one of ``candidates`` now? (No state change.)"""
+        c, s = self.world.client, self.spec
+        T_lip = self.T_world_lip()
+        axis = T_lip[:3, 2]
+        cos_limit = math.cos(math.radians(s.attach_angle_deg))
+        best = GripResult(False, -1, math.inf, 180.0, "no part within reach of the cup")
+        for body in candidates:
+            points = p.getClosestPoints(self.body, body, s.attach_distance, physicsClientId=c)
+            for pt in points:
+                on_cup = np.asarray(pt[5])
+                # Only the lip seals: the point on the cup must lie on its end face.
+                lip_z = float(axis @ (on_cup - T_lip[:3, 3]))
+                if abs(lip_z) > s.attach_distance:
+                    continue
+                # contactNormalOnB points from the part (B) towards the cup (A): the face's
+                # outward normal there, which must face back up the cup axis.
+                normal = np.asarray(pt[7])
+                cos_angle = float(-normal @ axis)
+                angle = math.degrees(math.acos(max(-1.0, min(1.0, cos_angle))))
+                distance = max(0.0, float(pt[8]))
+                if cos_angle >= cos_limit:
+                    if not best.success or distance < best.distance:
+                        best = GripResult(True, body, distance, angle, "")
+                elif not best.success and distance < best.distance:
+                    best = GripResult(
+                        False, body, distance, angle,
+                        f"face normal {angle:.0f} deg off the cup axis",
+                    )  # fmt: skip
+        return best
+
+    def grip(self, candidates: list[int]) -> GripResult:
+        if self._grip is not None:
+            raise CellError("the suction cup already holds a part; release it first")
+        result = self.probe(candidates)
+        if not result.success:
+            return result
+        c = self.world.client
+        # Fix the part where it is now, relative to the cup (no pull, no jump).
+        cup_xyz, cup_quat = p.getBasePositionAndOrientation(self.body, physicsClientId=c)
+        part_xyz, part_quat = p.getBasePositionAndOrientation(result.body, physicsClientId=c)
+        inv_xyz, inv_quat = p.invertTransform(cup_xyz, cup_quat)
+        rel_xyz, rel_quat = p.multiplyTransforms(inv_xyz, inv_quat, part_xyz, part_quat)
+        self._grip = p.createConstraint(
+            self.body,
+            -1,
+            result.body,
+            -1,
+            p.JOINT_FIXED,
+            [0.0, 0.0, 0.0],
+            rel_xyz,
+            [0.0, 0.0, 0.0],
+            parentFrameOrientation=rel_quat,
+            physicsClientId=c,
+        )
+        p.changeConstraint(self._grip, maxForce=self.spec.max_force, physicsClientId=c)
+        # The sealed lip and the face no longer push each other apart.
+        p.setCollisionFilterPair(self.body, result.body, -1, -1, 0, physicsClientId=c)
+        self._held = result.body
+        self.attach_count += 1
+        return result
+
+    def release(self) -> None:
+        if self._grip is None:
+            return
+        c = self.world.client
+        p.removeConstraint(self._grip, physicsClientId=c)
+        if self._held in self.world.parts:
+            p.setCollisionFilterPair(self.body, self._held, -1, -1, 1, physicsClientId=c)
+        self._grip = None
+        self._held = -1
+
+    @property
+    def holding(self) -> bool:
+        """The vacuum sensor: sealed, and the part still sits at the lip."""
+        if self._grip is None:
+            return False
+        points = p.getClosestPoints(
+            self.body, self._held, 2 * self.spec.attach_distance, physicsClientId=self.world.client
+        )
+        return bool(points)
+
+    @property
+    def held_body(self) -> int:
+        return self._held
+
+
+class ParallelGripper(Tool):
+    """Panda's own fingers: a part is held by finger contact and friction only.
+
+    The finger joints close with a limited force; the grip succeeds when both fingers touch the
+    same part. Nothing is constrained: friction alone carries the part.
+    """
+
+    FINGER_FORCE = 40.0  # [N] per finger
+
+    def __init__(self, world) -> None:
+        self.world = world
+        names = {}
+        c = world.client
+        for j in range(p.getNumJoints(world.robot_id, physicsClientId=c)):
+            names[p.getJointInfo(world.robot_id, j, physicsClientId=c)[1].decode()] = j
+        fingers = [j for n, j in names.items() if "finger_joint" in n]
+        if len(fingers) != 2:
+            raise CellError(
+                f"the parallel gripper needs two finger joints; {world.arm.name} has "
+                f"{sorted(n for n in names if 'finger' in n)}"
+            )
+        self.fingers = fingers
+        for j in fingers:
+            world.locked_ids.pop(j, None)
+            p.changeDynamics(world.robot_id, j, lateralFriction=1.5, physicsClientId=c)
+        self._held = -1
+        self.open()
+
+    def _drive(self, target: float, force: float) -> None:
+        for j in self.fingers:
+            p.setJointMotorControl2(
+                self.world.robot_id, j, p.POSITION_CONTROL, targetPosition=target,
+                force=force, maxVelocity=0.2, physicsClientId=self.world.client,
+            )  # fmt: skip
+
+    def open(self) -> None:
+        self._drive(0.04, self.FINGER_FORCE)
+
+    def grip(self, candidates: list[int]) -> GripResult:
+        self._drive(0.0, self.FINGER_FORCE)
+        self.world.wait(0.4)
+        c = self.world.client
+        for body in candidates:
+            touching = {
+                pt[3] for pt in p.getContactPoints(self.world.robot_id, body, physicsClientId=c)
+            }
+            if all(j in touching for j in self.fingers):
+                self._held = body
+                return GripResult(True, body, 0.0, 0.0, "")
+        self.open()
+        self.world.wait(0.2)
+        return GripResult(False, -1, math.inf, 180.0, "the fingers did not both touch a part")
+
+    def release(self) -> None:
+        self.open()
+        self._held = -1
+
+    @property
+    def holding(self) -> bool:
+        if self._held < 0:
+            return False
+        points = p.getContactPoints(
+            self.world.robot_id, self._held, physicsClientId=self.world.client
+        )
+        return len({pt[3] for pt in points} & set(self.fingers)) == 2
+
+    @property
+    def held_body(self) -> int:
+        return self._held
+
+
+def make_tool(world, name: str, suction: SuctionSpec | None = None) -> Tool:
+    """The tool named in the layout (``arm.tool``): "suction" or "gripper"."""
+    if name == "suction":
+        return SuctionCup(world, suction)
+    if name == "gripper":
+        return ParallelGripper(world)
+    from cell.exceptions import CellConfigError
+    from cell.layout import TOOLS
+
+    raise CellConfigError("unknown tool", field="arm.tool", value=name, choices=TOOLS)

@@ -1,0 +1,100 @@
+"""The suction cup: it attaches only on real contact with a face within tolerance, the held part
+follows the arm by the constraint, release lets it fall, and bad settings are refused."""
+
+import numpy as np
+import pytest
+from _cell_fixtures import T_down, panda_cell
+
+from cell.exceptions import CellError
+from cell.parts import load_part_meta, orientation_with_face_down
+from cell.tool import SuctionSpec
+from kinematics.trajectory import JointLimits, plan_segment
+
+
+@pytest.fixture(scope="module")
+def cell():
+    from cell.controller import JointController
+
+    config, arm, world, cup, model, ik = panda_cell()
+    controller = JointController(world, model.q_min, model.q_max)
+    yield config, world, cup, model, ik, controller, JointLimits.from_model(model)
+    world.close()
+
+
+def _part_on_pedestal(world, config, part_id="WP3.1"):
+    meta = load_part_meta(part_id)
+    face = meta.stable_faces[0]
+    z = config.place.top_z + meta.faces[face].distance_m + 0.002
+    body = world.spawn_part(
+        part_id, (*config.place.xy, z), orientation_with_face_down(meta, face, 0.0)
+    )
+    world.wait(0.4)
+    # Resting on ``face``, the part reaches depth_m above its centre: the top face's height.
+    top_z = float(world.part_pose(body)[0][2] + meta.faces[face].depth_m)
+    return body, top_z
+
+
+def _move(cell, T, q_from=None):
+    config, world, cup, model, ik, controller, limits = cell
+    q0 = world.joint_state().q if q_from is None else q_from
+    result = ik.solve(T, q0)
+    assert result.success
+    controller.execute(plan_segment(np.clip(q0, model.q_min, model.q_max), result.q, limits))
+    return result.q
+
+
+def test_spec_validation():
+    for bad in (dict(length=0), dict(radius=-1), dict(attach_distance=0), dict(max_force=0),
+                dict(attach_angle_deg=0), dict(attach_angle_deg=95)):  # fmt: skip
+        with pytest.raises(CellError):
+            SuctionSpec(**bad)
+
+
+def test_cup_lip_is_the_models_tool_point(cell):
+    config, world, cup, model, ik, controller, limits = cell
+    q = world.joint_state().q
+    np.testing.assert_allclose(cup.T_world_lip()[:3, 3], model.fk(q)[:3, 3], atol=2e-3)
+
+
+def test_no_attach_in_the_air_then_attach_on_contact(cell):
+    config, world, cup, model, ik, controller, limits = cell
+    body, top_z = _part_on_pedestal(world, config)
+    xyz, _ = world.part_pose(body)
+    # Hover 3 cm above the face: nothing to seal on.
+    _move(cell, T_down(xyz[0], xyz[1], top_z + 0.03))
+    miss = cup.grip(list(world.parts))
+    assert not miss.success and not cup.holding and cup.held_body == -1
+    # Touch the face (aim 2 mm inside it): the cup seals.
+    _move(cell, T_down(xyz[0], xyz[1], top_z - 0.002))
+    hit = cup.grip(list(world.parts))
+    assert hit.success and hit.body == body and hit.angle_deg < 5
+    assert cup.holding
+    # The held part follows the arm up.
+    _move(cell, T_down(xyz[0], xyz[1], top_z + 0.10))
+    world.wait(0.2)
+    lifted, _ = world.part_pose(body)
+    assert lifted[2] > xyz[2] + 0.08
+    # Release: it falls back by gravity.
+    cup.release()
+    assert not cup.holding
+    world.wait(1.0)
+    fallen, _ = world.part_pose(body)
+    assert fallen[2] < lifted[2] - 0.05
+    world.remove_part(body)
+    _move(cell, T_down(0.35, 0.2, 0.35))
+
+
+def test_tilted_cup_does_not_seal(cell):
+    config, world, cup, model, ik, controller, limits = cell
+    body, top_z = _part_on_pedestal(world, config)
+    xyz, _ = world.part_pose(body)
+    # Touch the top face's edge region with the cup tilted 45 degrees about x.
+    c, s = np.cos(np.radians(45)), np.sin(np.radians(45))
+    T = T_down(xyz[0], xyz[1], top_z + 0.002)
+    T[:3, :3] = T[:3, :3] @ np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+    _move(cell, T_down(xyz[0], xyz[1], top_z + 0.05))
+    _move(cell, T)
+    result = cup.probe(list(world.parts))
+    assert not result.success
+    _move(cell, T_down(xyz[0], xyz[1], top_z + 0.08))
+    world.remove_part(body)
