@@ -118,3 +118,22 @@ class CartesianPathError(TrajectoryError):
         self.reason = reason
         self.q_last = q_last
         super().__init__(f"{message} at path fraction {self.fraction:.3f} ({reason})")
+
+
+class NoFeasiblePlanError(KinematicsError):
+    """No pick-place plan (nor regrasp) satisfies IK, limits and collisions for any candidate.
+
+    Attributes:
+        reasons: Per candidate (``"R_delta[0]"``, ``"regrasp R_delta[0] via tilt +x"``, ...), the
+            reasons its grasps were rejected, e.g. ``"grasp +z/90: place IK failed"``.
+    """
+
+    def __init__(self, message: str, reasons: dict[str, list[str]] | None = None) -> None:
+        self.reasons = dict(reasons or {})
+        lines = [message]
+        for key, items in self.reasons.items():
+            shown = "; ".join(items[:4]) + (
+                f"; ... ({len(items)} in all)" if len(items) > 4 else ""
+            )
+            lines.append(f"{key}: {shown}")
+        super().__init__(" | ".join(lines))

@@ -1,0 +1,1159 @@
+"""Reorientation planning: from a part's box pose and a goal rotation to pick-place trajectories.
+
+Where it sits: perception estimates the part's box (pose and size) from camera 1, the learning
+service gives a rotation Θ and the cell turns it into world-frame candidate rotations ``R_delta``
+(``R_world_part_goal = R_delta @ R_world_part_pick``). This module chooses a grasp and builds the
+motion: approach, grasp, lift, transfer/rotate, place, retreat, each a jerk-limited
+:class:`~kinematics.trajectory.Trajectory` that :mod:`cell` executes with the PyBullet motors.
+
+Model of the tool: a suction cup at the model's tool point (``RobotModel.fk(q)``, the arm config's
+tool frame with its fixed offset). The tool's +z points out of the cup, so a cup on a face has
+tool z = minus the face's outward normal. Rolls about the face normal come in steps of
+``roll_step_deg``.
+
+Search, cheapest test first (planning target: 50 ms a cycle):
+
+1. For every candidate rotation the goal pose on the place site follows: the face that ends
+   lowest rests on the site's top, centred on its xy. A rotation that leaves no face down is
+   rejected.
+2. Grasps: every face but the one on the support at pick and the one on the support at the goal,
+   and not facing down at either end (the tool would point up). For each face, IK of the two key
+   poses (grasp at pick, place at the goal) with seeds from a cache of earlier solutions; the
+   pick IK is shared by all candidates. When the last joint's axis is the tool z axis (Panda,
+   UR), each roll is the roll-0 solution with the last joint turned, so rolls cost no IK.
+3. Key configurations are checked against joint limits and the injected
+   :class:`CollisionChecker`, and ranked by the Ruckig time of approach + transfer.
+4. The best few get all six waypoints (pre-grasp, grasp, lift, pre-place, place, retreat) by IK,
+   collision checks, and their exact Ruckig durations; the shortest wins.
+5. Only the winner gets sampled trajectories, and those are collision-checked densely (every
+   ``collision_step`` of joint travel). The straight-line moves (grasp, lift, place, retreat)
+   are joint-space Ruckig segments accepted when FK shows them straight within
+   ``straight_tolerance``; otherwise they are tracked by IK through points along the line.
+
+Regrasp: when no candidate can be done in one pick-place (a 180° flip with a top grasp), the
+rotation is split into a 90° tilt about a horizontal world axis onto the place site
+(``R_first``) and the rest (``R_rest = R_delta @ R_first^T``). Both legs are planned; the plan
+returned is the *first leg*, with ``needs_regrasp=True`` and a :class:`RegraspInfo` holding the
+predicted second leg. The cell should re-measure the part with camera 2 and call
+:meth:`ReorientationPlanner.plan_second_leg`, which maps the measured box frame onto the
+predicted one and plans the remaining rotation from where the part really lies.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import NamedTuple, Protocol, runtime_checkable
+
+import numpy as np
+import ruckig
+
+from kinematics.exceptions import KinematicsError, NoFeasiblePlanError, TrajectoryError
+from kinematics.ik.base import IKOptions, IKSolver
+from kinematics.model import RobotModel
+from kinematics.rotations import make_T, rotation_distance
+from kinematics.trajectory import (
+    DEFAULT_DT,
+    JointLimits,
+    Trajectory,
+    TrajectoryState,
+    plan_segment,
+)
+
+__all__ = [
+    "APPROACH",
+    "GRASP",
+    "HOME",
+    "LIFT",
+    "MOTION_KINDS",
+    "PLACE",
+    "RETREAT",
+    "TRANSFER",
+    "CollisionChecker",
+    "Grasp",
+    "Motion",
+    "PartBox",
+    "PickPlacePlan",
+    "PlacementSite",
+    "PlannerOptions",
+    "RegraspInfo",
+    "ReorientationPlanner",
+    "joint_line",
+]
+
+APPROACH, GRASP, LIFT, TRANSFER, PLACE, RETREAT, HOME = (
+    "approach",
+    "grasp",
+    "lift",
+    "transfer",
+    "place",
+    "retreat",
+    "home",
+)
+MOTION_KINDS = (APPROACH, GRASP, LIFT, TRANSFER, PLACE, RETREAT, HOME)
+ATTACH, DETACH = "attach", "detach"
+
+# Faces of a box in its own frame: name -> (axis, sign of the outward normal).
+FACES: dict[str, tuple[int, int]] = {
+    "+x": (0, 1),
+    "-x": (0, -1),
+    "+y": (1, 1),
+    "-y": (1, -1),
+    "+z": (2, 1),
+    "-z": (2, -1),
+}
+_DOWN_COS = math.cos(math.radians(10.0))  # a face rests on a support within 10° of straight down
+
+
+@runtime_checkable
+class CollisionChecker(Protocol):
+    """What the planner needs from a collision checker (the cell injects a PyBullet one).
+
+    ``in_collision(q)`` is True when configuration ``q`` (model order) brings the arm into the
+    table, a station or itself. Parts are not modelled: the cup touching its part is wanted.
+    """
+
+    def in_collision(self, q: np.ndarray) -> bool: ...
+
+
+class PartBox(NamedTuple):
+    """The part as a box: pose of its centre and its size along its own axes.
+
+    ``perception.pose.PartEstimate`` has these two fields and is accepted as is.
+
+    Attributes:
+        T_world_part: (4, 4) pose of the box centre.
+        extents_xyz: (3,) side lengths along the part frame's x, y, z [m].
+    """
+
+    T_world_part: np.ndarray
+    extents_xyz: np.ndarray
+
+
+@dataclass(frozen=True)
+class PlacementSite:
+    """Where parts are placed: the top of the place/regrasp pedestal.
+
+    Attributes:
+        xy: Centre of the top face in the world [m].
+        top_z: World height of the top face [m].
+    """
+
+    xy: tuple[float, float]
+    top_z: float
+
+    def __post_init__(self) -> None:
+        xy = tuple(float(v) for v in self.xy)
+        if len(xy) != 2 or not all(math.isfinite(v) for v in xy) or not math.isfinite(self.top_z):
+            raise KinematicsError(f"PlacementSite needs finite xy (2) and top_z, got {self}")
+        object.__setattr__(self, "xy", xy)
+        object.__setattr__(self, "top_z", float(self.top_z))
+
+
+@dataclass(frozen=True)
+class PlannerOptions:
+    """Geometry and search settings of the planner.
+
+    Attributes:
+        approach_offset: Pre-grasp stand-off along the face normal [m].
+        retreat_offset: Retreat after release, back along the tool axis [m].
+        lift_height: Straight lift after the grasp, and the pre-place height above the place
+            pose, in world +z [m].
+        place_clearance: The part is released this high above the support [m].
+        press_depth: The cup's tip is aimed this far inside the grasped face [m], so it really
+            touches.
+        roll_step_deg: Tool rolls about the face normal: 0, step, 2 step, ... < 360 [deg].
+        max_detailed: Grasp candidates (best by the cheap estimate) that get all waypoints.
+        collision_step: Largest joint travel between two collision-checked samples [rad].
+        straight_tolerance: Largest distance of a straight move's tool point from its line [m].
+        straight_points_per_m: Points per metre when a straight move is tracked by IK.
+        dt: Control period of the trajectories [s].
+        ik_tolerance: IK position tolerance [m] (rotation: ``ik_tolerance * 10`` rad).
+        ik_restarts: Random restarts of an IK solve from the seed cache (a local solve from a
+            neighbouring waypoint has none). Iteration counts, not time, bound the solves, so a
+            plan does not depend on the machine's load.
+        ik_time_budget: Safety cap on one IK solve [s].
+    """
+
+    approach_offset: float = 0.06  # [m]
+    retreat_offset: float = 0.06  # [m]
+    lift_height: float = 0.08  # [m]
+    place_clearance: float = 0.003  # [m]
+    press_depth: float = 0.002  # [m]
+    roll_step_deg: float = 90.0  # [deg]
+    max_detailed: int = 4
+    collision_step: float = 0.05  # [rad]
+    straight_tolerance: float = 0.002  # [m]
+    straight_points_per_m: float = 100.0
+    dt: float = DEFAULT_DT  # [s]
+    ik_tolerance: float = 1e-4  # [m]
+    ik_restarts: int = 3
+    ik_time_budget: float = 0.05  # [s]
+
+    def __post_init__(self) -> None:
+        positive = (
+            "approach_offset",
+            "retreat_offset",
+            "lift_height",
+            "collision_step",
+            "straight_tolerance",
+            "straight_points_per_m",
+            "dt",
+            "ik_tolerance",
+            "ik_time_budget",
+        )
+        for name in positive:
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+                raise KinematicsError(f"PlannerOptions.{name} must be > 0, got {value!r}")
+        for name in ("place_clearance", "press_depth"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+                raise KinematicsError(f"PlannerOptions.{name} must be >= 0, got {value!r}")
+        step = self.roll_step_deg
+        if not (isinstance(step, int | float) and 0 < step <= 360 and (360 / step) % 1 < 1e-9):
+            raise KinematicsError(
+                f"PlannerOptions.roll_step_deg must divide 360 (90, 180, 360, ...), got {step!r}"
+            )
+        if not isinstance(self.ik_restarts, int) or self.ik_restarts < 0:
+            raise KinematicsError(
+                f"PlannerOptions.ik_restarts must be an int >= 0, got {self.ik_restarts!r}"
+            )
+        if not isinstance(self.max_detailed, int) or self.max_detailed < 1:
+            raise KinematicsError(
+                f"PlannerOptions.max_detailed must be an int >= 1, got {self.max_detailed!r}"
+            )
+
+
+class Grasp(NamedTuple):
+    """A suction grasp on a face of the part box.
+
+    Attributes:
+        face: Face of the part frame: ``"+x"``, ``"-x"``, ``"+y"``, ``"-y"``, ``"+z"``, ``"-z"``.
+        roll_deg: Roll of the tool about the face normal [deg].
+        T_part_tool: (4, 4) tool pose in the part frame (fixed while the part is held).
+    """
+
+    face: str
+    roll_deg: float
+    T_part_tool: np.ndarray
+
+
+class Motion(NamedTuple):
+    """One motion of a plan.
+
+    Attributes:
+        kind: One of :data:`MOTION_KINDS`.
+        trajectory: The joint trajectory, from rest to rest.
+        tool_action: What the tool does when the motion ends: ``None``, ``"attach"`` (switch the
+            suction on: the cup touches the face) or ``"detach"`` (release).
+        T_world_tool_goal: The tool pose the motion ends at, or ``None`` for a joint goal.
+    """
+
+    kind: str
+    trajectory: Trajectory
+    tool_action: str | None
+    T_world_tool_goal: np.ndarray | None
+
+
+class RegraspInfo(NamedTuple):
+    """The rest of a rotation that needs a regrasp through the place site.
+
+    Attributes:
+        R_first: The world rotation the first leg applies (a 90° tilt).
+        R_remaining: The world rotation still to apply from the intermediate pose.
+        T_world_part_intermediate: (4, 4) predicted part pose after the first leg (at rest).
+        R_world_part_final: (3, 3) final orientation of the *original* part frame.
+        extents_xyz: The part's box size, original frame.
+        second_leg_estimate: Ruckig time [s] of the second leg's waypoint chain as checked from
+            the predicted intermediate pose (IK and collisions of every waypoint pass).
+    """
+
+    R_first: np.ndarray
+    R_remaining: np.ndarray
+    T_world_part_intermediate: np.ndarray
+    R_world_part_final: np.ndarray
+    extents_xyz: np.ndarray
+    second_leg_estimate: float
+
+
+class PickPlacePlan(NamedTuple):
+    """A planned pick-place (one leg of a reorientation, or a reject drop).
+
+    Attributes:
+        motions: The motions in order; execute each trajectory, then its tool action.
+        T_world_part_goal: (4, 4) where the part is released (drop: above the bin).
+        grasp: The chosen grasp.
+        R_delta: (3, 3) the world rotation this leg applies to the part.
+        candidate_index: Index of the chosen rotation in the caller's candidate list.
+        duration: Total trajectory time [s].
+        planning_time: Wall-clock planning time [s], a regrasp's second leg included.
+        regrasps: Regrasps in the whole reorientation (0 or 1).
+        needs_regrasp: Whether a second leg must follow (see ``regrasp``).
+        regrasp: The second leg's data, when ``needs_regrasp``.
+        rejections: Per candidate, why grasps were rejected (the search's diagnostics).
+        q_end: Configuration at the end of the last motion.
+    """
+
+    motions: tuple[Motion, ...]
+    T_world_part_goal: np.ndarray
+    grasp: Grasp
+    R_delta: np.ndarray
+    candidate_index: int
+    duration: float
+    planning_time: float
+    regrasps: int
+    needs_regrasp: bool
+    regrasp: RegraspInfo | None
+    rejections: dict[str, list[str]]
+    q_end: np.ndarray
+
+
+class _Candidate(NamedTuple):
+    index: int  # candidate rotation
+    face: str
+    roll: float  # [rad]
+    R_delta: np.ndarray
+    T_goal: np.ndarray  # part pose at release
+    T_part_tool: np.ndarray
+    q_grasp: np.ndarray
+    q_place: np.ndarray
+    estimate: float  # [s] cheap time estimate
+
+
+def _translate(T: np.ndarray, d: np.ndarray) -> np.ndarray:
+    out = T.copy()
+    out[:3, 3] = T[:3, 3] + d
+    return out
+
+
+def _roll_T(angle: float) -> np.ndarray:
+    """4x4 rotation about the tool's own z axis."""
+    T = np.eye(4)
+    T[:3, :3] = _rot_z(angle)
+    return T
+
+
+def _rot_z(angle: float) -> np.ndarray:
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _axis_angle(axis: Sequence[float], angle: float) -> np.ndarray:
+    a = np.asarray(axis, float) / np.linalg.norm(axis)
+    K = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+    return np.eye(3) + math.sin(angle) * K + (1 - math.cos(angle)) * K @ K
+
+
+def _tilts(R_world_part: np.ndarray) -> dict[str, np.ndarray]:
+    """World rotations of 90° about the part's horizontal axes: a regrasp's first steps.
+
+    Tilting about a horizontal box axis keeps a face down, so the intermediate pose rests.
+    """
+    tilts = {}
+    names = "xyz"
+    for axis in range(3):
+        direction = R_world_part[:, axis]
+        if abs(direction[2]) < 0.1:
+            for sign, label in ((1.0, "+"), (-1.0, "-")):
+                tilts[f"tilt {label}90 about part {names[axis]}"] = _axis_angle(
+                    direction, sign * math.pi / 2
+                )
+    return tilts
+
+
+def _signed_permutations() -> list[np.ndarray]:
+    """The 24 rotations that map the axes of a box onto its axes."""
+    out = []
+    for perm in ((0, 1, 2), (1, 2, 0), (2, 0, 1), (0, 2, 1), (2, 1, 0), (1, 0, 2)):
+        for signs in np.ndindex(2, 2, 2):
+            M = np.zeros((3, 3))
+            for row, col in enumerate(perm):
+                M[row, col] = 1.0 if signs[row] == 0 else -1.0
+            if np.linalg.det(M) > 0:
+                out.append(M)
+    return out
+
+
+_BOX_SYMMETRIES = _signed_permutations()
+
+
+def joint_line(
+    q0: np.ndarray,
+    q1: np.ndarray,
+    limits: JointLimits,
+    dt: float,
+    q_mid: np.ndarray | None = None,
+) -> Trajectory:
+    """Rest-to-rest motion along a joint path: the line ``q0 -> q1``, or the parabola through
+    ``q_mid`` at its half.
+
+    The path is ``q(s) = q0 + s b + s^2 c`` with ``b = q1 - q0``, ``c = 0`` (line) or
+    ``b = 4 q_mid - 3 q0 - q1``, ``c = 2 q0 + 2 q1 - 4 q_mid``; so ``dq/ds = b + 2 s c``,
+    ``d2q/ds2 = 2 c`` and the third derivative is 0. Per joint, ``Q1 = max(|b|, |b + 2c|)``
+    bounds ``|dq/ds|`` (it is linear in ``s``) and ``Q2 = 2 |c|`` bounds ``|d2q/ds2|``. By the
+    chain rule (``qd = q_s sd``, ``qdd = q_ss sd^2 + q_s sdd``, ``qddd = 3 q_ss sd sdd + q_s sddd``)
+    the joint limits hold when ``sd <= v / Q1``, ``Q2 sd^2 + Q1 sdd <= a`` and
+    ``3 Q2 sd sdd + Q1 sddd <= j``; the budget is split as in :mod:`kinematics.cartesian` and
+    ``s(t)`` is a 1-D jerk-limited Ruckig profile from 0 to 1. On the line (``c = 0``) this is
+    exact: all joints move in phase at the tightest joint's pace.
+
+    Raises:
+        TrajectoryError: No joint moves, or the path leaves the position limits.
+    """
+    q0 = np.asarray(q0, float)
+    q1 = np.asarray(q1, float)
+    if q_mid is None:
+        b, c = q1 - q0, np.zeros_like(q0)
+    else:
+        q_mid = np.asarray(q_mid, float)
+        b, c = 4 * q_mid - 3 * q0 - q1, 2 * q0 + 2 * q1 - 4 * q_mid
+    Q1 = np.maximum(np.abs(b), np.abs(b + 2 * c))
+    Q2 = 2 * np.abs(c)
+    if not np.any(Q1 > 1e-12):
+        raise TrajectoryError("joint_line needs two different configurations", field="q_goal")
+    # Position extrema of the parabola: its ends and its vertex s = -b / (2c) inside (0, 1).
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s_vertex = np.where(np.abs(c) > 1e-15, -b / (2 * c), 0.0)
+    s_vertex = np.clip(s_vertex, 0.0, 1.0)
+    for q in (q0, q1, q0 + s_vertex * b + s_vertex**2 * c):
+        if np.any(q < limits.q_min) or np.any(q > limits.q_max):
+            raise TrajectoryError("the joint path leaves the position limits", field="q_goal")
+    v, a, j = limits.v_max, limits.a_max, limits.j_max
+    with np.errstate(divide="ignore"):
+        sd = min(np.min(v / Q1), np.min(np.sqrt(a / (2 * Q2))))
+        sdd = min(np.min((a - Q2 * sd**2) / Q1), np.min(j / (9 * Q2 * sd)))
+        sddd = np.min((j - 3 * Q2 * sd * sdd) / Q1)
+    profile = plan_segment([0.0], [1.0], JointLimits([0.0], [1.0], [sd], [sdd], [sddd]), dt)
+
+    def evaluate(times: np.ndarray) -> TrajectoryState:
+        st = profile.sample(times)
+        x = np.clip(st.q, 0.0, 1.0)  # (N, 1)
+        d1 = b + 2 * x * c
+        return TrajectoryState(
+            q0 + x * b + x**2 * c,
+            d1 * st.qd,
+            2 * c * st.qd**2 + d1 * st.qdd,
+            6 * c * st.qd * st.qdd + d1 * st.qddd,
+        )
+
+    state = evaluate(profile.t)
+    return Trajectory(profile.t, *state, knot_times=(0.0, profile.duration), evaluator=evaluate)
+
+
+class ReorientationPlanner:
+    """Plans pick-rotate-place motions of one arm between the pick pose and the place site.
+
+    Args:
+        model: The arm.
+        ik: An IK solver of that model (``make_ik(model, "qp")``).
+        limits: Joint limits for every trajectory (``JointLimits.from_model(model)``, or scaled).
+        place_site: The place/regrasp pedestal top.
+        collision: Collision checker; ``None`` checks nothing (kinematic tests only).
+        options: Geometry and search settings.
+
+    Raises:
+        KinematicsError: Mismatched model, IK solver or limits.
+    """
+
+    def __init__(
+        self,
+        model: RobotModel,
+        ik: IKSolver,
+        limits: JointLimits,
+        place_site: PlacementSite,
+        collision: CollisionChecker | None = None,
+        options: PlannerOptions | None = None,
+    ) -> None:
+        if not isinstance(model, RobotModel):
+            raise KinematicsError(f"model must be a RobotModel, got {type(model).__name__}")
+        if getattr(ik, "model", None) is not model:
+            raise KinematicsError("the IK solver must be built on the same RobotModel")
+        if not isinstance(limits, JointLimits) or limits.nq != model.nq:
+            raise KinematicsError(f"limits must be JointLimits for {model.nq} joints")
+        if not isinstance(place_site, PlacementSite):
+            raise KinematicsError(f"place_site must be a PlacementSite, got {place_site!r}")
+        if collision is not None and not isinstance(collision, CollisionChecker):
+            raise KinematicsError("collision must have an in_collision(q) -> bool method")
+        self.model = model
+        self.ik = ik
+        self.limits = limits
+        self.place_site = place_site
+        self.collision = collision
+        self.options = options or PlannerOptions()
+        o = self.options
+        self._ik_options = IKOptions(
+            position_tolerance=o.ik_tolerance,
+            rotation_tolerance=10 * o.ik_tolerance,
+            time_budget=o.ik_time_budget,
+            max_restarts=o.ik_restarts,
+        )
+        self._ik_local = IKOptions(
+            position_tolerance=o.ik_tolerance,
+            rotation_tolerance=10 * o.ik_tolerance,
+            time_budget=o.ik_time_budget,
+            max_restarts=0,
+        )
+        self._seeds: list[tuple[np.ndarray, np.ndarray]] = []  # (T_world_tool, q)
+        q_home = np.asarray(model.q_home, float)
+        self._remember(q_home)
+        # Reach bound: distance from the first joint to the tool point never exceeds the sum of
+        # the (constant) distances between consecutive joint origins and the tool point.
+        pm, pd = model.pin_model, model.pin_data
+        import pinocchio as pin
+
+        pin.forwardKinematics(pm, pd, q_home)
+        pin.updateFramePlacements(pm, pd)
+        origins = [pd.oMi[j].translation.copy() for j in range(1, pm.njoints)]
+        origins.append(pd.oMf[model.tool_frame_id].translation.copy())
+        self._shoulder = origins[0]
+        self._reach = float(
+            sum(np.linalg.norm(b - a) for a, b in zip(origins, origins[1:], strict=False))
+        )
+        # Ruckig for duration estimates (validated limits; zero boundary velocities).
+        self._ruckig = ruckig.Ruckig(model.nq, o.dt)
+        self._ruckig_input = ruckig.InputParameter(model.nq)
+        self._ruckig_input.max_velocity = limits.v_max
+        self._ruckig_input.max_acceleration = limits.a_max
+        self._ruckig_input.max_jerk = limits.j_max
+        self._ruckig_trajectory = ruckig.Trajectory(model.nq)
+        # Roll shortcut: the last joint turns the tool about its own z axis.
+        J = model.jacobian(q_home)
+        T_home = model.fk(q_home)
+        col = J[:, -1]
+        dot = float(col[3:] @ T_home[:3, 2])
+        self._roll_sign = (
+            math.copysign(1.0, dot)
+            if abs(abs(dot) - 1.0) < 1e-6 and np.linalg.norm(col[:3]) < 1e-6
+            else 0.0
+        )
+
+    # ------------------------------------------------------------------ public API
+    def plan(
+        self,
+        part: PartBox,
+        R_deltas: Sequence[np.ndarray],
+        q_start: np.ndarray,
+        *,
+        pick_support_z: float | None = None,
+        allow_regrasp: bool = True,
+    ) -> PickPlacePlan:
+        """Plan the reorientation ``R_world_part_goal = R_delta @ R_world_part_pick``.
+
+        Args:
+            part: The part's box at pick (a ``PartEstimate`` or :class:`PartBox`).
+            R_deltas: Candidate world rotations (3x3), best first; equivalent goals (symmetry
+                variants) are extra candidates. The fastest feasible one is chosen.
+            q_start: The arm's configuration now.
+            pick_support_z: Height of the surface the part rests on (belt top 0.02 m, pedestal
+                top); when given, the box's bottom is snapped onto it (its top stays measured).
+            allow_regrasp: Whether to fall back to a regrasp through the place site.
+
+        Returns:
+            The plan of the fastest feasible candidate; a regrasp's first leg when no single
+            pick-place can do any candidate (``needs_regrasp=True``).
+
+        Raises:
+            NoFeasiblePlanError: No candidate, nor a regrasp, is feasible; ``reasons`` says why.
+            KinematicsError: Malformed arguments.
+        """
+        t0 = time.perf_counter()
+        box = self._check_part(part, pick_support_z)
+        q_start = self._check_q(q_start)
+        rotations = self._check_rotations(R_deltas)
+        rejections: dict[str, list[str]] = {}
+        plan = self._plan_leg(box, rotations, q_start, rejections)
+        if plan is not None:
+            return plan._replace(planning_time=time.perf_counter() - t0, rejections=rejections)
+        if allow_regrasp:
+            plan = self._plan_regrasp(box, rotations, q_start, rejections)
+            if plan is not None:
+                return plan._replace(planning_time=time.perf_counter() - t0, rejections=rejections)
+        raise NoFeasiblePlanError("no feasible pick-place plan for any candidate", rejections)
+
+    def plan_second_leg(
+        self, part: PartBox, first_leg: PickPlacePlan, q_start: np.ndarray
+    ) -> PickPlacePlan:
+        """Plan the second leg of a regrasp from the part as re-measured on the place site.
+
+        The measured box frame (z up, x along the longer side) is mapped onto the predicted
+        intermediate frame by the box symmetry nearest to the prediction, so the remaining
+        rotation reaches the same final orientation of the original part frame.
+
+        Args:
+            part: The part's box as measured now (camera 2), resting on the place site.
+            first_leg: The plan whose ``regrasp`` this completes.
+            q_start: The arm's configuration now.
+
+        Raises:
+            KinematicsError: ``first_leg`` needs no regrasp.
+            NoFeasiblePlanError: The second leg is not feasible from the measured pose.
+        """
+        info = first_leg.regrasp
+        if not first_leg.needs_regrasp or info is None:
+            raise KinematicsError("plan_second_leg: the first leg needs no regrasp")
+        t0 = time.perf_counter()
+        box = self._check_part(part, self.place_site.top_z)
+        R_meas = box.T_world_part[:3, :3]
+        R_pred = info.T_world_part_intermediate[:3, :3]
+        # R_meas = R_now @ S for an unknown box symmetry S: take the one closest to prediction.
+        S = min(_BOX_SYMMETRIES, key=lambda M: rotation_distance(R_meas @ M.T, R_pred))
+        R_now = R_meas @ S.T
+        extents = np.abs(S @ np.asarray(box.extents_xyz, float))
+        T_now = make_T(R_now, box.T_world_part[:3, 3])
+        R_rest = info.R_world_part_final @ R_now.T
+        rejections: dict[str, list[str]] = {}
+        plan = self._plan_leg(PartBox(T_now, extents), [R_rest], self._check_q(q_start), rejections)
+        if plan is None:
+            raise NoFeasiblePlanError("the regrasp's second leg is not feasible", rejections)
+        return plan._replace(
+            planning_time=time.perf_counter() - t0, regrasps=1, rejections=rejections
+        )
+
+    def plan_reject(
+        self,
+        part: PartBox,
+        q_start: np.ndarray,
+        bin_xy: Sequence[float],
+        drop_height: float,
+        *,
+        pick_support_z: float | None = None,
+    ) -> PickPlacePlan:
+        """Pick the part and drop it into the reject bin.
+
+        Motions: approach, grasp (attach), lift, transfer (detach); the part keeps its
+        orientation and is released with its lowest point ``drop_height`` above world z = 0.
+
+        Raises:
+            NoFeasiblePlanError: No grasp reaches both the part and the drop pose.
+        """
+        t0 = time.perf_counter()
+        box = self._check_part(part, pick_support_z)
+        q_start = self._check_q(q_start)
+        xy = np.asarray(bin_xy, float)
+        if xy.shape != (2,) or not np.all(np.isfinite(xy)):
+            raise KinematicsError(f"bin_xy must be two finite numbers, got {bin_xy!r}")
+        if not (math.isfinite(drop_height) and drop_height > 0):
+            raise KinematicsError(f"drop_height must be > 0, got {drop_height!r}")
+        R = box.T_world_part[:3, :3]
+        half_z = 0.5 * float(np.abs(R @ box.extents_xyz)[2])
+        T_drop = make_T(R, [xy[0], xy[1], drop_height + half_z])
+        rejections: dict[str, list[str]] = {}
+        plan = self._plan_leg(box, [np.eye(3)], q_start, rejections, T_goal_override=T_drop)
+        if plan is None:
+            raise NoFeasiblePlanError("no feasible reject plan", rejections)
+        return plan._replace(planning_time=time.perf_counter() - t0, rejections=rejections)
+
+    def plan_to_home(self, q_start: np.ndarray, q_goal: np.ndarray | None = None) -> Motion:
+        """A joint-space motion to ``q_goal`` (default: the model's home), collision-checked.
+
+        Raises:
+            NoFeasiblePlanError: The motion collides.
+        """
+        q_start = self._check_q(q_start)
+        q_goal = self._check_q(self.model.q_home if q_goal is None else q_goal)
+        trajectory = plan_segment(q_start, q_goal, self.limits, self.options.dt)
+        where = self._trajectory_collision(trajectory)
+        if where is not None:
+            raise NoFeasiblePlanError(
+                "the motion home collides", {"home": [f"collision at t={where:.3f} s"]}
+            )
+        return Motion(HOME, trajectory, None, None)
+
+    # ------------------------------------------------------------------ checks
+    def _check_q(self, q: np.ndarray) -> np.ndarray:
+        q = self.model.check_q(q).copy()
+        return np.clip(q, self.model.q_min, self.model.q_max)
+
+    def _check_part(self, part: object, support_z: float | None) -> PartBox:
+        try:
+            T = np.array(part.T_world_part, dtype=float)
+            e = np.array(part.extents_xyz, dtype=float)
+        except AttributeError as error:
+            raise KinematicsError(
+                "part must have T_world_part (4x4) and extents_xyz (3,), like PartEstimate"
+            ) from error
+        if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+            raise KinematicsError(f"part.T_world_part must be a finite 4x4, got {T.shape}")
+        R = T[:3, :3]
+        if np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or np.linalg.det(R) < 0:
+            raise KinematicsError("part.T_world_part has no rotation in its upper 3x3")
+        if e.shape != (3,) or not np.all(np.isfinite(e)) or np.any(e <= 0):
+            raise KinematicsError(f"part.extents_xyz must be 3 positive sizes, got {e.tolist()}")
+        if support_z is not None:
+            if not math.isfinite(support_z):
+                raise KinematicsError(f"pick_support_z must be finite, got {support_z!r}")
+            # Keep the measured top, put the bottom on the known support.
+            world_h = np.abs(R @ e)[2]
+            top = T[2, 3] + world_h / 2
+            if top <= support_z:
+                raise KinematicsError(
+                    f"the part's top ({top:.4f} m) is not above pick_support_z={support_z}"
+                )
+            down_axis = int(np.argmax(np.abs(R[2])))
+            e = e.copy()
+            e[down_axis] = top - support_z
+            T = T.copy()
+            T[2, 3] = 0.5 * (top + support_z)
+        return PartBox(T, e)
+
+    def _check_rotations(self, R_deltas: Sequence[np.ndarray]) -> list[np.ndarray]:
+        rotations = []
+        for i, R in enumerate(R_deltas):
+            R = np.asarray(R, dtype=float)
+            if (
+                R.shape != (3, 3)
+                or not np.all(np.isfinite(R))
+                or np.abs(R.T @ R - np.eye(3)).max() > 1e-6
+                or np.linalg.det(R) < 0
+            ):
+                raise KinematicsError(f"R_deltas[{i}] is not a 3x3 rotation matrix")
+            rotations.append(R)
+        if not rotations:
+            raise KinematicsError("R_deltas is empty: give at least one candidate rotation")
+        return rotations
+
+    # ------------------------------------------------------------------ IK with seeds
+    def _remember(self, q: np.ndarray) -> None:
+        self._seeds.append((self.model.fk(q), q.copy()))
+        if len(self._seeds) > 64:
+            del self._seeds[1]  # keep home at index 0
+
+    def _seed_for(self, T: np.ndarray) -> np.ndarray:
+        best, best_cost = self._seeds[0][1], math.inf
+        for T_s, q_s in self._seeds:
+            cost = float(np.linalg.norm(T_s[:3, 3] - T[:3, 3])) + 0.3 * float(
+                np.linalg.norm(T_s[:3, :3] - T[:3, :3])
+            )
+            if cost < best_cost:
+                best, best_cost = q_s, cost
+        return best
+
+    def _solve(self, T: np.ndarray, seed: np.ndarray | None = None) -> np.ndarray | None:
+        """IK of ``T``: from ``seed`` without restarts first, then from the seed cache."""
+        if float(np.linalg.norm(T[:3, 3] - self._shoulder)) > self._reach:
+            return None
+        if seed is not None:
+            result = self.ik.solve(T, seed, self._ik_local)
+            if result.success:
+                return result.q
+        result = self.ik.solve(T, self._seed_for(T), self._ik_options)
+        if result.success:
+            self._remember(result.q)
+            return result.q
+        return None
+
+    def _rolled(self, q: np.ndarray, roll: float, T_target: np.ndarray) -> np.ndarray | None:
+        """``q`` with the tool turned by ``roll`` about its z axis, within the joint limits."""
+        if roll == 0.0:
+            return q
+        if self._roll_sign != 0.0:
+            for turn in (roll, roll - 2 * math.pi, roll + 2 * math.pi):
+                q_new = q.copy()
+                q_new[-1] += self._roll_sign * turn
+                if self.model.q_min[-1] <= q_new[-1] <= self.model.q_max[-1]:
+                    return q_new
+            return None
+        return self._solve(T_target, q)
+
+    def _free(self, q: np.ndarray) -> bool:
+        return self.collision is None or not self.collision.in_collision(q)
+
+    # ------------------------------------------------------------------ geometry
+    def _T_part_tool(self, face: str, roll: float, extents: np.ndarray) -> np.ndarray:
+        axis, sign = FACES[face]
+        n = np.zeros(3)
+        n[axis] = sign
+        z = -n
+        x = np.zeros(3)
+        x[(axis + 1) % 3] = 1.0
+        y = np.cross(z, x)
+        R = np.column_stack([x, y, z]) @ _rot_z(roll)
+        p = n * extents[axis] / 2.0 + z * self.options.press_depth
+        return make_T(R, p)
+
+    @staticmethod
+    def _down_face(R_world_part: np.ndarray) -> str | None:
+        for face, (axis, sign) in FACES.items():
+            if sign * R_world_part[2, axis] < -_DOWN_COS:
+                return face
+        return None
+
+    def _duration(self, q0: np.ndarray, q1: np.ndarray) -> float:
+        """Ruckig's rest-to-rest time [s] (the calculation only: no profile is read out)."""
+        if np.allclose(q0, q1, atol=1e-12, rtol=0.0):
+            return 0.0
+        inp = self._ruckig_input
+        inp.current_position = q0
+        inp.target_position = q1
+        result = self._ruckig.calculate(inp, self._ruckig_trajectory)
+        if result not in (ruckig.Result.Working, ruckig.Result.Finished):
+            raise TrajectoryError(f"Ruckig found no trajectory: {result.name}", field="q_goal")
+        return float(self._ruckig_trajectory.duration)
+
+    # ------------------------------------------------------------------ one leg
+    def _plan_leg(
+        self,
+        box: PartBox,
+        rotations: list[np.ndarray],
+        q_start: np.ndarray,
+        rejections: dict[str, list[str]],
+        T_goal_override: np.ndarray | None = None,
+        *,
+        build: bool = True,
+        pick_cache: dict | None = None,
+    ) -> PickPlacePlan | _LegCheck | None:
+        """The fastest feasible pick-place of ``box`` for any of ``rotations``, or ``None``.
+
+        ``build=False`` stops before the trajectories: it returns the best candidate's
+        waypoints (:class:`_LegCheck`), every waypoint solved and collision-free.
+        ``pick_cache`` shares the pick IK between calls with the same box and ``q_start``.
+        """
+        o = self.options
+        T_pick = box.T_world_part
+        R_pick = T_pick[:3, :3]
+        extents = np.asarray(box.extents_xyz, float)
+        drop = T_goal_override is not None
+        pick_down = self._down_face(R_pick)
+        rolls = [math.radians(k * o.roll_step_deg) for k in range(round(360 / o.roll_step_deg))]
+        # Per face, shared by every candidate rotation: the pick IK and its collision-free rolls.
+        pick_ik = {} if pick_cache is None else pick_cache
+        candidates: list[_Candidate] = []
+        for index, R_delta in enumerate(rotations):
+            reasons = rejections.setdefault(f"R_delta[{index}]", [])
+            R_goal = R_delta @ R_pick
+            if drop:
+                T_goal = T_goal_override
+                goal_down = None
+            else:
+                goal_down = self._down_face(R_goal)
+                if goal_down is None:
+                    reasons.append("the goal rests on no face (not a multiple of 90° tilts)")
+                    continue
+                axis = FACES[goal_down][0]
+                z = self.place_site.top_z + extents[axis] / 2.0 + o.place_clearance
+                T_goal = make_T(R_goal, [*self.place_site.xy, z])
+            for face, (axis, sign) in FACES.items():
+                if face in (pick_down, goal_down):
+                    continue
+                if sign * R_pick[2, axis] < -0.2 or sign * R_goal[2, axis] < -0.2:
+                    reasons.append(f"grasp {face}: the face looks down (tool would point up)")
+                    continue
+                T_part_tool = self._T_part_tool(face, 0.0, extents)
+                if face not in pick_ik:
+                    pick_ik[face] = self._pick_rolls(T_pick @ T_part_tool, q_start, rolls)
+                if isinstance(pick_ik[face], str):
+                    reasons.append(f"grasp {face}: {pick_ik[face]}")
+                    continue
+                q_grasp0, free_rolls = pick_ik[face]
+                T_place = T_goal @ T_part_tool
+                q_place0 = self._solve(T_place, q_grasp0)
+                if q_place0 is None:
+                    reasons.append(f"grasp {face}: no IK at the place pose")
+                    continue
+                for roll, qg in free_rolls:
+                    label = f"grasp {face}/{math.degrees(roll):.0f}"
+                    qp = self._rolled(q_place0, roll, T_place @ _roll_T(roll))
+                    if qp is None:
+                        reasons.append(f"{label}: roll beyond the last joint's limits at place")
+                        continue
+                    if not self._free(qp):
+                        reasons.append(f"{label}: collision at the place pose")
+                        continue
+                    estimate = self._duration(q_start, qg) + self._duration(qg, qp)
+                    candidates.append(
+                        _Candidate(
+                            index, face, roll, R_delta, T_goal, T_part_tool, q_grasp0, q_place0,
+                            estimate,
+                        )
+                    )  # fmt: skip
+        candidates.sort(key=lambda c: c.estimate)
+        detailed = []
+        unrolled: dict[tuple[int, str], list | str] = {}
+        for cand in candidates[: o.max_detailed]:
+            result = self._waypoints(cand, T_pick, q_start, drop, unrolled)
+            if isinstance(result, str):
+                rejections[f"R_delta[{cand.index}]"].append(
+                    f"grasp {cand.face}/{math.degrees(cand.roll):.0f}: {result}"
+                )
+            else:
+                detailed.append(result)
+        detailed.sort(key=lambda item: item[0])
+        if not build:
+            return _LegCheck(*detailed[0]) if detailed else None
+        for _, cand, waypoints, targets in detailed:
+            try:
+                plan = self._build(cand, waypoints, targets, q_start, drop)
+            except (TrajectoryError, _InfeasibleError) as error:
+                rejections[f"R_delta[{cand.index}]"].append(
+                    f"grasp {cand.face}/{math.degrees(cand.roll):.0f}: {error}"
+                )
+                continue
+            for q in waypoints[1:]:
+                self._remember(q)
+            return plan
+        return None
+
+    def _pick_rolls(
+        self, T_grasp0: np.ndarray, q_start: np.ndarray, rolls: list[float]
+    ) -> tuple[np.ndarray, list[tuple[float, np.ndarray]]] | str:
+        """IK of a face's grasp (roll 0) and its rolls that are within limits and clear."""
+        q0 = self._solve(T_grasp0, q_start)
+        if q0 is None:
+            return "no IK at the pick"
+        free = []
+        for roll in rolls:
+            q = self._rolled(q0, roll, T_grasp0 @ _roll_T(roll))
+            if q is not None and self._free(q):
+                free.append((roll, q))
+        if not free:
+            return "every roll collides (or leaves the limits) at the pick"
+        return q0, free
+
+    def _waypoints(
+        self,
+        cand: _Candidate,
+        T_pick: np.ndarray,
+        q_start: np.ndarray,
+        drop: bool,
+        unrolled: dict[tuple[int, str], list | str],
+    ) -> str | tuple:
+        """All waypoint configurations of a candidate and its exact Ruckig time, or a reason.
+
+        The waypoints are solved once per (rotation, face) at roll 0 and rolled per candidate.
+        """
+        o = self.options
+        up = np.array([0.0, 0.0, 1.0])
+        T_grasp = T_pick @ cand.T_part_tool
+        T_place = cand.T_goal @ cand.T_part_tool
+        T_pre = _translate(T_grasp, -o.approach_offset * T_grasp[:3, 2])
+        T_lift = _translate(T_grasp, o.lift_height * up)
+        if drop:
+            targets0 = [T_pre, T_grasp, T_lift, T_place]
+            seeds = [cand.q_grasp, cand.q_grasp, cand.q_grasp, cand.q_place]
+            names = ["pre-grasp", "grasp", "lift", "drop"]
+        else:
+            T_pre_place = _translate(T_place, o.lift_height * up)
+            T_retreat = _translate(T_place, -o.retreat_offset * T_place[:3, 2])
+            targets0 = [T_pre, T_grasp, T_lift, T_pre_place, T_place, T_retreat]
+            seeds = [cand.q_grasp] * 3 + [cand.q_place] * 3
+            names = ["pre-grasp", "grasp", "lift", "pre-place", "place", "retreat"]
+        key = (cand.index, cand.face)
+        if key not in unrolled:
+            qs0: list | str = []
+            for name, T, seed in zip(names, targets0, seeds, strict=True):
+                # The key poses are solved already (their seed is their solution).
+                q = seed if T is T_grasp or T is T_place else self._solve(T, seed)
+                if q is None:
+                    qs0 = f"no IK at the {name}"
+                    break
+                qs0.append(q)
+            unrolled[key] = qs0
+        if isinstance(unrolled[key], str):
+            return unrolled[key]
+        R = _roll_T(cand.roll)
+        targets = [T @ R for T in targets0]
+        qs = []
+        checked = {"grasp", "place", "drop"}  # the key poses were checked in the search
+        for name, q0, T in zip(names, unrolled[key], targets, strict=True):
+            q = self._rolled(q0, cand.roll, T)
+            if q is None:
+                return f"roll beyond the last joint's limits at the {name}"
+            if name not in checked and not self._free(q):
+                return f"collision at the {name}"
+            qs.append(q)
+        chain = [q_start, *qs]
+        try:
+            total = sum(self._duration(a, b) for a, b in zip(chain, chain[1:], strict=False))
+        except TrajectoryError as error:
+            return f"no trajectory: {error}"
+        return (total, cand._replace(T_part_tool=cand.T_part_tool @ R), qs, targets)
+
+    # ------------------------------------------------------------------ trajectories
+    def _straight(self, q0: np.ndarray, q1: np.ndarray, T0: np.ndarray, T1: np.ndarray):
+        """A straight-line tool motion from ``q0`` to (about) ``T1``.
+
+        The short moves here are nearly straight in joint space too, so the joint line
+        ``q0 -> q1`` (:func:`joint_line`) is tried first and kept when FK shows it within
+        ``straight_tolerance`` of the tool line; otherwise the line is tracked by IK
+        (:func:`kinematics.cartesian.cartesian_segment`), which ends within the IK tolerance.
+        """
+        if np.allclose(q0, q1, atol=1e-12, rtol=0.0):
+            return plan_segment(q0, q1, self.limits, self.options.dt)
+        p0, p1 = T0[:3, 3], T1[:3, 3]
+        tol = self.options.straight_tolerance
+        if self._deviation(lambda s: q0 + s * (q1 - q0), p0, p1) <= tol:
+            return joint_line(q0, q1, self.limits, self.options.dt)
+        from kinematics.cartesian import cartesian_segment
+
+        # Bend the joint line through the IK solution of the line's midpoint: a parabola in
+        # joint space, usually well within the tolerance.
+        T_mid = T1.copy()
+        T_mid[:3, 3] = 0.5 * (p0 + p1)
+        result = self.ik.solve(T_mid, 0.5 * (q0 + q1), self._ik_local)
+        if result.success:
+            qm = result.q
+            b, c = 4 * qm - 3 * q0 - q1, 2 * q0 + 2 * q1 - 4 * qm
+            if self._deviation(lambda s: q0 + s * b + s * s * c, p0, p1) <= tol:
+                try:
+                    return joint_line(q0, q1, self.limits, self.options.dt, q_mid=qm)
+                except TrajectoryError:
+                    pass  # the bend leaves a limit: track the line in full below
+        length = float(np.linalg.norm(p1 - p0))
+        try:
+            return cartesian_segment(
+                self.model, self.ik, self.model.fk(q0), T1, q0, self.limits, self.options.dt,
+                max_step=max(length / 4.0, 1e-3), ik_options=self._ik_local,
+            )  # fmt: skip
+        except TrajectoryError as error:
+            raise _InfeasibleError(f"the straight move cannot be tracked: {error}") from error
+
+    def _deviation(self, path, p0: np.ndarray, p1: np.ndarray) -> float:
+        """Largest distance [m] of the tool from the segment p0-p1 along a joint path q(s)."""
+        d = p1 - p0
+        length_sq = float(d @ d)
+        worst = 0.0
+        for s in (0.25, 0.5, 0.75):
+            p = self.model.fk(np.asarray(path(s), float))[:3, 3]
+            u = 0.0 if length_sq == 0 else float(np.clip((p - p0) @ d / length_sq, 0.0, 1.0))
+            worst = max(worst, float(np.linalg.norm(p - (p0 + u * d))))
+        return worst
+
+    def _trajectory_collision(self, trajectory: Trajectory) -> float | None:
+        """Time [s] of the first colliding checked sample, or ``None`` when clear."""
+        if self.collision is None:
+            return None
+        q = trajectory.q
+        # Checked samples: one each time the joint travel (max over joints, summed along the
+        # samples, an upper bound of the distance moved) passes a multiple of collision_step.
+        travel = np.concatenate([[0.0], np.cumsum(np.max(np.abs(np.diff(q, axis=0)), axis=1))])
+        bucket = np.floor(travel / self.options.collision_step)
+        picks = np.flatnonzero(np.diff(bucket) > 0) + 1
+        for i in [*picks.tolist(), len(q) - 1]:
+            if self.collision.in_collision(q[i]):
+                return float(trajectory.t[i])
+        return None
+
+    def _build(
+        self,
+        cand: _Candidate,
+        qs: list[np.ndarray],
+        targets: list[np.ndarray],
+        q_start: np.ndarray,
+        drop: bool,
+    ) -> PickPlacePlan:
+        o = self.options
+        if drop:
+            steps = [(APPROACH, False, None), (GRASP, True, ATTACH), (LIFT, True, None),
+                     (TRANSFER, False, DETACH)]  # fmt: skip
+        else:
+            steps = [(APPROACH, False, None), (GRASP, True, ATTACH), (LIFT, True, None),
+                     (TRANSFER, False, None), (PLACE, True, DETACH),
+                     (RETREAT, True, None)]  # fmt: skip
+        motions = []
+        q_now, T_now = q_start, None
+        for (kind, straight, action), q_goal, T_goal in zip(steps, qs, targets, strict=True):
+            if straight:
+                trajectory = self._straight(q_now, q_goal, T_now, T_goal)
+            else:
+                trajectory = plan_segment(q_now, q_goal, self.limits, o.dt)
+            where = self._trajectory_collision(trajectory)
+            if where is not None:
+                raise _InfeasibleError(f"the {kind} motion collides at t={where:.3f} s")
+            motions.append(Motion(kind, trajectory, action, T_goal))
+            # A tracked straight move ends within the IK tolerance of its goal: go on from there.
+            q_now, T_now = np.array(trajectory.q[-1]), T_goal
+        return PickPlacePlan(
+            motions=tuple(motions),
+            T_world_part_goal=cand.T_goal,
+            grasp=Grasp(cand.face, math.degrees(cand.roll), cand.T_part_tool),
+            R_delta=cand.R_delta,
+            candidate_index=cand.index,
+            duration=float(sum(m.trajectory.duration for m in motions)),
+            planning_time=0.0,
+            regrasps=0,
+            needs_regrasp=False,
+            regrasp=None,
+            rejections={},
+            q_end=np.array(motions[-1].trajectory.q[-1]),
+        )
+
+    # ------------------------------------------------------------------ regrasp
+    def _plan_regrasp(
+        self,
+        box: PartBox,
+        rotations: list[np.ndarray],
+        q_start: np.ndarray,
+        rejections: dict[str, list[str]],
+    ) -> PickPlacePlan | None:
+        """First leg of a two-step reorientation through a 90° tilt onto the place site.
+
+        Cheap checks first: both legs' waypoints (IK, collisions) before the first leg's
+        trajectories; the second leg is only checked, since the cell re-measures the part on
+        the site and plans it then (:meth:`plan_second_leg`).
+        """
+        R_pick = box.T_world_part[:3, :3]
+        extents = np.asarray(box.extents_xyz, float)
+        pick_cache: dict = {}
+        for index, R_delta in enumerate(rotations):
+            # Both steps near 90° first: the tilt whose remainder is the smallest rotation.
+            # A tilt equal to R_delta is the one-leg problem that just failed.
+            tilts = sorted(
+                (
+                    item
+                    for item in _tilts(R_pick).items()
+                    if rotation_distance(R_delta @ item[1].T, np.eye(3)) > 1e-6
+                ),
+                key=lambda item: rotation_distance(R_delta @ item[1].T, np.eye(3)),
+            )
+            for name, R_first in tilts:
+                key = f"regrasp R_delta[{index}] via {name}"
+                first_rej: dict[str, list[str]] = {}
+                check = self._plan_leg(
+                    box, [R_first], q_start, first_rej, build=False, pick_cache=pick_cache
+                )
+                if check is None:
+                    rejections[key] = ["first leg: " + r for r in first_rej["R_delta[0]"]]
+                    continue
+                # The part at rest on the site after the first leg (no release clearance).
+                T_mid = check.candidate.T_goal.copy()
+                T_mid[2, 3] -= self.options.place_clearance
+                R_rest = R_delta @ R_first.T
+                second_rej: dict[str, list[str]] = {}
+                second = self._plan_leg(
+                    PartBox(T_mid, extents), [R_rest], check.waypoints[-1], second_rej, build=False
+                )
+                if second is None:
+                    rejections[key] = ["second leg: " + r for r in second_rej["R_delta[0]"]]
+                    continue
+                first = self._plan_leg(box, [R_first], q_start, first_rej, pick_cache=pick_cache)
+                if first is None:
+                    rejections[key] = ["first leg: " + r for r in first_rej["R_delta[0]"]]
+                    continue
+                info = RegraspInfo(
+                    R_first=R_first,
+                    R_remaining=R_rest,
+                    T_world_part_intermediate=T_mid,
+                    R_world_part_final=R_delta @ R_pick,
+                    extents_xyz=extents,
+                    second_leg_estimate=second.duration_estimate,
+                )
+                return first._replace(
+                    candidate_index=index, regrasps=1, needs_regrasp=True, regrasp=info
+                )
+        return None
+
+
+class _LegCheck(NamedTuple):
+    """A leg's best candidate with every waypoint solved, before trajectories."""
+
+    duration_estimate: float  # [s] Ruckig time of the chain of waypoints
+    candidate: _Candidate
+    waypoints: list[np.ndarray]
+    targets: list[np.ndarray]
+
+
+class _InfeasibleError(Exception):
+    """A candidate's trajectory fails a check (internal: it becomes a rejection reason)."""
