@@ -118,6 +118,8 @@ def test_regeneration_is_byte_identical(tmp_path):
         assert sorted(f.name for f in new.iterdir()) == sorted(FILES)
         assert sorted(f.name for f in old.iterdir()) == sorted(FILES), part_id
         match, mismatch, errors = filecmp.cmpfiles(new, old, FILES, shallow=False)
+        # A mismatch after editing urdf/cell.toml (camera 2, pedestal, table) or the generator
+        # means the committed parts are stale: run `cell parts generate` and commit urdf/parts.
         assert mismatch == [] and errors == [], (part_id, mismatch, errors)
 
 
@@ -169,6 +171,13 @@ def test_symmetry_detection_on_known_faces():
     assert face_symmetry_deg(hexagon.faces()[0], plain) == 60
     assert face_symmetry_deg(triangle.faces()[0], plain) == 120
     assert face_symmetry_deg(triangle.faces()[0], band) == 360
+    dots = FaceDesign("dots", ((200, 40, 40), (40, 40, 200)), count=2)
+    odd_dot = FaceDesign("dots", ((200, 40, 40), (40, 40, 200), (40, 200, 40)), count=2, where=1)
+    assert face_symmetry_deg(cube.faces()[0], dots) == 90
+    assert face_symmetry_deg(cube.faces()[0], odd_dot) == 360
+    # WP2's subtle tones (about 25 levels apart) still break the symmetry.
+    subtle = FaceDesign("band", ((150, 175, 200), (170, 150, 190)), frac=0.3, where=3)
+    assert face_symmetry_deg(brick.faces()[0], subtle) == 360
 
 
 def test_targets_have_no_rotational_symmetry():

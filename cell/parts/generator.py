@@ -85,4 +85,7 @@ def generate_parts(
             frame = stage.render_face(meta, meta.target_face, 0.0)
             write_png(folder / "target.png", frame.rgb)
             written.append(folder)
+    from cell.parts import _load_cached
+
+    _load_cached.cache_clear()  # meta files may have changed under the cache
     return written

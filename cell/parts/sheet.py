@@ -3,7 +3,8 @@
 Rows are parts, columns are faces (in face-index order), each rendered by camera 2 under the
 controlled light with that face up on the pedestal at yaw 0 and cropped around the part. The target
 face is framed in magenta. Each cell is labelled with the face name and its symmetry; a cell for a
-face the part can never show on top in a stable rest is marked "unstable-up".
+face the part can never show on top in a stable rest (a triangular prism's sides) is marked
+"never up".
 """
 
 from __future__ import annotations
@@ -55,7 +56,7 @@ def contact_sheet(metas: Iterable[PartMeta], stage: PartStage) -> NDArray[np.uin
             sym = "none" if face.symmetry_deg == 360 else f"{face.symmetry_deg}deg"
             text = f"{face.name} sym {sym}"
             if face.index not in meta.up_faces:
-                text = f"{face.name} unstable-up"
+                text = f"{face.name} never up"
             cv2.putText(sheet, text, (x0 + 3, y0 + _CELL + 11), font, 0.33, (0, 0, 0), 1)
     return sheet
 

@@ -92,6 +92,17 @@ def _fill(img: NDArray[np.uint8], color: RGB) -> None:
     img[:, :] = color
 
 
+_SHIFT = 4  # sub-pixel bits for OpenCV drawing
+
+
+def _circle(img, center, radius: float, color: RGB, thickness: int = -1) -> None:
+    """A circle at a continuous position (pixel edges at integers, as the canvas rect), drawn
+    with sub-pixel accuracy so that mirrored layouts stay exactly mirrored."""
+    k = 1 << _SHIFT
+    c = (int(round((center[0] - 0.5) * k)), int(round((center[1] - 0.5) * k)))
+    cv2.circle(img, c, int(round(radius * k)), color, thickness, cv2.LINE_8, _SHIFT)
+
+
 def _paint_plain(img, rect, d: FaceDesign, fill: bool) -> None:
     if fill:
         _fill(img, d.colors[0])
@@ -124,8 +135,8 @@ def _paint_corner(img, rect, d: FaceDesign, fill: bool) -> None:
     cx, cy, sx, sy = [(x0, y0, 1, 1), (x1, y0, -1, 1), (x1, y1, -1, -1), (x0, y1, 1, -1)][
         d.where % 4
     ]
-    yy, xx = np.mgrid[0:h, 0:w].astype(np.float64)
-    inside = (xx + 0.5 - cx) * sx / legx + (yy + 0.5 - cy) * sy / legy < 1.0
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float64) + 0.5  # pixel centres
+    inside = (xx - cx) * sx / legx + (yy - cy) * sy / legy < 1.0
     img[inside] = d.colors[1]
 
 
@@ -142,7 +153,7 @@ def _paint_split(img, rect, d: FaceDesign, fill: bool) -> None:
 def _paint_stripes(img, rect, d: FaceDesign, fill: bool) -> None:
     h, w = img.shape[:2]
     n, palette = max(d.count, 2), d.colors
-    yy, xx = np.mgrid[0:h, 0:w].astype(np.float64)
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float64) + 0.5  # pixel centres
     x0, y0, x1, y1 = rect
     if d.where == 0:  # horizontal bands, first colour at the top
         coord = (yy - y0) / (y1 - y0)
@@ -217,15 +228,13 @@ def _paint_arrow(img, rect, d: FaceDesign, fill: bool) -> None:
         tail = np.array([0.3, 0.3]) @ rot.T * np.array([w, h]) + np.array(
             [(x0 + x1) / 2.0, (y0 + y1) / 2.0]
         )
-        cv2.circle(
-            img, tuple(np.round(tail).astype(int)), int(round(0.12 * min(w, h))), d.colors[2], -1
-        )
+        _circle(img, tail, 0.12 * min(w, h), d.colors[2])
 
 
 def _paint_gradient(img, rect, d: FaceDesign, fill: bool) -> None:
     h, w = img.shape[:2]
     x0, y0, x1, y1 = rect
-    yy, xx = np.mgrid[0:h, 0:w].astype(np.float64)
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float64) + 0.5  # pixel centres
     if d.where == 0:
         s = (yy - y0) / (y1 - y0)
     elif d.where == 1:
@@ -247,15 +256,12 @@ def _paint_dots(img, rect, d: FaceDesign, fill: bool) -> None:
         _fill(img, d.colors[0])
     n = max(d.count, 1)
     x0, y0, x1, y1 = rect
-    radius = int(round(0.3 * min(x1 - x0, y1 - y0) / n))
+    radius = 0.3 * min(x1 - x0, y1 - y0) / n
     for r in range(n):
         for c in range(n):
             color = d.colors[2] if len(d.colors) > 2 and r * n + c == d.where else d.colors[1]
-            center = (
-                int(round(x0 + (c + 0.5) * (x1 - x0) / n)),
-                int(round(y0 + (r + 0.5) * (y1 - y0) / n)),
-            )
-            cv2.circle(img, center, radius, color, -1)
+            center = (x0 + (c + 0.5) * (x1 - x0) / n, y0 + (r + 0.5) * (y1 - y0) / n)
+            _circle(img, center, radius, color)
 
 
 def _paint_ring(img, rect, d: FaceDesign, fill: bool) -> None:
@@ -265,13 +271,10 @@ def _paint_ring(img, rect, d: FaceDesign, fill: bool) -> None:
     size = min(x1 - x0, y1 - y0)
     offsets = [(-1, -1), (1, -1), (1, 1), (-1, 1)]
     ox, oy = offsets[d.where % 4]
-    center = (
-        int(round((x0 + x1) / 2 + ox * 0.17 * (x1 - x0))),
-        int(round((y0 + y1) / 2 + oy * 0.17 * (y1 - y0))),
-    )
-    cv2.circle(img, center, int(round(0.3 * size)), d.colors[1], int(round(0.12 * size)))
+    center = ((x0 + x1) / 2 + ox * 0.17 * (x1 - x0), (y0 + y1) / 2 + oy * 0.17 * (y1 - y0))
+    _circle(img, center, 0.3 * size, d.colors[1], int(round(0.12 * size)))
     if len(d.colors) > 2:
-        cv2.circle(img, center, int(round(0.12 * size)), d.colors[2], -1)
+        _circle(img, center, 0.12 * size, d.colors[2])
 
 
 _PAINTERS: dict[str, Callable[..., None]] = {
@@ -351,22 +354,32 @@ def face_symmetry_deg(face: FaceGeometry, design: FaceDesign) -> int:
     """Smallest in-plane rotation that leaves the painted face unchanged [deg]; 360 means none.
 
     The face (polygon and paint) is rotated about its centre by each angle that maps the polygon
-    onto itself; it counts as symmetric when, inside the polygon (eroded by 3 px to ignore edge
-    resampling), at most 1% of the pixels change by more than 40 levels.
+    onto itself. Both versions are shrunk to camera scale (48 px on the longer side, where
+    one-pixel rasterisation offsets of the 256 px canvas vanish) and the face counts as symmetric
+    when, inside the polygon eroded by 2 px, at most 2% of the pixels differ by more than 16
+    levels in some channel.
     """
     img, mask = face_canvas(face, design)
     h, w = mask.shape
-    inner = cv2.erode(mask.astype(np.uint8), np.ones((7, 7), np.uint8)).astype(bool)
     for angle in _candidate_angles(face):
         if angle in (90, 180) and len(face.polygon) == 4:
             rotated = np.rot90(img, k=angle // 90)  # exact for rectangles
         else:
             M = cv2.getRotationMatrix2D(((w - 1) / 2.0, (h - 1) / 2.0), float(angle), 1.0)
             rotated = cv2.warpAffine(img, M, (w, h), flags=cv2.INTER_NEAREST)
-        diff = np.abs(rotated.astype(int) - img.astype(int)).max(axis=2)
-        if np.mean(diff[inner] > 40) <= 0.01:
+        scale = _SYMMETRY_PX / max(w, h)
+        size = (max(1, int(round(w * scale))), max(1, int(round(h * scale))))
+        a = cv2.resize(img, size, interpolation=cv2.INTER_AREA).astype(int)
+        b = cv2.resize(rotated, size, interpolation=cv2.INTER_AREA).astype(int)
+        small = cv2.resize(mask.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST)
+        inner = cv2.erode(small, np.ones((5, 5), np.uint8)).astype(bool)
+        diff = np.abs(a - b).max(axis=2)
+        if np.mean(diff[inner] > 16) <= 0.02:
             return angle
     return 360
+
+
+_SYMMETRY_PX = 48  # [px] about a face's width in camera 1 and camera 2 images
 
 
 def tile_uv(tile_index: int, s: float, t: float) -> tuple[float, float]:
