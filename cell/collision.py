@@ -52,9 +52,12 @@ def obstacles_from_layout(cell: CellConfig) -> list[ObstacleBox]:
     """The fixed boxes of a cell layout: table, conveyor belt, place pedestal, reject bin.
 
     The conveyor is a box of height ``top_z`` on the table, spanning ``start_xy`` to ``end_xy``
-    along its length (extended by half its width at both ends, the rollers) and ``width`` across.
+    along its length plus the belt slab's margin at both ends (:data:`cell.world.BELT_MARGIN`,
+    the slab at its home position) and ``width`` across.
     The reject bin is taken as a solid box of its size, which is conservative for its walls.
     """
+    from cell.world import BELT_MARGIN
+
     table = ObstacleBox("table", tuple(cell.table.center_xyz), tuple(cell.table.size_xyz))
     top = cell.table.center_xyz[2] + cell.table.size_xyz[2] / 2.0
     start = np.asarray(cell.conveyor.start_xy, float)
@@ -65,7 +68,9 @@ def obstacles_from_layout(cell: CellConfig) -> list[ObstacleBox]:
     if abs(along[1]) > 1e-9 and abs(along[0]) > 1e-9:
         raise CellError("obstacles_from_layout: the conveyor must run along x or y")
     centre = 0.5 * (start + end)
-    size_xy = (length + w, w) if abs(along[0]) > abs(along[1]) else (w, length + w)
+    # The belt slab at its home position (cell.world): BELT_MARGIN beyond both ends.
+    slab = length + 2 * BELT_MARGIN
+    size_xy = (slab, w) if abs(along[0]) > abs(along[1]) else (w, slab)
     belt_h = cell.conveyor.top_z - top
     boxes = [table]
     if belt_h > 0:
@@ -114,8 +119,8 @@ class PyBulletCollisionChecker:
         *,
         margin: float = 0.003,  # [m]
         self_margin: float = 0.0,  # [m]
-        tool_radius: float = 0.02,  # [m]
-        tip_clearance: float = 0.02,  # [m]
+        tool_radius: float = 0.012,  # [m]
+        tip_clearance: float = 0.01,  # [m]
     ) -> None:
         if margin < 0 or self_margin < 0 or tool_radius <= 0 or tip_clearance < 0:
             raise CellError(
@@ -140,10 +145,18 @@ class PyBulletCollisionChecker:
     # ------------------------------------------------------------------ construction
     @classmethod
     def from_layout(cls, cell: CellConfig, arm: ArmConfig, **kwargs) -> PyBulletCollisionChecker:
-        """A checker for ``arm`` in the layout ``cell`` (the layout's base pose and boxes)."""
+        """A checker for ``arm`` in the layout ``cell``: the layout's base pose and boxes, and the
+        suction cup's radius for the tool proxy (unless ``tool_radius`` is given).
+
+        Pass the same arm config the planner's ``RobotModel`` is built from (with the cup's
+        length in ``T_flange_tool`` when the tool point is the cup's lip).
+        """
         from kinematics.rotations import make_T, rpy_to_matrix
 
         T_world_base = make_T(rpy_to_matrix(cell.arm.base_rpy), cell.arm.base_xyz)
+        suction = getattr(cell, "suction", None)
+        if suction is not None:
+            kwargs.setdefault("tool_radius", suction.radius)
         return cls(arm.with_base_pose(T_world_base), obstacles_from_layout(cell), **kwargs)
 
     def _build(self, tool_radius: float, tip_clearance: float) -> None:
