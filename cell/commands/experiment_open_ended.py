@@ -1,0 +1,128 @@
+"""``cell experiment open-ended``: the simulated teacher of seed 001 (Fig. 13), many runs."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+HELP = "open-ended category learning with the simulated teacher (seed 001 Fig. 13)"
+
+THRESHOLDS = (0.67, 0.7, 0.8, 0.9)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.description = (
+        "Teach three views of a category, ask about unseen views of the learned categories, "
+        "correct mistakes (a correction stores the view); introduce the next category once the "
+        "protocol accuracy over the last 3n answers is above the threshold; stop when the "
+        "categories run out or after --patience questions without crossing it. Each run has "
+        "its own fixed category order; runs go to a process pool (or Ray)."
+    )
+    parser.add_argument(
+        "--dataset",
+        help="a folder of CATEGORY.tar.xz archives or category folders of .pcd views, or "
+        "'cell:parts'; default: ../shared/datasets/restaurant relative to the repository "
+        "root, if it exists (otherwise --dataset is required)",
+    )
+    parser.add_argument("--cache", help="where archives are unpacked (default ~/.cache/...)")
+    parser.add_argument(
+        "--descriptor",
+        help="good, esf, good-rgb, esf-rgb or deep (default: perception's "
+        "DEFAULT_CLOUD_DESCRIBER, the best shape + colour descriptor)",
+    )
+    parser.add_argument("--bins", type=int, default=15, help="GOOD bins (default 15)")
+    parser.add_argument(
+        "--threshold",
+        type=float,
+        default=0.67,
+        choices=THRESHOLDS,
+        help="protocol threshold tau (default 0.67)",
+    )
+    parser.add_argument("--runs", type=int, default=10, help="independent runs (default 10)")
+    parser.add_argument("--k", type=int, default=1, help="k-NN neighbours (1, 3, 5, 7, 10)")
+    parser.add_argument(
+        "--distance", default="chiSquared", help="distance function (default chiSquared)"
+    )
+    parser.add_argument(
+        "--patience",
+        type=int,
+        default=100,
+        help="questions without crossing the threshold before the run stops (default 100)",
+    )
+    parser.add_argument("--seed", type=int, default=0, help="base seed of the orders (0)")
+    parser.add_argument(
+        "--views-per-category", type=int, help="use only the first N views of each category"
+    )
+    parser.add_argument("--categories", type=int, help="use only the first N categories")
+    parser.add_argument("--workers", type=int, help="worker processes (default: CPU count)")
+    parser.add_argument(
+        "--backend",
+        default="process",
+        choices=("process", "ray"),
+        help="process (concurrent.futures, default) or ray (only if 'ray' is installed)",
+    )
+    parser.add_argument("--plot", action="store_true", help="write the plots of Figs. 15-18")
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=Path("runs/open_ended"),
+        help="folder for results.json and the plots (default runs/open_ended)",
+    )
+    parser.add_argument("--json", action="store_true", help="print the figures as JSON")
+
+
+def main(args: argparse.Namespace) -> int:
+    from cell.commands.experiment_offline import _default_dataset
+    from cell.experiments import offline
+    from cell.experiments.open_ended import format_table, plot_runs, run_open_ended
+    from learning.exceptions import ExperimentError
+    from learning.openended.pools import ray_available
+
+    if args.backend == "ray" and not ray_available():
+        raise ExperimentError(
+            "--backend ray needs the optional 'ray' package, which is not installed "
+            "(pip install ray); use --backend process"
+        )
+    dataset = args.dataset or _default_dataset()
+    if dataset is None:
+        raise ExperimentError(
+            f"no --dataset given and the default {offline.DEFAULT_DATASET} does not exist"
+        )
+    descriptor = args.descriptor
+    if descriptor is None:
+        from perception.pointcloud import DEFAULT_CLOUD_DESCRIBER
+
+        descriptor = DEFAULT_CLOUD_DESCRIBER
+    views = offline.load_views(
+        dataset,
+        cache=args.cache,
+        views_per_category=args.views_per_category,
+        categories=args.categories,
+        seed=args.seed,
+    )
+    figures, runs = run_open_ended(
+        views,
+        descriptor=descriptor,
+        bins=args.bins,
+        threshold=args.threshold,
+        runs=args.runs,
+        k=args.k,
+        distance=args.distance,
+        patience=args.patience,
+        seed=args.seed,
+        workers=args.workers,
+        backend=args.backend,
+    )
+    out = args.out / f"{descriptor}_tau{args.threshold}"
+    if args.plot:
+        figures["plots"] = plot_runs(runs, views.categories, args.threshold, out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "results.json").write_text(json.dumps(figures, indent=2))
+    figures["results_json"] = str(out / "results.json")
+    if args.json:
+        print(json.dumps(figures, indent=2))
+    else:
+        print(format_table(figures))
+        print(f"results -> {figures['results_json']}")
+    return 0

@@ -1,0 +1,386 @@
+"""Offline 3-D object recognition (seed 001, Sec. II): describe every view, 10-fold k-NN.
+
+Where it sits: ``cell experiment offline`` -> here. A dataset path (a folder of
+``CATEGORY.tar.xz`` archives or category folders, see :mod:`learning.openended.dataset`) or the
+cell's own depth views (``cell:parts``, :mod:`cell.experiments.cell_clouds`) becomes a list of
+:class:`~perception.pointcloud.PointCloud` with category labels; each view is described once
+per descriptor configuration (perception's describers, by name), and the descriptor matrix goes
+to :func:`learning.openended.evaluation.cross_validate`, which reuses it across folds, K and
+distance functions. Results: JSON figures, a CSV for sweeps, a confusion heat map PNG.
+
+The restaurant views come from the Fine-grained Point-cloud Object Dataset: S. Xiong, G.
+Tziafas, H. Kasaei, "Enhancing Fine-Grained 3D Object Recognition using Hybrid Multi-Modal
+Vision Transformer-CNN Models", arXiv:2210.04613, 2023.
+"""
+
+from __future__ import annotations
+
+import csv
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+
+from cell.layout import REPO_ROOT
+
+__all__ = [
+    "BINNED_DESCRIPTORS",
+    "CELL_SOURCE",
+    "DEFAULT_DATASET",
+    "DescribedViews",
+    "Views",
+    "best_rows",
+    "describe_views",
+    "format_best_table",
+    "load_views",
+    "plot_confusion",
+    "run_offline",
+    "run_sweep",
+]
+
+DEFAULT_DATASET = REPO_ROOT.parent / "shared" / "datasets" / "restaurant"
+CELL_SOURCE = "cell:parts"
+BINNED_DESCRIPTORS = ("good", "good-rgb")  # the descriptors that take --bins
+SWEEP_DESCRIPTORS = ("good", "esf", "good-rgb", "esf-rgb")
+SWEEP_BINS = (5, 10, 15, 20, 30)
+
+
+class Views(NamedTuple):
+    """The point clouds of a dataset with their categories.
+
+    Attributes:
+        source: The dataset path or ``cell:parts``.
+        categories: Category names; ``y`` indexes into them.
+        clouds: One PointCloud per view.
+        y: ``(N,)`` category index of each view.
+        names: A readable name per view (its file name, or part id and view number).
+        read_seconds: Time to read (or render) all views [s].
+    """
+
+    source: str
+    categories: tuple[str, ...]
+    clouds: list
+    y: np.ndarray
+    names: tuple[str, ...]
+    read_seconds: float
+
+
+class DescribedViews(NamedTuple):
+    """Descriptors of every view for one descriptor configuration.
+
+    Attributes:
+        descriptor: Describer name.
+        bins: Bins for the binned describers, else None.
+        X: ``(N, d)`` descriptors.
+        y: ``(N,)`` category index.
+        categories: Category names.
+        descriptor_ms: Mean time to describe one view [ms].
+        describe_seconds: Time to describe all views [s].
+    """
+
+    descriptor: str
+    bins: int | None
+    X: np.ndarray
+    y: np.ndarray
+    categories: tuple[str, ...]
+    descriptor_ms: float
+    describe_seconds: float
+
+
+def load_views(
+    dataset: str | Path,
+    *,
+    cache: str | Path | None = None,
+    views_per_category: int | None = None,
+    categories: int | None = None,
+    seed: int = 0,
+) -> Views:
+    """Read every view of ``dataset`` (a folder, or ``cell:parts`` to render the cell's parts).
+
+    Raises:
+        DatasetError: the folder is missing, has no categories or holds a corrupt archive.
+        PCDError: a view file is corrupt, truncated or empty (the message names it).
+    """
+    start = time.perf_counter()
+    if str(dataset) == CELL_SOURCE:
+        from cell.experiments.cell_clouds import render_part_clouds
+
+        rendered = render_part_clouds(
+            views_per_part=views_per_category or 20, parts=categories, seed=seed
+        )
+        return Views(
+            CELL_SOURCE,
+            rendered.categories,
+            rendered.clouds,
+            rendered.y,
+            rendered.names,
+            time.perf_counter() - start,
+        )
+    from learning.openended.dataset import open_dataset
+    from perception.pointcloud import read_pcd
+
+    index = open_dataset(dataset, cache=cache).subset(views_per_category, categories)
+    clouds, y, names = [], [], []
+    for i, files in enumerate(index.views):
+        for path in files:
+            clouds.append(read_pcd(path))
+            y.append(i)
+            names.append(path.name)
+    return Views(
+        str(dataset),
+        index.categories,
+        clouds,
+        np.asarray(y, int),
+        tuple(names),
+        time.perf_counter() - start,
+    )
+
+
+def make_describer(descriptor: str, bins: int | None):
+    """The perception describer ``descriptor`` (with ``n_bins=bins`` for GOOD-based ones)."""
+    from perception.pointcloud import make_cloud_describer
+
+    if descriptor in BINNED_DESCRIPTORS and bins is not None:
+        return make_cloud_describer(descriptor, n_bins=bins)
+    return make_cloud_describer(descriptor)
+
+
+def describe_views(views: Views, descriptor: str, bins: int | None = 15) -> DescribedViews:
+    """Describe every view once with ``descriptor``; time each call."""
+    describer = make_describer(descriptor, bins)
+    rows = []
+    elapsed = 0.0
+    for cloud in views.clouds:
+        start = time.perf_counter()
+        rows.append(np.asarray(describer.describe(cloud), float))
+        elapsed += time.perf_counter() - start
+    return DescribedViews(
+        descriptor,
+        bins if descriptor in BINNED_DESCRIPTORS else None,
+        np.stack(rows),
+        views.y,
+        views.categories,
+        1000.0 * elapsed / max(1, len(rows)),
+        elapsed,
+    )
+
+
+def plot_confusion(
+    confusion: np.ndarray, categories: Sequence[str], path: Path, title: str
+) -> Path:
+    """Heat map of the row-normalised confusion matrix (seed 001, Figs. 6-7) as a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rates = confusion / np.maximum(confusion.sum(axis=1, keepdims=True), 1)
+    size = 3.0 + 0.35 * len(categories)
+    fig, ax = plt.subplots(figsize=(size + 1.5, size))
+    image = ax.imshow(rates, cmap="Blues", vmin=0.0, vmax=1.0)
+    ax.set_xticks(range(len(categories)), categories, rotation=90)
+    ax.set_yticks(range(len(categories)), categories)
+    ax.set_xlabel("recognised category")
+    ax.set_ylabel("true category")
+    ax.set_title(title)
+    for i in range(len(categories)):
+        for j in range(len(categories)):
+            if confusion[i, j]:
+                ax.text(
+                    j,
+                    i,
+                    str(confusion[i, j]),
+                    ha="center",
+                    va="center",
+                    fontsize=6,
+                    color="white" if rates[i, j] > 0.5 else "black",
+                )
+    fig.colorbar(image, ax=ax, fraction=0.046, label="fraction of the true category")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def _label(descriptor: str, bins: int | None) -> str:
+    return descriptor if bins is None else f"{descriptor}-{bins}"
+
+
+def run_offline(
+    views: Views,
+    *,
+    descriptor: str,
+    bins: int | None,
+    k: int,
+    distance: str,
+    folds: int,
+    seed: int,
+    out: Path | None,
+) -> dict:
+    """One configuration: describe, cross-validate, write the heat map; the JSON figures."""
+    from learning.openended.evaluation import cross_validate
+
+    described = describe_views(views, descriptor, bins)
+    start = time.perf_counter()
+    (result,) = cross_validate(
+        described.X, described.y, distances=(distance,), ks=(k,), folds=folds, seed=seed
+    )
+    cv_seconds = time.perf_counter() - start
+    per_class = np.diag(result.confusion) / np.maximum(result.confusion.sum(axis=1), 1)
+    figures = {
+        "dataset": views.source,
+        "descriptor": descriptor,
+        "bins": described.bins,
+        "k": k,
+        "distance": distance,
+        "folds": folds,
+        "seed": seed,
+        "categories": len(views.categories),
+        "views": len(views.clouds),
+        "descriptor_length": int(described.X.shape[1]),
+        "instance_accuracy": result.instance_accuracy,
+        "class_accuracy": result.class_accuracy,
+        "seconds": views.read_seconds + described.describe_seconds + cv_seconds,
+        "descriptor_ms": described.descriptor_ms,
+        "read_seconds": views.read_seconds,
+        "describe_seconds": described.describe_seconds,
+        "cv_seconds": cv_seconds,
+        "per_class_accuracy": dict(zip(views.categories, map(float, per_class), strict=True)),
+    }
+    if out is not None:
+        name = f"confusion_{_label(descriptor, described.bins)}_k{k}_{distance}.png"
+        title = (
+            f"{_label(descriptor, described.bins)}, K={k}, {distance}: "
+            f"instance acc. {result.instance_accuracy:.4f}"
+        )
+        figures["confusion_png"] = str(
+            plot_confusion(result.confusion, views.categories, out / name, title)
+        )
+    return figures
+
+
+SWEEP_COLUMNS = (
+    "exp",
+    "descriptor",
+    "bins",
+    "k",
+    "distance",
+    "instance_accuracy",
+    "class_accuracy",
+    "seconds",
+    "descriptor_ms",
+)
+
+
+def run_sweep(
+    views: Views,
+    *,
+    descriptors: Sequence[str],
+    bins: Sequence[int],
+    ks: Sequence[int],
+    distances: Sequence[str],
+    folds: int,
+    seed: int,
+    out: Path,
+    progress=None,
+) -> dict:
+    """The grid descriptor x bins x K x distance: CSV rows, best rows, best heat map."""
+    from learning.openended.evaluation import cross_validate
+
+    rows, confusions = [], {}
+    for descriptor in descriptors:
+        for n_bins in bins if descriptor in BINNED_DESCRIPTORS else (None,):
+            described = describe_views(views, descriptor, n_bins)
+            results = cross_validate(
+                described.X, described.y, distances=distances, ks=ks, folds=folds, seed=seed
+            )
+            for result in results:
+                row = {
+                    "exp": len(rows) + 1,
+                    "descriptor": descriptor,
+                    "bins": n_bins,
+                    "k": result.k,
+                    "distance": result.distance,
+                    "instance_accuracy": result.instance_accuracy,
+                    "class_accuracy": result.class_accuracy,
+                    # what this configuration's whole run costs: read + describe + 10 folds
+                    "seconds": views.read_seconds + described.describe_seconds + result.seconds,
+                    "descriptor_ms": described.descriptor_ms,
+                }
+                rows.append(row)
+                confusions[row["exp"]] = result.confusion
+            if progress is not None:
+                progress(f"{_label(descriptor, n_bins)}: {len(results)} configurations done")
+    out.mkdir(parents=True, exist_ok=True)
+    csv_path = out / "sweep.csv"
+    with csv_path.open("w", newline="") as stream:
+        writer = csv.DictWriter(stream, fieldnames=SWEEP_COLUMNS)
+        writer.writeheader()
+        for row in rows:
+            writer.writerow({**row, "bins": "" if row["bins"] is None else row["bins"]})
+    best = best_rows(rows)
+    overall = max(rows, key=_instance_key)
+    title = (
+        f"best: {_label(overall['descriptor'], overall['bins'])}, K={overall['k']}, "
+        f"{overall['distance']}: instance acc. {overall['instance_accuracy']:.4f}"
+    )
+    png = plot_confusion(
+        confusions[overall["exp"]], views.categories, out / "confusion_best.png", title
+    )
+    return {
+        "dataset": views.source,
+        "folds": folds,
+        "seed": seed,
+        "categories": len(views.categories),
+        "views": len(views.clouds),
+        "configurations": len(rows),
+        "csv": str(csv_path),
+        "confusion_png": str(png),
+        "best": best,
+        "overall_best": overall,
+    }
+
+
+def _instance_key(row: dict) -> tuple:
+    return (row["instance_accuracy"], row["class_accuracy"], -row["seconds"])
+
+
+def _class_key(row: dict) -> tuple:
+    return (row["class_accuracy"], row["instance_accuracy"], -row["seconds"])
+
+
+def best_rows(rows: Sequence[dict]) -> dict:
+    """Per descriptor: the best row by instance accuracy and the best by class accuracy
+    (ties go to the other accuracy, then to the faster run)."""
+    best = {}
+    for descriptor in dict.fromkeys(r["descriptor"] for r in rows):
+        mine = [r for r in rows if r["descriptor"] == descriptor]
+        best[descriptor] = {
+            "instance": max(mine, key=_instance_key),
+            "class": max(mine, key=_class_key),
+        }
+    return best
+
+
+def format_best_table(best: dict) -> str:
+    """The best configurations laid out as seed 001 Figs. 4-5 (one column per winner)."""
+    lines = []
+    for descriptor, winners in best.items():
+        a, b = winners["instance"], winners["class"]
+        table = [
+            ("", "best Ins-Acc", "best Avg-Class-Acc"),
+            ("EXP", a["exp"], b["exp"]),
+            ("Obj.Desc.", descriptor.upper(), descriptor.upper()),
+            ("#bins", a["bins"] if a["bins"] is not None else "-", b["bins"] or "-"),
+            ("K", a["k"], b["k"]),
+            ("Dist.Func.", a["distance"], b["distance"]),
+            ("Ins-Acc", f"{a['instance_accuracy']:.4f}", f"{b['instance_accuracy']:.4f}"),
+            ("Avg-Class-Acc", f"{a['class_accuracy']:.4f}", f"{b['class_accuracy']:.4f}"),
+            ("Time(s)", f"{a['seconds']:.3f}", f"{b['seconds']:.3f}"),
+        ]
+        lines += [f"{str(r[0]):<15}{str(r[1]):<16}{r[2]}" for r in table]
+        lines.append("")
+    return "\n".join(lines)

@@ -1,0 +1,186 @@
+"""``cell experiment offline`` / ``open-ended`` end to end on a tiny subset of real PCD views."""
+
+import csv
+import json
+import shutil
+import tarfile
+from pathlib import Path
+
+import pytest
+
+from cell.cli import main
+from cell.experiments.offline import DEFAULT_DATASET
+
+SAMPLE = Path(__file__).parent / "data" / "pcd"
+CATEGORIES = ("cocacola", "fork", "plate")
+VIEWS = 6
+
+
+@pytest.fixture(scope="module")
+def tiny_dataset(tmp_path_factory) -> Path:
+    """A folder of category folders with a few real views each: the committed sample when it
+    has enough views, else copied from the restaurant archives."""
+    if SAMPLE.is_dir():
+        folders = [p for p in SAMPLE.iterdir() if p.is_dir()]
+        if len(folders) >= 2 and all(len(list(f.glob("*.pcd"))) >= VIEWS for f in folders):
+            return SAMPLE
+    if not DEFAULT_DATASET.is_dir():
+        pytest.skip(f"no PCD sample in {SAMPLE} and no dataset at {DEFAULT_DATASET}")
+    root = tmp_path_factory.mktemp("tiny")
+    for category in CATEGORIES:
+        (root / category).mkdir()
+        with tarfile.open(DEFAULT_DATASET / f"{category}.tar.xz") as tar:
+            for i in range(1, VIEWS + 1):
+                member = tar.getmember(f"{category}/{category}_{i}.pcd")
+                (root / category / f"{category}_{i}.pcd").write_bytes(
+                    tar.extractfile(member).read()
+                )
+    return root
+
+
+def _run(capsys, argv):
+    code = main(argv)
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+def test_offline_json_keys_and_heat_map(tiny_dataset, tmp_path, capsys):
+    code, out, _ = _run(
+        capsys,
+        [
+            "experiment",
+            "offline",
+            "--dataset",
+            str(tiny_dataset),
+            "--descriptor",
+            "good",
+            "--bins",
+            "5",
+            "--k",
+            "1",
+            "--distance",
+            "motyka",
+            "--folds",
+            "3",
+            "--json",
+            "--out",
+            str(tmp_path),
+        ],
+    )
+    assert code == 0
+    figures = json.loads(out)
+    for key in ("instance_accuracy", "class_accuracy", "seconds", "descriptor_ms"):
+        assert key in figures
+    assert 0.0 <= figures["instance_accuracy"] <= 1.0
+    assert 0.0 <= figures["class_accuracy"] <= 1.0
+    # three very different shapes: far better than the 1/3 of guessing
+    assert figures["instance_accuracy"] > 0.6
+    assert figures["views"] == sum(len(list(p.glob("*.pcd"))) for p in tiny_dataset.iterdir())
+    assert figures["descriptor_length"] == 3 * 5 * 5
+    assert figures["seconds"] >= figures["describe_seconds"] > 0
+    assert Path(figures["confusion_png"]).read_bytes()[:4] == b"\x89PNG"
+
+
+def test_offline_sweep_csv_and_best_table(tiny_dataset, tmp_path, capsys):
+    code, out, _ = _run(
+        capsys,
+        [
+            "experiment",
+            "offline",
+            "--dataset",
+            str(tiny_dataset),
+            "--sweep",
+            "--descriptor",
+            "good",
+            "--bins",
+            "3,5",
+            "--k",
+            "1,3",
+            "--distance",
+            "euclidean,chiSquared",
+            "--folds",
+            "3",
+            "--out",
+            str(tmp_path),
+        ],
+    )
+    assert code == 0
+    rows = list(csv.DictReader((tmp_path / "sweep.csv").open()))
+    assert len(rows) == 2 * 2 * 2
+    assert {r["bins"] for r in rows} == {"3", "5"}
+    assert "Ins-Acc" in out and "Dist.Func." in out and "GOOD" in out
+    assert (tmp_path / "confusion_best.png").exists()
+
+
+def test_open_ended_runs_and_average(tiny_dataset, tmp_path, capsys):
+    code, out, _ = _run(
+        capsys,
+        [
+            "experiment",
+            "open-ended",
+            "--dataset",
+            str(tiny_dataset),
+            "--descriptor",
+            "good",
+            "--bins",
+            "5",
+            "--threshold",
+            "0.67",
+            "--runs",
+            "2",
+            "--workers",
+            "1",
+            "--json",
+            "--plot",
+            "--out",
+            str(tmp_path),
+        ],
+    )
+    assert code == 0
+    figures = json.loads(out)
+    keys = {"iterations", "categories", "instances_per_category", "f1", "protocol_accuracy"}
+    assert len(figures["runs"]) == 2
+    assert all(keys <= set(run) for run in figures["runs"])
+    assert set(figures["average"]) == keys
+    assert all(1 <= run["categories"] <= len(CATEGORIES) for run in figures["runs"])
+    assert len(figures["plots"]) == 4 and all(Path(p).exists() for p in figures["plots"])
+
+
+def test_offline_folder_without_categories(tmp_path, capsys):
+    code, _, err = _run(capsys, ["experiment", "offline", "--dataset", str(tmp_path), "--json"])
+    assert code == 2
+    assert str(tmp_path) in err and "no categories" in err
+
+
+def test_offline_corrupt_view_names_the_file(tiny_dataset, tmp_path, capsys):
+    for category in ("a", "b"):
+        shutil.copytree(next(p for p in tiny_dataset.iterdir() if p.is_dir()), tmp_path / category)
+    bad = next((tmp_path / "b").glob("*.pcd"))
+    bad.write_bytes(bad.read_bytes()[:300])  # truncated
+    code, _, err = _run(
+        capsys,
+        [
+            "experiment",
+            "offline",
+            "--dataset",
+            str(tmp_path),
+            "--folds",
+            "2",
+            "--json",
+            "--out",
+            str(tmp_path / "out"),
+        ],
+    )
+    assert code == 2
+    assert bad.name in err
+
+
+def test_offline_rejects_lists_without_sweep(tiny_dataset, capsys):
+    code, _, err = _run(
+        capsys, ["experiment", "offline", "--dataset", str(tiny_dataset), "--k", "1,3"]
+    )
+    assert code == 2 and "--k takes one value" in err
+    code, _, err = _run(
+        capsys, ["experiment", "offline", "--dataset", str(tiny_dataset), "--distance", "l1"]
+    )
+    assert code == 2 and "chiSquared" in err
