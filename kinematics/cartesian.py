@@ -114,8 +114,8 @@ def track_cartesian_path(
         max_angle_step: Largest tool rotation between path points [rad].
         max_joint_step: Largest joint motion between neighbouring points [rad] before it counts
             as a jump to another IK branch.
-        ik_options: Options for every solve; default ``IKOptions(max_restarts=0)`` (restarts
-            would allow jumps between branches).
+        ik_options: Options for every solve; default ``IKOptions(max_restarts=0,
+            time_budget=0.05)`` (restarts would allow jumps between branches).
 
     Raises:
         TrajectoryError: malformed poses or arguments, or ``q_start`` not at ``T_world_start``.
@@ -137,7 +137,9 @@ def track_cartesian_path(
     if ik_options is None:
         from kinematics.ik.base import IKOptions
 
-        ik_options = IKOptions(max_restarts=0)
+        # Warm-started solves converge in a few iterations; the generous budget only keeps a
+        # busy machine's scheduling hiccups from turning into spurious failures.
+        ik_options = IKOptions(max_restarts=0, time_budget=0.05)
 
     T_at_start = np.asarray(model.fk(q0), dtype=float)
     position_gap = float(np.linalg.norm(T_at_start[:3, 3] - T_start[:3, 3]))
@@ -152,8 +154,17 @@ def track_cartesian_path(
 
     length = float(np.linalg.norm(T_goal[:3, 3] - T_start[:3, 3]))
     angle = rotation_distance(T_start[:3, :3], T_goal[:3, :3])
+    if length < 1e-9 and angle < 1e-9:  # nothing to track: the path is the start point
+        n_points = 5
+        return CartesianPath(
+            np.linspace(0.0, 1.0, n_points),
+            np.tile(q0, (n_points, 1)),
+            np.tile(T_start, (n_points, 1, 1)),
+        )
     # At least 4 steps so the spline has curvature to fit; more when the path is long.
-    n_steps = max(4, math.ceil(length / max_step), math.ceil(angle / max_angle_step))
+    n_steps = max(  # (the 1e-9 keeps 0.1 m / 5 mm at 20 steps despite rounding)
+        4, math.ceil(length / max_step - 1e-9), math.ceil(angle / max_angle_step - 1e-9)
+    )
     s = np.linspace(0.0, 1.0, n_steps + 1)
     q = np.empty((n_steps + 1, model.nq))
     poses = np.empty((n_steps + 1, 4, 4))
@@ -252,7 +263,7 @@ def time_cartesian_path(path: CartesianPath, limits: JointLimits, dt: float) -> 
         )
     spline = CubicSpline(path.s, path.q, axis=0, bc_type="not-a-knot")
     Q1, Q2, Q3 = _spline_bounds(spline)
-    if not np.any(Q1 > 0.0):  # no joint moves: a zero-length path
+    if not np.any(Q1 > 1e-12):  # no joint moves (start pose = goal pose): stay put
         q = path.q[:1]
         zeros = np.zeros_like(q)
         return Trajectory(np.zeros(1), q, zeros, zeros, zeros, knot_times=(0.0, 0.0))

@@ -154,6 +154,12 @@ class JointLimits:
         big = np.finfo(float).max
         return _readonly(np.maximum(lower, -big)), _readonly(np.minimum(upper, big))
 
+    @functools.cached_property
+    def _position_bounds(self) -> tuple[list[float], list[float]]:
+        """The position rows of :attr:`_state_bounds` as plain lists (for the extrema check)."""
+        lower, upper = self._state_bounds
+        return lower[0].tolist(), upper[0].tolist()
+
     @classmethod
     def from_model(cls, model: object) -> JointLimits:
         """Limits of a :class:`kinematics.model.RobotModel` (its ``q_min`` ... ``j_max``)."""
@@ -384,6 +390,76 @@ def check_limits(
 # Closed-form evaluation of Ruckig profiles
 
 
+class _JointPhases(NamedTuple):
+    """One joint's solved motion as plain lists: phase durations ``t`` and jerks ``j`` (n each),
+    and the states ``p``, ``v``, ``a`` at the n + 1 phase boundaries.
+
+    Plain Python on purpose: for 7 joints and ~8 phases, list arithmetic is several times faster
+    than numpy's per-call overhead, and this runs inside every timed segment calculation.
+    """
+
+    t: list[float]
+    j: list[float]
+    p: list[float]
+    v: list[float]
+    a: list[float]
+
+    @staticmethod
+    def from_ruckig(trajectory: ruckig.Trajectory, may_brake: bool) -> list[_JointPhases]:
+        """Read Ruckig's profiles; ``may_brake=False`` (a start at rest, which never needs a
+        brake pre-trajectory) skips reading the brake profiles."""
+        phases = []
+        for profile in trajectory.profiles[0]:
+            brake = profile.brake if may_brake else None
+            if brake is not None and brake.duration > 0.0:  # the start state had to be braked
+                p, v, a = brake.p, brake.v, brake.a
+                phases.append(
+                    _JointPhases(
+                        [*brake.t, *profile.t],
+                        [*brake.j, *profile.j],
+                        [p[0], p[1], *profile.p],
+                        [v[0], v[1], *profile.v],
+                        [a[0], a[1], *profile.a],
+                    )
+                )
+            else:
+                phases.append(_JointPhases(profile.t, profile.j, profile.p, profile.v, profile.a))
+        return phases
+
+    def position_range(self) -> tuple[float, float]:
+        """Exact minimum and maximum position over the motion.
+
+        Extremes lie at phase boundaries or where the velocity ``v + a tau + j tau^2 / 2``
+        crosses zero inside a phase. (Ruckig 0.19.4's own ``position_extrema`` misses extremes
+        inside constant-acceleration phases, so it is not used.)
+        """
+        p, v, a, j, t = self.p, self.v, self.a, self.j, self.t
+        low, high = min(p), max(p)
+        for k, d in enumerate(t):
+            if d <= 0.0:
+                continue
+            vk, ak, jk = v[k], a[k], j[k]
+            if vk * v[k + 1] >= 0.0:
+                # No sign change between the ends: a zero needs a velocity extreme inside the
+                # phase with the opposite sign.
+                if jk == 0.0:
+                    continue
+                tau_star = -ak / jk
+                if not (0.0 < tau_star < d) or (vk - ak * ak / (2.0 * jk)) * (vk + v[k + 1]) >= 0:
+                    continue
+            if jk == 0.0:
+                roots = (-vk / ak,) if ak != 0.0 else ()
+            else:
+                disc = ak * ak - 2.0 * jk * vk
+                root = math.sqrt(disc) if disc > 0.0 else 0.0
+                roots = ((-ak + root) / jk, (-ak - root) / jk)
+            for tau in roots:
+                if 0.0 < tau < d:
+                    x = p[k] + tau * (vk + tau * (ak / 2.0 + tau * jk / 6.0))
+                    low, high = min(low, x), max(high, x)
+        return low, high
+
+
 class _PhaseTable:
     """Piecewise-constant-jerk motion of every joint: phase start times and start states.
 
@@ -396,59 +472,28 @@ class _PhaseTable:
         self.start, self.p, self.v, self.a, self.j = start, p, v, a, j
 
     @classmethod
-    def from_ruckig(cls, trajectory: ruckig.Trajectory, t_offset: float) -> _PhaseTable:
-        # Phases per joint: 2 brake phases (zero length unless the start state had to be braked),
-        # the 7 profile phases, then the final state held at zero jerk.
-        durations, p, v, a, j = [], [], [], [], []
-        for profile in trajectory.profiles[0]:
-            brake = profile.brake
-            durations.append([*brake.t, *profile.t])
-            profile_p, profile_v, profile_a = profile.p, profile.v, profile.a
-            if brake.duration > 0.0:
-                p.append([*brake.p, *profile_p])
-                v.append([*brake.v, *profile_v])
-                a.append([*brake.a, *profile_a])
-                j.append([*brake.j, *profile.j, 0.0])
-            else:  # unused brake slots hold stale values: fill them with the start state
-                p.append([profile_p[0], profile_p[0], *profile_p])
-                v.append([profile_v[0], profile_v[0], *profile_v])
-                a.append([profile_a[0], profile_a[0], *profile_a])
-                j.append([0.0, 0.0, *profile.j, 0.0])
-        cumulative = np.cumsum(np.array(durations), axis=1)
-        start = np.empty((cumulative.shape[0], cumulative.shape[1] + 1))
-        start[:, 0] = t_offset
-        start[:, 1:] = cumulative + t_offset
-        return cls(start, np.array(p), np.array(v), np.array(a), np.array(j))
+    def from_phases(cls, phases: Sequence[_JointPhases], t_offset: float) -> _PhaseTable:
+        """Stack per-joint phase lists; shorter ones (no brake) are padded at the end with
+        zero-length copies of the final state, which are never selected."""
+        width = max(len(ph.t) for ph in phases) + 1  # phases + the held final state
+        start = np.empty((len(phases), width))
+        p, v, a, j = (np.empty((len(phases), width)) for _ in range(4))
+        for i, ph in enumerate(phases):
+            n = len(ph.t)
+            start[i, 0] = t_offset
+            start[i, 1 : n + 1] = np.cumsum(ph.t) + t_offset
+            start[i, n + 1 :] = start[i, n]
+            p[i, : n + 1], v[i, : n + 1], a[i, : n + 1] = ph.p, ph.v, ph.a
+            p[i, n + 1 :], v[i, n + 1 :], a[i, n + 1 :] = ph.p[-1], ph.v[-1], ph.a[-1]
+            j[i, :n] = ph.j
+            j[i, n:] = 0.0
+        return cls(start, p, v, a, j)
 
     @classmethod
     def at_rest(cls, q: NDArray[np.float64], t_offset: float) -> _PhaseTable:
         """A joint configuration held still (a zero-length segment)."""
         column = np.zeros((q.shape[0], 1))
         return cls(column + t_offset, q[:, None].copy(), column, column.copy(), column.copy())
-
-    def position_range(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Exact per-joint minimum and maximum position over the whole motion.
-
-        Extremes are at phase boundaries or where the velocity ``v + a tau + j tau^2 / 2``
-        crosses zero inside a phase. (Ruckig 0.19.4's own ``position_extrema`` misses extremes
-        inside constant-acceleration phases, so it is not used.)
-        """
-        p, v, a, j = self.p, self.v, self.a, self.j
-        low, high = p.min(axis=1), p.max(axis=1)
-        d = np.diff(self.start, axis=1)
-        p0, v0, a0, j0 = p[:, :-1], v[:, :-1], a[:, :-1], j[:, :-1]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            root = np.sqrt(a0 * a0 - 2.0 * j0 * v0)  # NaN when the velocity has no zero
-            linear = j0 == 0.0
-            for sign in (1.0, -1.0):
-                tau = np.where(linear, -v0 / a0, (-a0 + sign * root) / j0)
-                inside = (tau > 0.0) & (tau < d)  # False for NaN and Inf
-                if inside.any():
-                    tau = np.where(inside, tau, 0.0)
-                    at = p0 + tau * (v0 + tau * (a0 / 2.0 + tau * j0 / 6.0))
-                    low = np.minimum(low, np.where(inside, at, np.inf).min(axis=1))
-                    high = np.maximum(high, np.where(inside, at, -np.inf).max(axis=1))
-        return low, high
 
     def __call__(self, times: NDArray[np.float64]) -> TrajectoryState:
         # Phase index per joint and time: the last phase starting at or before t (Ruckig's
@@ -602,18 +647,39 @@ def _validate_segment(
     return states
 
 
-class Segment(NamedTuple):
+class Segment:
     """One solved state-to-state motion, before sampling.
 
     Attributes:
-        table: Its exact closed-form description (phase start times, states and jerks).
         duration: Duration [s], a whole number of control periods.
         t_offset: Start time [s] of the segment within its chain.
     """
 
-    table: _PhaseTable
-    duration: float
-    t_offset: float
+    __slots__ = ("_phases", "_q_rest", "_table", "duration", "t_offset")
+
+    def __init__(self, phases, q_rest, duration: float, t_offset: float) -> None:
+        self._phases = phases  # list[_JointPhases], or None for a zero-length motion
+        self._q_rest = q_rest
+        self._table: _PhaseTable | None = None
+        self.duration = duration
+        self.t_offset = t_offset
+
+    @property
+    def table(self) -> _PhaseTable:
+        """The closed-form description for sampling (built on first use)."""
+        if self._table is None:
+            if self._phases is None:
+                self._table = _PhaseTable.at_rest(self._q_rest, self.t_offset)
+            else:
+                self._table = _PhaseTable.from_phases(self._phases, self.t_offset)
+        return self._table
+
+    def position_range(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Exact per-joint minimum and maximum positions [rad]."""
+        if self._phases is None:
+            return self._q_rest.copy(), self._q_rest.copy()
+        low, high = zip(*(ph.position_range() for ph in self._phases), strict=True)
+        return np.array(low), np.array(high)
 
 
 def compute_segment(
@@ -641,11 +707,13 @@ def compute_segment(
     states = _validate_segment(q_start, q_goal, limits, v_start, a_start, v_goal)
     solver = _Solver.get(limits.nq, dt)
     inp = solver.inp
-    inp.current_position = states[0]
-    inp.target_position = states[1]
-    inp.current_velocity = states[2]
-    inp.current_acceleration = states[3]
-    inp.target_velocity = states[4]
+    # Plain lists convert into Ruckig's vectors ~10x faster than numpy arrays.
+    q_start_, q_goal_, v_start_, a_start_, v_goal_ = states.tolist()
+    inp.current_position = q_start_
+    inp.target_position = q_goal_
+    inp.current_velocity = v_start_
+    inp.current_acceleration = a_start_
+    inp.target_velocity = v_goal_
     solver.set_limits(limits)
     trajectory = ruckig.Trajectory(limits.nq)
     try:
@@ -656,22 +724,23 @@ def compute_segment(
     if result not in (ruckig.Result.Working, ruckig.Result.Finished):
         raise TrajectoryError(f"Ruckig found no trajectory: {result.name}", field="q_goal")
     if trajectory.duration <= 0.0:  # already there: Ruckig leaves the profiles unset
-        return Segment(_PhaseTable.at_rest(states[1], t_offset), 0.0, t_offset)
-    table = _PhaseTable.from_ruckig(trajectory, t_offset)
+        return Segment(None, states[1], 0.0, t_offset)
+    at_rest = a_start is None and (v_start is None or not any(v_start_))
+    phases = _JointPhases.from_ruckig(trajectory, may_brake=not at_rest)
     # Community Ruckig ignores position limits: check the exact extrema ourselves.
-    lower, upper = limits._state_bounds
-    low, high = table.position_range()
-    outside = (low < lower[0]) | (high > upper[0])
-    if outside.any():
-        i = int(np.flatnonzero(outside)[0])
-        raise TrajectoryError(
-            f"joint {i} would leave its position limits [{limits.q_min[i]:.6g}, "
-            f"{limits.q_max[i]:.6g}] rad (reaches [{low[i]:.6g}, {high[i]:.6g}]): the "
-            "boundary velocities cannot be braked in the room left",
-            field="v_start" if states[2, i] != 0.0 else "v_goal",
-            value=float(states[2, i] if states[2, i] != 0.0 else states[4, i]),
-        )
-    return Segment(table, float(trajectory.duration), t_offset)
+    q_low, q_high = limits._position_bounds
+    for i, joint in enumerate(phases):
+        low, high = joint.position_range()
+        if low < q_low[i] or high > q_high[i]:
+            moving = "v_start" if v_start_[i] != 0.0 else "v_goal"
+            raise TrajectoryError(
+                f"joint {i} would leave its position limits [{limits.q_min[i]:.6g}, "
+                f"{limits.q_max[i]:.6g}] rad (reaches [{low:.6g}, {high:.6g}]): the boundary "
+                "velocities cannot be braked in the room left",
+                field=moving,
+                value=v_start_[i] if moving == "v_start" else v_goal_[i],
+            )
+    return Segment(phases, states[1], float(trajectory.duration), t_offset)
 
 
 def plan_segment(

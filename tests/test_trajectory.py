@@ -183,7 +183,7 @@ def test_position_range_is_exact_inside_constant_acceleration_phases():
     # deceleration (where Ruckig 0.19.4's position_extrema reports 0.85 instead of 1.27).
     limits = JointLimits([-5.0], [5.0], [2.0], [1.0], [5.0])
     segment = compute_segment([0.0], [0.0], limits, v_start=[1.5])
-    low, high = segment.table.position_range()
+    low, high = segment.position_range()
     dense = plan_segment([0.0], [0.0], limits, dt=1e-4, v_start=[1.5]).q[:, 0]
     assert high[0] == pytest.approx(dense.max(), abs=1e-7)
     assert low[0] == pytest.approx(dense.min(), abs=1e-7)
