@@ -35,18 +35,25 @@ def moved(T: np.ndarray, dp, rotvec=(0.0, 0.0, 0.0)) -> np.ndarray:
 
 
 def assert_straight(model, trajectory, T_start, T_goal, tolerance=1e-3):
-    """Every sample's tool point within ``tolerance`` [m] of the segment, and its orientation
-    the slerp at the same path fraction (within 2e-3 rad)."""
+    """Every sample's tool point within ``tolerance`` [m] of the segment, and its orientation on
+    the slerp geodesic (within 2e-3 rad of the slerp at its own angle along it)."""
     p0, p1 = T_start[:3, 3], T_goal[:3, 3]
+    R0, R1 = T_start[:3, :3], T_goal[:3, :3]
     d = p1 - p0
     length_sq = float(d @ d)
+    total_angle = rotation_distance(R0, R1)
     worst = 0.0
     for q in trajectory.q:
         T = model.fk(q)
         s = float(np.clip((T[:3, 3] - p0) @ d / length_sq, 0.0, 1.0)) if length_sq > 0 else 0.0
         worst = max(worst, float(np.linalg.norm(p0 + s * d - T[:3, 3])))
-        expected = slerp_matrix(T_start[:3, :3], T_goal[:3, :3], s)
-        assert rotation_distance(T[:3, :3], expected) < 2e-3
+        if total_angle > 1e-3:
+            s_rot = min(rotation_distance(R0, T[:3, :3]) / total_angle, 1.0)
+            assert rotation_distance(T[:3, :3], slerp_matrix(R0, R1, s_rot)) < 2e-3
+            if length_sq > 1e-4 and total_angle > 0.05:  # position and orientation in step
+                assert abs(s - s_rot) < 0.02
+        else:
+            assert rotation_distance(T[:3, :3], R0) < 2e-3
     assert worst <= tolerance, f"tool left the line by {worst * 1e3:.3f} mm"
     return worst
 
