@@ -113,6 +113,7 @@ def test_regeneration_is_byte_identical(tmp_path):
     assert [f.name for f in written] == list(PART_IDS)
     committed = sorted(p.name for p in parts_dir().iterdir() if p.is_dir())
     assert committed == sorted(PART_IDS)
+    assert (tmp_path / "README.md").read_bytes() == (parts_dir() / "README.md").read_bytes()
     for part_id in PART_IDS:
         new, old = tmp_path / part_id, parts_dir() / part_id
         assert sorted(f.name for f in new.iterdir()) == sorted(FILES)
@@ -202,6 +203,13 @@ def test_class_rules():
     kinds = [m.shape_kind for m in METAS.values()]
     assert kinds.count("prism") >= 2 and kinds.count("box") > len(kinds) / 2
     assert sum(m.elongated and m.shape_kind == "box" for m in METAS.values()) >= 2
+    # SPEC.md: some elongated boxes have fewer stable faces (their tall 3 cm ends).
+    short = [i for i, m in METAS.items() if len(m.stable_faces) < len(m.faces)]
+    assert short and all(METAS[i].elongated for i in short)
+    for i in short:
+        meta = METAS[i]
+        for face in set(range(len(meta.faces))) - set(meta.stable_faces):
+            assert meta.faces[face].tip_angle_deg < 25.0 and face not in meta.up_faces
     assert len(part_ids("WP1")) == 7 and len(part_ids("WP2")) == 6 and len(part_ids("WP3")) == 7
 
 

@@ -85,7 +85,40 @@ def generate_parts(
             frame = stage.render_face(meta, meta.target_face, 0.0)
             write_png(folder / "target.png", frame.rgb)
             written.append(folder)
+    if ids is None:
+        (root / "README.md").write_text(
+            library_readme([read_part_meta(f / "meta.json") for f in written], seed)
+        )
     from cell.parts import _load_cached
 
     _load_cached.cache_clear()  # meta files may have changed under the cache
     return written
+
+
+def library_readme(metas: list, seed: int) -> str:
+    """``urdf/parts/README.md``: the library at a glance (written with every full generation)."""
+    lines = [
+        "# Workpiece library (generated)",
+        "",
+        f"Written by `cell parts generate` (seed {seed}); do not edit. See `cell/parts/` for the",
+        "design rules and `cell parts sheet --out FILE.png` for a picture of every face.",
+        "Each folder holds `part.urdf`, `part.obj` + `part.mtl` + `texture.png` (one 128 px tile",
+        "per face), `target.png` (camera 2, controlled light, target face up at yaw 0) and",
+        "`meta.json` (ground truth for scoring only).",
+        "",
+        "| id | class | shape | size [cm] | mass [g] | faces | stable faces | target face |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for m in metas:
+        shape = m.shape_kind
+        if shape == "prism":
+            shape = {3: "triangular prism", 6: "hexagonal prism"}.get(m.shape["sides"], "prism")
+        elif m.elongated:
+            shape = "elongated box"
+        size = " x ".join(f"{100 * v:.1f}" for v in m.size_m)
+        target = m.target
+        lines.append(
+            f"| {m.part_id} | {m.part_class} | {shape} | {size} | {1000 * m.mass_kg:.1f} | "
+            f"{len(m.faces)} | {len(m.stable_faces)} | {target.name} ({target.design}) |"
+        )
+    return "\n".join(lines) + "\n"

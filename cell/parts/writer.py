@@ -22,7 +22,12 @@ from cell.parts.textures import face_symmetry_deg, pack_atlas, tile_uv
 __all__ = ["FILES", "STABLE_TIP_DEG", "write_png", "write_part_files"]
 
 FILES = ("part.urdf", "part.obj", "part.mtl", "texture.png", "target.png", "meta.json")
-STABLE_TIP_DEG = 20.0  # [deg] a face is listed as stable when tipping off it needs this much tilt
+# [deg] A face is listed as stable when tipping off it needs at least this much tilt. Any face
+# whose centre of mass projects inside it stands still in simulation; the margin keeps parts off
+# faces where a small push (belt start, placement error, a 5 cm drop) could topple them. It drops
+# the 3 cm ends of the 7-7.5 cm elongated boxes (about 23 deg), as SPEC.md's "elongated boxes
+# with fewer stable faces", and keeps the triangular prisms' caps (25.7 and 33 deg).
+STABLE_TIP_DEG = 25.0
 FRICTION = {"lateral": 0.8, "rolling": 0.005, "spinning": 0.001}
 _FRAME_DOC = (
     "Part frame: origin at the centre of mass (the geometric centre). Box faces 0..5 = +x, -x, "
