@@ -345,6 +345,8 @@ def test_bad_output_folder_is_a_clear_error(tmp_path):
         generate_parts(a_file, ids=["WP1.1"])
     with pytest.raises(PartError, match="cannot create output folder"):
         generate_parts(a_file / "sub", ids=["WP1.1"])
+    with pytest.raises(PartError, match="cannot create output folder"):
+        generate_parts("/proc/cell-parts-out", ids=["WP1.1"])  # unwritable even for root
     with pytest.raises(PartError, match="seed"):
         generate_parts(tmp_path / "ok", seed=-1, ids=["WP1.1"])
 
