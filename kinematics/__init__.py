@@ -78,3 +78,22 @@ __all__ += [
     "rpy_to_matrix",
     "slerp_matrix",
 ]
+
+# Inverse kinematics (appended separately to keep edits apart).
+from kinematics.ik import (  # noqa: E402
+    IKOptions,
+    IKResult,
+    IKSolver,
+    available_ik_backends,
+    make_ik,
+    register_ik,
+)
+
+__all__ += [
+    "IKOptions",
+    "IKResult",
+    "IKSolver",
+    "available_ik_backends",
+    "make_ik",
+    "register_ik",
+]

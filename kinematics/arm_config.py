@@ -300,6 +300,51 @@ def reduce_model(full: Any, locked: dict[str, float], file: Path | None = None) 
     return pin.buildReducedModel(full, sorted(ids), q_ref)
 
 
+def urdf_with_absolute_meshes(config: ArmConfig) -> str:
+    """The arm's URDF text with every mesh path absolute.
+
+    ``package://`` URIs are resolved against ``config.package_dirs`` and relative paths against
+    the URDF's directory, for tools that resolve neither (MuJoCo, Robotics Toolbox).
+    """
+    import xml.etree.ElementTree as ET
+
+    root = ET.fromstring(config.urdf_path.read_text())
+    for mesh in root.iter("mesh"):
+        filename = mesh.get("filename", "")
+        mesh.set(
+            "filename", str(_resolve_mesh(filename, config.urdf_path.parent, config.package_dirs))
+        )
+    return ET.tostring(root, encoding="unicode")
+
+
+def urdf_root_link(config: ArmConfig) -> str:
+    """Name of the URDF's root link (the link that is no joint's child)."""
+    import xml.etree.ElementTree as ET
+
+    root = ET.fromstring(config.urdf_path.read_text())
+    children = {child.get("link") for child in root.iter("child")}
+    roots = [link.get("name") for link in root.findall("link") if link.get("name") not in children]
+    if len(roots) != 1:
+        raise ConfigError(
+            "the URDF must have exactly one root link", file=config.file, field="urdf", value=roots
+        )
+    return roots[0]
+
+
+def _resolve_mesh(filename: str, urdf_dir: Path, package_dirs: tuple[Path, ...]) -> Path:
+    if filename.startswith("package://"):
+        relative = filename[len("package://") :]
+        for directory in package_dirs:
+            candidate = directory / relative
+            if candidate.exists():
+                return candidate.resolve()
+        return (package_dirs[0] / relative).resolve() if package_dirs else Path(relative)
+    if filename.startswith("file://"):
+        return Path(filename[len("file://") :])
+    path = Path(filename)
+    return path if path.is_absolute() else (urdf_dir / path).resolve()
+
+
 def _urdf_source(f: Fields, file: Path) -> tuple[Path, tuple[Path, ...], str]:
     f.unknown_keys((*_URDF_SOURCES, "package_dirs"))
     given = [key for key in _URDF_SOURCES if f.has(key)]

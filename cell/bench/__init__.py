@@ -1,1 +1,1 @@
-"""Benchmarks behind `cell bench ...`: they print figures as JSON; no timing lives in tests."""
+"""Benchmark implementations behind ``cell bench ...``: protocols, peers, JSON figures."""

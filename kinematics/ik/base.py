@@ -1,0 +1,192 @@
+"""The IK interface: :class:`IKSolver.solve` turns a world target pose into joint positions.
+
+Third step of the kinematics data flow: a grasp or waypoint pose ``T_world_tool`` from the
+planner goes in, a configuration ``q`` (model order of :class:`~kinematics.model.RobotModel`)
+comes out, and trajectories are built between such configurations. Every backend (``qp``,
+``mink``, third-party ones from the registry) implements this one interface and returns an
+:class:`IKResult`; an unreachable target is a result with ``success=False`` and the best ``q``
+found, never an exception. Malformed input (NaN target, seed of the wrong size) raises.
+
+Errors are measured the same way by every backend, on the tool point of the model:
+``position_error = |p_target - p(q)|`` [m] and
+``rotation_error = |log3(R_target R(q)^T)|`` [rad] (the geodesic angle).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import numpy as np
+import pinocchio as pin
+
+from kinematics.exceptions import InvalidConfigurationError, InvalidTargetError
+from kinematics.model import RobotModel
+
+QP_SOLVERS = ("daqp", "osqp")
+
+
+@dataclass(frozen=True)
+class IKOptions:
+    """Options shared by the IK backends.
+
+    Attributes:
+        position_tolerance: [m] success when the tool point is this close to the target.
+        rotation_tolerance: [rad] and its orientation within this angle.
+        time_budget: [s] wall-clock budget of one solve, restarts included.
+        max_iterations: Iterations of one descent before a random restart.
+        max_restarts: Random restarts allowed after the seed's descent (``None``: as many as the
+            time budget allows; 0: only the seed, for continuous path tracking).
+        damping: Constant Levenberg-Marquardt damping added to the error-scaled one. It only
+            keeps the normal matrix definite: larger values slow convergence near singular
+            configurations (a smallest singular value of 1e-3 needs damping << 1e-6).
+        posture_weight: Weight of the posture task (0 = off). It is scaled by the task error,
+            so it biases the branch reached without spoiling convergence to the tolerance.
+        q_posture: Posture target (``None``: the model's home configuration).
+        qp_solver: "daqp" (default) or "osqp" for the limit-constrained steps.
+        seed: Seed of the random restarts (each solve starts its own generator from it, so a
+            solve is deterministic).
+    """
+
+    position_tolerance: float = 1e-5  # [m]
+    rotation_tolerance: float = 1e-5  # [rad]
+    time_budget: float = 0.005  # [s]
+    max_iterations: int = 40
+    max_restarts: int | None = None
+    damping: float = 1e-8
+    posture_weight: float = 0.0
+    q_posture: tuple[float, ...] | None = field(default=None)
+    qp_solver: str = "daqp"
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("position_tolerance", "rotation_tolerance", "time_budget"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+                raise ValueError(f"IKOptions.{name} must be a finite number > 0, got {value!r}")
+        for name in ("damping", "posture_weight"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"IKOptions.{name} must be a finite number >= 0, got {value!r}")
+        if not isinstance(self.max_iterations, int) or self.max_iterations < 1:
+            raise ValueError(
+                f"IKOptions.max_iterations must be an int >= 1, got {self.max_iterations!r}"
+            )
+        if self.max_restarts is not None and (
+            not isinstance(self.max_restarts, int) or self.max_restarts < 0
+        ):
+            raise ValueError(
+                f"IKOptions.max_restarts must be None or an int >= 0, got {self.max_restarts!r}"
+            )
+        if self.qp_solver not in QP_SOLVERS:
+            raise ValueError(
+                f"IKOptions.qp_solver must be one of {list(QP_SOLVERS)}, got {self.qp_solver!r}"
+            )
+        if self.q_posture is not None:
+            q_posture = tuple(float(v) for v in self.q_posture)
+            if not all(math.isfinite(v) for v in q_posture):
+                raise ValueError(f"IKOptions.q_posture must be finite, got {self.q_posture!r}")
+            object.__setattr__(self, "q_posture", q_posture)
+
+
+class IKResult(NamedTuple):
+    """Outcome of one IK solve.
+
+    Attributes:
+        q: The configuration reached (the best one seen when ``success`` is False), within the
+            joint limits.
+        success: Whether both errors are within the tolerances.
+        position_error: [m] distance of the tool point from the target.
+        rotation_error: [rad] angle between the tool and target orientations.
+        iterations: Iterations used, over all restarts.
+        time: [s] wall-clock time of the solve.
+    """
+
+    q: np.ndarray
+    success: bool
+    position_error: float
+    rotation_error: float
+    iterations: int
+    time: float
+
+
+class IKSolver(ABC):
+    """Inverse kinematics of one :class:`~kinematics.model.RobotModel`'s tool point.
+
+    Args:
+        model: The arm.
+    """
+
+    name: str = ""
+
+    def __init__(self, model: RobotModel) -> None:
+        if not isinstance(model, RobotModel):
+            raise TypeError(f"{type(self).__name__} needs a RobotModel, got {type(model).__name__}")
+        self.model = model
+
+    @abstractmethod
+    def solve(
+        self,
+        T_world_target: np.ndarray,
+        q_seed: np.ndarray,
+        options: IKOptions | None = None,
+    ) -> IKResult:
+        """Joint positions that put the tool point at ``T_world_target``.
+
+        Args:
+            T_world_target: Target pose of the tool point, 4x4 in the world frame.
+            q_seed: Start configuration, model order (clamped into the limits).
+            options: Tolerances, budget and tuning; defaults to ``IKOptions()``.
+
+        Returns:
+            The result; ``success=False`` (with the best ``q``) when the target is not reached.
+
+        Raises:
+            InvalidTargetError: The target is not a finite 4x4 rigid transform.
+            InvalidConfigurationError: The seed has the wrong size or NaN/Inf entries.
+        """
+
+    # ------------------------------------------------------------------ shared helpers
+    def check_target(self, T_world_target: np.ndarray) -> np.ndarray:
+        """The target as a float 4x4 array, or :class:`InvalidTargetError`."""
+        T = np.asarray(T_world_target, dtype=float)
+        if T.shape != (4, 4):
+            raise InvalidTargetError(f"IK target must be a 4x4 transform, got shape {T.shape}")
+        if not np.isfinite(T).all():
+            raise InvalidTargetError(f"IK target has NaN/Inf entries: {T.tolist()}")
+        R = T[:3, :3]
+        if np.abs(R @ R.T - np.eye(3)).max() > 1e-6 or np.linalg.det(R) < 0:
+            raise InvalidTargetError(f"IK target rotation is not orthonormal: {R.tolist()}")
+        if np.abs(T[3] - (0.0, 0.0, 0.0, 1.0)).max() > 1e-12:
+            raise InvalidTargetError(f"IK target last row must be [0, 0, 0, 1], got {T[3]}")
+        return T
+
+    def check_seed(self, q_seed: np.ndarray) -> np.ndarray:
+        """The seed as a fresh float array within the limits, or an error if malformed."""
+        model = self.model
+        q = np.array(q_seed, dtype=float)
+        if q.shape != (model.nq,):
+            raise InvalidConfigurationError(
+                f"IK seed for {model.name} must have shape ({model.nq},) for joints "
+                f"{list(model.joint_names)}, got shape {q.shape}"
+            )
+        if not np.isfinite(q).all():
+            raise InvalidConfigurationError(f"IK seed has NaN/Inf entries: {q.tolist()}")
+        return np.clip(q, model.q_min, model.q_max)
+
+    def pose_errors(self, q: np.ndarray, T_world_target: np.ndarray) -> tuple[float, float]:
+        """Position [m] and rotation [rad] errors of the tool point at ``q``, by FK."""
+        model = self.model
+        pin.forwardKinematics(model.pin_model, model.pin_data, q)
+        X = pin.updateFramePlacement(model.pin_model, model.pin_data, model.tool_frame_id)
+        position_error = float(np.linalg.norm(T_world_target[:3, 3] - X.translation))
+        rotation_error = float(np.linalg.norm(pin.log3(T_world_target[:3, :3] @ X.rotation.T)))
+        return position_error, rotation_error
+
+
+def clock() -> float:
+    """[s] the monotonic clock the backends time themselves with."""
+    return time.perf_counter()

@@ -1,0 +1,320 @@
+"""Backend ``mink``: differential IK by mink over a MuJoCo model built from the same URDF.
+
+Same interface and error measure as the ``qp`` backend (:mod:`kinematics.ik.qp`), a different
+kinematics engine: a second, independent implementation that the tests compare against the
+first. The MuJoCo model is compiled from the arm config's URDF once per solver:
+
+* ``package://`` and relative mesh paths are rewritten to absolute paths (MuJoCo resolves
+  neither), and a ``<mujoco><compiler discardvisual="true" fusestatic="false"
+  strippath="false"/></mujoco>`` block is added: ``fusestatic="false"`` keeps the bodies of
+  links on fixed joints (``panda_hand_tcp``, ``tool0``), so the tool frame exists;
+* locked joints become fixed joints at their locked value, so the MuJoCo model has exactly the
+  arm's joints;
+* a site :data:`kinematics.model.TOOL_FRAME` is attached to the tool body at
+  ``T_flange_tool``, and the root body is placed at ``T_world_base``.
+
+One iteration is one ``mink.solve_ik`` QP (FrameTask with Levenberg-Marquardt damping,
+ConfigurationLimit as inequality constraints, daqp or osqp through qpsolvers) integrated over
+``dt = 1``, a full Gauss-Newton step. Descents that stall restart from random configurations
+within the time budget, exactly like the ``qp`` backend.
+"""
+
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+
+import mink
+import mujoco
+import numpy as np
+import pinocchio as pin
+import qpsolvers
+from scipy.linalg.lapack import dposv
+
+from kinematics.arm_config import urdf_with_absolute_meshes
+from kinematics.exceptions import ConfigError
+from kinematics.ik.base import IKOptions, IKResult, IKSolver, clock
+from kinematics.model import TOOL_FRAME, RobotModel
+
+_STALL_WINDOW = 4  # iterations over which the error must halve, or the descent restarts
+_STALL_RATIO = 0.5
+_LM_DAMPING = 0.05  # mink FrameTask lm_damping: mu = 0.05 |e|^2 (the qp backend's 0.1 E)
+_LIMIT_GAIN = 0.95  # mink ConfigurationLimit gain: a step closes 95% of the gap to a limit
+
+
+def mujoco_xml_from_urdf(model: RobotModel) -> str:
+    """The arm's URDF, rewritten so MuJoCo can compile it (see the module docstring)."""
+    config = model.config
+    root = ET.fromstring(urdf_with_absolute_meshes(config))
+    for joint in root.iter("joint"):
+        name = joint.get("name")
+        if name in config.locked_joints:
+            _lock_joint(joint, config.locked_joints[name])
+    for joint in root.iter("joint"):
+        mimic = joint.find("mimic")
+        if mimic is not None:
+            joint.remove(mimic)
+    for tag in root.findall("mujoco"):
+        root.remove(tag)
+    extension = ET.SubElement(root, "mujoco")
+    ET.SubElement(
+        extension,
+        "compiler",
+        discardvisual="true",
+        fusestatic="false",
+        strippath="false",
+    )
+    return ET.tostring(root, encoding="unicode")
+
+
+def build_mujoco_model(model: RobotModel) -> mujoco.MjModel:
+    """Compile the arm's MuJoCo model with the tool site and the base pose."""
+    spec = mujoco.MjSpec.from_string(mujoco_xml_from_urdf(model))
+    config = model.config
+    body = spec.body(config.tool_frame)
+    if body is None:
+        raise ConfigError(
+            "the tool frame is not a MuJoCo body (it must be a URDF link)",
+            file=config.file,
+            field="tool.frame",
+            value=config.tool_frame,
+            choices=[b.name for b in spec.bodies if b.name],
+        )
+    site = body.add_site()
+    site.name = TOOL_FRAME
+    site.pos = config.T_flange_tool[:3, 3]
+    site.quat = _wxyz(config.T_flange_tool[:3, :3])
+    roots = [child for child in spec.worldbody.bodies]
+    T_world_base = config.T_world_base
+    for root in roots:
+        T_base_root = np.eye(4)
+        T_base_root[:3, 3] = root.pos
+        T_base_root[:3, :3] = pin.Quaternion(*root.quat).toRotationMatrix()  # w, x, y, z
+        T_world_root = T_world_base @ T_base_root
+        root.pos = T_world_root[:3, 3]
+        root.quat = _wxyz(T_world_root[:3, :3])
+    try:
+        return spec.compile()
+    except ValueError as exc:
+        raise ConfigError(
+            f"MuJoCo cannot compile the URDF: {exc}", file=config.file, field="urdf"
+        ) from None
+
+
+class MinkIK(IKSolver):
+    """mink differential IK on a MuJoCo model of the arm, with random restarts.
+
+    Args:
+        model: The arm.
+    """
+
+    name = "mink"
+
+    def __init__(self, model: RobotModel) -> None:
+        super().__init__(model)
+        self.mj_model = build_mujoco_model(model)
+        mj = self.mj_model
+        joint_names = [mj.joint(i).name for i in range(mj.njnt)]
+        missing = [name for name in model.joint_names if name not in joint_names]
+        if missing or mj.nq != model.nq or mj.nv != model.nq:
+            raise ConfigError(
+                f"MuJoCo model joints {joint_names} do not match the arm's "
+                f"{list(model.joint_names)}",
+                file=model.config.file,
+                field="urdf",
+            )
+        # MuJoCo qpos index of each model joint (both orders are the URDF's, but map by name).
+        self._qpos_index = np.array([mj.joint(name).qposadr[0] for name in model.joint_names])
+        self._q_min = np.array(model.q_min)
+        self._q_max = np.array(model.q_max)
+        self.configuration = mink.Configuration(mj)
+        self._task = mink.FrameTask(
+            TOOL_FRAME,
+            "site",
+            position_cost=1.0,
+            orientation_cost=1.0,
+            gain=1.0,
+            lm_damping=_LM_DAMPING,
+        )
+        self._limits = [mink.ConfigurationLimit(mj, gain=_LIMIT_GAIN)]
+        self._site_id = mj.site(TOOL_FRAME).id
+        self._default_options = IKOptions()
+
+    def _to_mujoco(self, q: np.ndarray) -> np.ndarray:
+        qpos = np.zeros(self.mj_model.nq)
+        qpos[self._qpos_index] = q
+        return qpos
+
+    def solve(
+        self,
+        T_world_target: np.ndarray,
+        q_seed: np.ndarray,
+        options: IKOptions | None = None,
+    ) -> IKResult:
+        t_start = clock()
+        options = options or self._default_options
+        T = self.check_target(T_world_target)
+        q = self.check_seed(q_seed)
+        deadline = t_start + options.time_budget
+        self._task.set_target(mink.SE3.from_matrix(T))
+        tasks = [self._task]
+        if options.posture_weight > 0.0:
+            posture = mink.PostureTask(self.mj_model, cost=options.posture_weight)
+            q_posture = (
+                np.array(options.q_posture)
+                if options.q_posture is not None
+                else np.array(self.model.q_home)
+            )
+            if q_posture.shape != (self.model.nq,):
+                raise ValueError(
+                    f"IKOptions.q_posture must have {self.model.nq} entries for {self.model.name}"
+                )
+            posture.set_target(self._to_mujoco(q_posture))
+            tasks.append(posture)
+
+        best = (math.inf, q)
+        iterations = 0
+        restarts = 0
+        rng = None
+        while True:
+            q, success, used, error_sq = self._descend(q, T, tasks, options, deadline)
+            iterations += used
+            if error_sq < best[0]:
+                best = (error_sq, q)
+            if success or clock() >= deadline:
+                break
+            if options.max_restarts is not None and restarts >= options.max_restarts:
+                break
+            if rng is None:
+                rng = np.random.default_rng(options.seed)
+            q = rng.uniform(self._q_min, self._q_max)
+            restarts += 1
+        q = best[1]
+        position_error, rotation_error = self.pose_errors(q, T)
+        return IKResult(
+            q=q,
+            success=(
+                position_error <= options.position_tolerance
+                and rotation_error <= options.rotation_tolerance
+            ),
+            position_error=position_error,
+            rotation_error=rotation_error,
+            iterations=iterations,
+            time=clock() - t_start,
+        )
+
+    def _descend(
+        self,
+        q: np.ndarray,
+        T: np.ndarray,
+        tasks: list,
+        options: IKOptions,
+        deadline: float,
+    ) -> tuple[np.ndarray, bool, int, float]:
+        """One mink descent from ``q``: (best q, success, iterations, best squared error)."""
+        configuration = self.configuration
+        data = configuration.data
+        site_id, qpos_index = self._site_id, self._qpos_index
+        p_target, R_target = T[:3, 3], T[:3, :3]
+        position_tolerance_sq = options.position_tolerance**2
+        rotation_tolerance_sq = options.rotation_tolerance**2
+        q_min, q_max = self._q_min, self._q_max
+        configuration.update(self._to_mujoco(q))
+        best_sq, best_q = math.inf, q
+        window_sq = math.inf
+        used = options.max_iterations
+        for iteration in range(options.max_iterations):
+            q = data.qpos[qpos_index].copy()
+            position_sq = float(np.sum((p_target - data.site_xpos[site_id]) ** 2))
+            R = data.site_xmat[site_id].reshape(3, 3)
+            rotation_sq = float(np.sum(pin.log3(R_target @ R.T) ** 2))
+            error_sq = position_sq + rotation_sq
+            if error_sq < best_sq:
+                best_sq, best_q = error_sq, q
+            if position_sq <= position_tolerance_sq and rotation_sq <= rotation_tolerance_sq:
+                return q, True, iteration + 1, error_sq
+            if iteration % _STALL_WINDOW == 0:
+                if iteration and error_sq > _STALL_RATIO * window_sq:
+                    used = iteration + 1
+                    break
+                window_sq = error_sq
+            if clock() >= deadline:
+                used = iteration + 1
+                break
+            dq = self.step(tasks, options)
+            if dq is None:
+                used = iteration + 1
+                break
+            configuration.integrate_inplace(dq, 1.0)
+            # The QP keeps q inside its limits; remove the last rounding error too.
+            data.qpos[qpos_index] = np.clip(data.qpos[qpos_index], q_min, q_max)
+            configuration.update()
+        return best_q, False, used, best_sq
+
+    def step(self, tasks: list, options: IKOptions) -> np.ndarray | None:
+        """The displacement ``dq`` of ``mink.solve_ik(configuration, tasks, dt=1, ...)``.
+
+        The QP is mink's own (``H, c`` from the tasks' weighted residuals and LM terms,
+        ``G dq <= h`` from :class:`mink.ConfigurationLimit`), assembled as ``mink.build_ik``
+        does. Its unconstrained minimiser ``-H^-1 c`` is the QP solution whenever it meets
+        ``G dq <= h``, which is most steps, so the QP solver (qpsolvers, ``options.qp_solver``)
+        only runs when a limit binds. ``tests/test_ik.py`` checks this against ``mink.solve_ik``.
+        """
+        configuration = self.configuration
+        jacobians, errors = [], []
+        mu = options.damping
+        for task in tasks:
+            weighted_jacobian, weighted_error, task_mu = task.compute_qp_residual(configuration)
+            jacobians.append(weighted_jacobian)
+            errors.append(weighted_error)
+            mu += task_mu
+        W = jacobians[0] if len(jacobians) == 1 else np.vstack(jacobians)
+        w = errors[0] if len(errors) == 1 else np.concatenate(errors)
+        H = W.T @ W
+        H.flat[:: H.shape[0] + 1] += mu
+        c = -(w @ W)
+        _, dq, info = dposv(H, -c)
+        inequality = self._limits[0].compute_qp_inequalities(configuration, 1.0)
+        if info == 0 and (inequality.G @ dq <= inequality.h).all():
+            return dq
+        problem = qpsolvers.Problem(H, c, inequality.G, inequality.h)
+        solution = qpsolvers.solve_problem(problem, solver=options.qp_solver)
+        return solution.x if solution.found else None
+
+
+def _lock_joint(joint: ET.Element, value: float) -> None:
+    """Turn a 1-DoF joint into a fixed joint at ``value`` (its origin absorbs the motion)."""
+    origin = joint.find("origin")
+    xyz = [
+        float(v) for v in (origin.get("xyz", "0 0 0") if origin is not None else "0 0 0").split()
+    ]
+    rpy = [
+        float(v) for v in (origin.get("rpy", "0 0 0") if origin is not None else "0 0 0").split()
+    ]
+    axis_element = joint.find("axis")
+    axis = np.array(
+        [
+            float(v)
+            for v in (axis_element.get("xyz") if axis_element is not None else "1 0 0").split()
+        ]
+    )
+    axis = axis / np.linalg.norm(axis)
+    T_parent_joint = pin.SE3(pin.rpy.rpyToMatrix(*rpy), np.array(xyz))
+    if joint.get("type") == "prismatic":
+        motion = pin.SE3(np.eye(3), axis * value)
+    else:
+        motion = pin.SE3(pin.exp3(axis * value), np.zeros(3))
+    T = T_parent_joint * motion
+    if origin is None:
+        origin = ET.SubElement(joint, "origin")
+    origin.set("xyz", " ".join(repr(float(v)) for v in T.translation))
+    origin.set("rpy", " ".join(repr(float(v)) for v in pin.rpy.matrixToRpy(T.rotation)))
+    joint.set("type", "fixed")
+    for tag in ("axis", "limit", "dynamics", "safety_controller", "mimic", "calibration"):
+        for element in joint.findall(tag):
+            joint.remove(element)
+
+
+def _wxyz(R: np.ndarray) -> np.ndarray:
+    quaternion = pin.Quaternion(np.asarray(R, dtype=float))
+    return np.array([quaternion.w, quaternion.x, quaternion.y, quaternion.z])

@@ -1,0 +1,246 @@
+"""Backend ``qp``: differential IK on Pinocchio, each step a QP with the joint limits as bounds.
+
+One step from ``q`` minimises the damped Gauss-Newton model of the pose error
+
+.. math::
+
+    \\min_{\\Delta q}\\; \\tfrac12 \\|J \\Delta q - e\\|^2
+        + \\tfrac12 (E + \\lambda) \\|\\Delta q\\|^2
+        + \\tfrac12 w_p E \\|q + \\Delta q - q_p\\|^2
+    \\quad \\text{s.t.}\\quad q_{min} - q \\le \\Delta q \\le q_{max} - q
+
+with ``e = [p_target - p(q); log3(R_target R(q)^T)]`` (world axes), ``J`` the world-aligned
+tool Jacobian, ``E = e^T e / 2`` the error-scaled Levenberg-Marquardt damping of Sugihara (2011),
+which makes the step a Gauss-Newton step near the solution (fast final convergence) and a short
+gradient-like step far from it, ``lambda`` the constant damping (``IKOptions.damping``, it keeps
+the 7-DoF normal matrix definite) and ``w_p`` the optional posture weight.
+
+The joint limits are constraints of the QP, never a clip of the result. The QP is solved in the
+cheapest exact way: the unconstrained minimiser (one Cholesky solve, LAPACK ``dposv``) is the QP
+solution whenever it satisfies the bounds, which is most steps; only when a bound would be crossed
+is the bounded QP handed to the QP solver (qpsolvers' daqp by default; OSQP, set up once per
+solver and then only ``update()``-d, when ``IKOptions.qp_solver == "osqp"``).
+
+A descent that has not converged within ``max_iterations`` or stalls restarts from a configuration
+drawn uniformly within the limits, until the time budget is spent: restarts are what lift the
+solve rate on targets whose mid-range seed falls in the wrong basin.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pinocchio as pin
+import qpsolvers
+from scipy.linalg.lapack import dposv
+
+from kinematics.ik.base import IKOptions, IKResult, IKSolver, clock
+from kinematics.model import RobotModel
+
+_LWA = pin.LOCAL_WORLD_ALIGNED
+_STALL_WINDOW = 4  # iterations over which the error must shrink by _STALL_RATIO, or restart
+_STALL_RATIO = 0.5
+_ERROR_DAMPING = 0.1  # Levenberg-Marquardt damping per unit of squared error e^T e / 2
+
+
+class QPIK(IKSolver):
+    """Damped-least-squares QP differential IK with joint-limit constraints and restarts.
+
+    Args:
+        model: The arm.
+    """
+
+    name = "qp"
+
+    def __init__(self, model: RobotModel) -> None:
+        super().__init__(model)
+        self._pin_model = model.pin_model
+        self._pin_data = model.pin_model.createData()  # own data: callers may use model.fk
+        self._frame_id = model.tool_frame_id
+        self._q_min = np.array(model.q_min)
+        self._q_max = np.array(model.q_max)
+        self._q_home = np.array(model.q_home)
+        self._nq = model.nq
+        n = self._nq
+        self._B = np.zeros((6, n + 1))
+        self._e = self._B[:, n]
+        self._BtB = np.zeros((n + 1, n + 1))
+        self._H = self._BtB[:n, :n]
+        self._g = self._BtB[:n, n]
+        self._H_diagonal = self._BtB.reshape(-1)[:: n + 2][:n]
+        self._problem = qpsolvers.Problem(np.eye(n), np.zeros(n), lb=np.zeros(n), ub=np.zeros(n))
+        self._default_options = IKOptions()
+        self._osqp = None
+
+    def solve(
+        self,
+        T_world_target: np.ndarray,
+        q_seed: np.ndarray,
+        options: IKOptions | None = None,
+    ) -> IKResult:
+        t_start = clock()
+        options = options or self._default_options
+        T = self.check_target(T_world_target)
+        q = self.check_seed(q_seed)
+        deadline = t_start + options.time_budget
+        p_target = np.ascontiguousarray(T[:3, 3])
+        R_target = np.ascontiguousarray(T[:3, :3])
+        q_posture = np.array(options.q_posture) if options.q_posture is not None else self._q_home
+        if q_posture.shape != (self._nq,):
+            raise ValueError(
+                f"IKOptions.q_posture must have {self._nq} entries for {self.model.name}"
+            )
+
+        best = (math.inf, q)
+        iterations = 0
+        restarts = 0
+        rng = None
+        while True:
+            q, success, used, error_sq = self._descend(
+                q, p_target, R_target, q_posture, options, deadline
+            )
+            iterations += used
+            if error_sq < best[0]:
+                best = (error_sq, q)
+            if success:
+                break
+            if clock() >= deadline:
+                break
+            if options.max_restarts is not None and restarts >= options.max_restarts:
+                break
+            if rng is None:
+                rng = np.random.default_rng(options.seed)
+            q = rng.uniform(self._q_min, self._q_max)
+            restarts += 1
+        q = best[1]
+        position_error, rotation_error = self.pose_errors(q, T)
+        return IKResult(
+            q=q,
+            success=(
+                position_error <= options.position_tolerance
+                and rotation_error <= options.rotation_tolerance
+            ),
+            position_error=position_error,
+            rotation_error=rotation_error,
+            iterations=iterations,
+            time=clock() - t_start,
+        )
+
+    def _descend(
+        self,
+        q: np.ndarray,
+        p_target: np.ndarray,
+        R_target: np.ndarray,
+        q_posture: np.ndarray,
+        options: IKOptions,
+        deadline: float,
+    ) -> tuple[np.ndarray, bool, int, float]:
+        """One damped descent from ``q``: (best q, success, iterations, best squared error)."""
+        model, data, frame_id = self._pin_model, self._pin_data, self._frame_id
+        q_min, q_max, n = self._q_min, self._q_max, self._nq
+        # B = [J | e]; B^T B holds J^T J, J^T e and e^T e in one small matmul.
+        B, BtB, H, g, H_diagonal = self._B, self._BtB, self._H, self._g, self._H_diagonal
+        e = self._e
+        position_tolerance_sq = options.position_tolerance**2
+        rotation_tolerance_sq = options.rotation_tolerance**2
+        tolerance_sq = position_tolerance_sq + rotation_tolerance_sq
+        damping = options.damping
+        error_damping = 0.5 * _ERROR_DAMPING
+        posture_weight = 0.5 * options.posture_weight
+        best_sq, best_q = math.inf, q
+        window_sq = math.inf
+        used = options.max_iterations
+        for iteration in range(options.max_iterations):
+            B[:, :n] = pin.computeFrameJacobian(model, data, q, frame_id, _LWA)
+            X = pin.updateFramePlacement(model, data, frame_id)
+            e[:3] = p_target - X.translation
+            e[3:] = pin.log3(R_target @ X.rotation.T)
+            np.dot(B.T, B, out=BtB)
+            error_sq = BtB[n, n]
+            if error_sq < best_sq:
+                best_sq, best_q = error_sq, q
+            if error_sq <= tolerance_sq:
+                position_sq = e[0] * e[0] + e[1] * e[1] + e[2] * e[2]
+                if position_sq <= position_tolerance_sq and (
+                    error_sq - position_sq <= rotation_tolerance_sq
+                ):
+                    return q, True, iteration + 1, error_sq
+            if iteration % _STALL_WINDOW == 0:
+                if iteration and error_sq > _STALL_RATIO * window_sq:
+                    used = iteration + 1
+                    break  # stalled: a local minimum or a limit holds it; restart
+                window_sq = error_sq
+            if clock() >= deadline:
+                used = iteration + 1
+                break
+            if posture_weight > 0.0:
+                w = posture_weight * error_sq
+                np.add(H_diagonal, error_damping * error_sq + damping + w, out=H_diagonal)
+                g += w * (q_posture - q)
+            else:
+                np.add(H_diagonal, error_damping * error_sq + damping, out=H_diagonal)
+            _, dq, info = dposv(H, g)
+            if info != 0:
+                used = iteration + 1
+                break
+            q_next = q + dq
+            if (q_next < q_min).any() or (q_next > q_max).any():
+                dq = self._bounded_step(q, options.qp_solver)
+                if dq is None:
+                    used = iteration + 1
+                    break
+                # The QP meets its bounds to solver precision; keep q exactly inside.
+                q_next = np.minimum(np.maximum(q + dq, q_min), q_max)
+            q = q_next
+        return best_q, False, used, best_sq
+
+    def _bounded_step(self, q: np.ndarray, solver: str) -> np.ndarray | None:
+        """``argmin 1/2 dq^T H dq - g^T dq`` subject to ``q_min - q <= dq <= q_max - q``."""
+        if solver == "osqp":
+            return self._osqp_step(self._H, self._g, self._q_min - q, self._q_max - q)
+        problem = self._problem  # built once; its arrays are refreshed in place
+        problem.P[:] = self._H
+        np.negative(self._g, out=problem.q)
+        np.subtract(self._q_min, q, out=problem.lb)
+        np.subtract(self._q_max, q, out=problem.ub)
+        solution = qpsolvers.solve_problem(problem, solver="daqp")
+        return solution.x if solution.found else None
+
+    def _osqp_step(
+        self, H: np.ndarray, g: np.ndarray, lower: np.ndarray, upper: np.ndarray
+    ) -> np.ndarray | None:
+        # OSQP is set up once (sparsity pattern of a dense upper-triangular P and an identity
+        # constraint matrix); every later step only updates the numbers.
+        rows, cols = np.triu_indices(self._nq)
+        order = np.lexsort((rows, cols))  # CSC order: by column, then row
+        rows, cols = rows[order], cols[order]
+        if self._osqp is None:
+            import osqp
+            import scipy.sparse as sp
+
+            P = sp.csc_matrix((H[rows, cols], (rows, cols)), shape=H.shape)
+            solver = osqp.OSQP()
+            solver.setup(
+                P,
+                -g,
+                sp.identity(self._nq, format="csc"),
+                lower,
+                upper,
+                verbose=False,
+                eps_abs=1e-10,
+                eps_rel=1e-10,
+                polishing=True,
+                max_iter=4000,
+            )
+            self._osqp = solver
+        else:
+            self._osqp.update(Px=H[rows, cols], q=-g, l=lower, u=upper)
+        result = self._osqp.solve(raise_error=False)
+        if (
+            result.x is None
+            or not np.isfinite(result.x).all()
+            or result.info.status_val not in (1, 2)
+        ):
+            return None
+        return np.array(result.x)
