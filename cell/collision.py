@@ -29,7 +29,7 @@ from cell._pybullet import p
 from cell.exceptions import CellError
 from cell.layout import CellConfig
 from kinematics.arm_config import ArmConfig
-from kinematics.rotations import matrix_to_quat_xyzw, quat_xyzw_to_matrix
+from kinematics.rotations import matrix_to_quat_xyzw
 
 __all__ = ["ObstacleBox", "PyBulletCollisionChecker", "obstacles_from_layout"]
 
@@ -248,6 +248,10 @@ class PyBulletCollisionChecker:
             self._T_flange_proxy = np.eye(4)
             self._T_flange_proxy[:3, :3] = R
             self._T_flange_proxy[:3, 3] = axis * length / 2.0
+            self._flange_proxy = (
+                self._T_flange_proxy[:3, 3].tolist(),
+                matrix_to_quat_xyzw(self._T_flange_proxy[:3, :3]).tolist(),
+            )
             tool_shape = p.createCollisionShape(
                 p.GEOM_CYLINDER, radius=tool_radius, height=length, physicsClientId=c
             )
@@ -279,16 +283,10 @@ class PyBulletCollisionChecker:
             state = p.getLinkState(
                 self._robot, self._flange_link, computeForwardKinematics=True, physicsClientId=c
             )
-            T_world_flange = np.eye(4)
-            T_world_flange[:3, :3] = quat_xyzw_to_matrix(state[5])
-            T_world_flange[:3, 3] = state[4]
-            T = T_world_flange @ self._T_flange_proxy
-            p.resetBasePositionAndOrientation(
-                self._tool,
-                T[:3, 3].tolist(),
-                matrix_to_quat_xyzw(T[:3, :3]).tolist(),
-                physicsClientId=c,
+            pos, orn = p.multiplyTransforms(
+                state[4], state[5], *self._flange_proxy, physicsClientId=c
             )
+            p.resetBasePositionAndOrientation(self._tool, pos, orn, physicsClientId=c)
 
     def contacts(self, q: np.ndarray, margin: float | None = None) -> list[tuple[str, str, float]]:
         """Every pair closer than its clearance at ``q``: ``(link, other, distance [m])``.

@@ -59,6 +59,7 @@ from kinematics.trajectory import (
     JointLimits,
     Trajectory,
     TrajectoryState,
+    plan_chain,
     plan_segment,
 )
 
@@ -165,10 +166,16 @@ class PlannerOptions:
         press_depth: The cup's tip is aimed this far inside the grasped face [m], so it really
             touches.
         roll_step_deg: Tool rolls about the face normal: 0, step, 2 step, ... < 360 [deg].
+        side_grasp_min_height: Side grasps (tool more than 45° from vertical) are tried only on
+            faces whose centre is at least this high above world z = 0 (the table top) [m], at
+            pick and at place. The reach maps (SPEC "Near the table") show the wrist and hand
+            hit the table with a horizontal tool a few centimetres above it, so these IK solves
+            would only fail; 0 tries every side grasp.
         max_detailed: Grasp candidates (best by the cheap estimate) that get all waypoints.
         collision_step: Largest joint travel between two collision-checked samples [rad].
         straight_tolerance: Largest distance of a straight move's tool point from its line [m].
-        straight_points_per_m: Points per metre when a straight move is tracked by IK.
+        transfer_via_height: When the direct joint-space transfer collides, it is retried through
+            a via point this high above the higher of its ends [m].
         dt: Control period of the trajectories [s].
         ik_tolerance: IK position tolerance [m] (rotation: ``ik_tolerance * 10`` rad).
         ik_restarts: Random restarts of an IK solve from the seed cache (a local solve from a
@@ -183,13 +190,14 @@ class PlannerOptions:
     place_clearance: float = 0.003  # [m]
     press_depth: float = 0.002  # [m]
     roll_step_deg: float = 90.0  # [deg]
+    side_grasp_min_height: float = 0.08  # [m]
     max_detailed: int = 4
     collision_step: float = 0.05  # [rad]
     straight_tolerance: float = 0.002  # [m]
-    straight_points_per_m: float = 100.0
+    transfer_via_height: float = 0.12  # [m]
     dt: float = DEFAULT_DT  # [s]
     ik_tolerance: float = 1e-4  # [m]
-    ik_restarts: int = 3
+    ik_restarts: int = 1
     ik_time_budget: float = 0.05  # [s]
 
     def __post_init__(self) -> None:
@@ -199,7 +207,7 @@ class PlannerOptions:
             "lift_height",
             "collision_step",
             "straight_tolerance",
-            "straight_points_per_m",
+            "transfer_via_height",
             "dt",
             "ik_tolerance",
             "ik_time_budget",
@@ -208,7 +216,7 @@ class PlannerOptions:
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
                 raise KinematicsError(f"PlannerOptions.{name} must be > 0, got {value!r}")
-        for name in ("place_clearance", "press_depth"):
+        for name in ("place_clearance", "press_depth", "side_grasp_min_height"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
                 raise KinematicsError(f"PlannerOptions.{name} must be >= 0, got {value!r}")
@@ -774,6 +782,12 @@ class ReorientationPlanner:
         p = n * extents[axis] / 2.0 + z * self.options.press_depth
         return make_T(R, p)
 
+    def _low_side_grasp(self, T_world_part: np.ndarray, face: str, extents: np.ndarray) -> bool:
+        axis, sign = FACES[face]
+        normal_z = sign * T_world_part[2, axis]
+        centre_z = T_world_part[2, 3] + normal_z * extents[axis] / 2.0
+        return abs(normal_z) < math.sqrt(0.5) and centre_z < self.options.side_grasp_min_height
+
     @staticmethod
     def _down_face(R_world_part: np.ndarray) -> str | None:
         for face, (axis, sign) in FACES.items():
@@ -840,6 +854,15 @@ class ReorientationPlanner:
                     continue
                 if sign * R_pick[2, axis] < -0.2 or sign * R_goal[2, axis] < -0.2:
                     reasons.append(f"grasp {face}: the face looks down (tool would point up)")
+                    continue
+                low = self._low_side_grasp(T_pick, face, extents) or (
+                    not drop and self._low_side_grasp(T_goal, face, extents)
+                )
+                if low:
+                    reasons.append(
+                        f"grasp {face}: side grasp below side_grasp_min_height "
+                        f"({o.side_grasp_min_height} m): the hand would hit the table"
+                    )
                     continue
                 T_part_tool = self._T_part_tool(face, 0.0, extents)
                 if face not in pick_ik:
@@ -942,25 +965,25 @@ class ReorientationPlanner:
             names = ["pre-grasp", "grasp", "lift", "pre-place", "place", "retreat"]
         key = (cand.index, cand.face)
         if key not in unrolled:
-            qs0: list | str = []
-            for name, T, seed in zip(names, targets0, seeds, strict=True):
-                # The key poses are solved already (their seed is their solution).
-                q = seed if T is T_grasp or T is T_place else self._solve(T, seed)
-                if q is None:
-                    qs0 = f"no IK at the {name}"
-                    break
-                qs0.append(q)
-            unrolled[key] = qs0
-        if isinstance(unrolled[key], str):
-            return unrolled[key]
+            # Key poses are solved already (their seed is their solution); None = retry rolled.
+            unrolled[key] = [
+                seed if T is T_grasp or T is T_place else self._solve(T, seed)
+                for T, seed in zip(targets0, seeds, strict=True)
+            ]
         R = _roll_T(cand.roll)
         targets = [T @ R for T in targets0]
         qs = []
         checked = {"grasp", "place", "drop"}  # the key poses were checked in the search
-        for name, q0, T in zip(names, unrolled[key], targets, strict=True):
-            q = self._rolled(q0, cand.roll, T)
-            if q is None:
-                return f"roll beyond the last joint's limits at the {name}"
+        for name, q0, T, seed in zip(names, unrolled[key], targets, seeds, strict=True):
+            if q0 is None:  # roll 0 failed here (a joint limit, say): solve this roll itself
+                rolled_seed = self._rolled(seed, cand.roll, T)
+                q = None if rolled_seed is None else self._solve(T, rolled_seed)
+                if q is None:
+                    return f"no IK at the {name}"
+            else:
+                q = self._rolled(q0, cand.roll, T)
+                if q is None:
+                    return f"roll beyond the last joint's limits at the {name}"
             if name not in checked and not self._free(q):
                 return f"collision at the {name}"
             qs.append(q)
@@ -1036,6 +1059,24 @@ class ReorientationPlanner:
                 return float(trajectory.t[i])
         return None
 
+    def _transfer_via(
+        self, q0: np.ndarray, T0: np.ndarray, q1: np.ndarray, T1: np.ndarray
+    ) -> Trajectory | None:
+        """A transfer that collided, retried through a via point ``transfer_via_height`` above
+        the higher end (same tool orientation as the start), or ``None`` if that collides too."""
+        o = self.options
+        T_via = T0.copy()
+        T_via[:3, 3] = 0.5 * (T0[:3, 3] + T1[:3, 3])
+        T_via[2, 3] = max(T0[2, 3], T1[2, 3]) + o.transfer_via_height
+        q_via = self._solve(T_via, 0.5 * (q0 + q1))
+        if q_via is None or not self._free(q_via):
+            return None
+        try:
+            trajectory = plan_chain(np.array([q0, q_via, q1]), self.limits, o.dt)
+        except TrajectoryError:
+            return None
+        return None if self._trajectory_collision(trajectory) is not None else trajectory
+
     def _build(
         self,
         cand: _Candidate,
@@ -1060,6 +1101,9 @@ class ReorientationPlanner:
             else:
                 trajectory = plan_segment(q_now, q_goal, self.limits, o.dt)
             where = self._trajectory_collision(trajectory)
+            if where is not None and kind == TRANSFER:
+                trajectory = self._transfer_via(q_now, T_now, q_goal, T_goal)
+                where = None if trajectory is not None else where
             if where is not None:
                 raise _InfeasibleError(f"the {kind} motion collides at t={where:.3f} s")
             motions.append(Motion(kind, trajectory, action, T_goal))
