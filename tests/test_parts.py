@@ -414,3 +414,42 @@ def test_contact_sheet_has_a_row_per_part_and_a_column_per_face(tmp_path):
     x0, y0 = 64 + 4 * 120, 18
     assert tuple(image[y0 + 2, x0 + 60]) == (255, 0, 255)
     assert tuple(image[y0 + 2, 64 + 60]) != (255, 0, 255)
+
+
+def test_rendered_target_matches_its_painted_texture_the_right_way_up(stage):
+    """UVs, texture orientation and the yaw convention agree: every pixel of the rendered target
+    face (yaw 0) has the colour painted at its point of the face canvas, and not the colour of
+    the canvas turned by a half turn."""
+    import cv2
+
+    from cell.parts.textures import face_canvas
+    from kinematics.rotations import quat_xyzw_to_matrix
+
+    specs = {s.part_id: s for s in build_catalog(0)}
+    for part_id, meta in METAS.items():
+        spec = specs[part_id]
+        face = spec.shape.faces()[meta.target_face]
+        canvas, _ = face_canvas(face, spec.designs[meta.target_face])
+        frame = stage.render_face(meta, meta.target_face, 0.0)
+        top = stage.top_face_mask(meta, meta.target_face, frame).astype(np.uint8)
+        # Off the face's rim, where the height band also catches a hexagon's slanted neighbours.
+        v, u = np.nonzero(cv2.erode(top, np.ones((5, 5), np.uint8)))
+        z = frame.depth_m[v, u].astype(float)
+        K, T = frame.K, frame.T_world_camera
+        xyz_camera = np.stack([(u - K[0, 2]) * z / K[0, 0], (v - K[1, 2]) * z / K[1, 1], z], 1)
+        xyz_world = xyz_camera @ T[:3, :3].T + T[:3, 3]
+        position, quat = stage.pose_face_up(meta, meta.target_face, 0.0)
+        xyz_part = (xyz_world - np.asarray(position)) @ quat_xyzw_to_matrix(quat)
+        st = np.array([face.uv(point) for point in xyz_part])
+        seen = frame.rgb[v, u].astype(float).ravel()
+        upright = float(np.corrcoef(seen, _sample(canvas, st[:, 0], st[:, 1]))[0, 1])
+        turned = float(np.corrcoef(seen, _sample(canvas, 1 - st[:, 0], 1 - st[:, 1]))[0, 1])
+        assert upright > 0.9 and upright > turned + 0.1, (part_id, upright, turned)
+
+
+def _sample(canvas: np.ndarray, s: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Canvas colours at canvas coordinates (s right, t down, in [0, 1]), flattened."""
+    h, w = canvas.shape[:2]
+    cols = np.clip((s * w).astype(int), 0, w - 1)
+    rows = np.clip((t * h).astype(int), 0, h - 1)
+    return canvas[rows, cols].astype(float).ravel()
