@@ -155,6 +155,19 @@ class JointLimits:
         return _readonly(np.maximum(lower, -big)), _readonly(np.minimum(upper, big))
 
     @functools.cached_property
+    def _state_bounds_lists(self) -> tuple[list[list[float]], list[list[float]]]:
+        lower, upper = self._state_bounds
+        return lower.tolist(), upper.tolist()
+
+    @functools.cached_property
+    def _zeros_list(self) -> list[float]:
+        return [0.0] * self.nq
+
+    @functools.cached_property
+    def _j_max_list(self) -> list[float]:
+        return self.j_max.tolist()
+
+    @functools.cached_property
     def _position_bounds(self) -> tuple[list[float], list[float]]:
         """The position rows of :attr:`_state_bounds` as plain lists (for the extrema check)."""
         lower, upper = self._state_bounds
@@ -390,6 +403,38 @@ def check_limits(
 # Closed-form evaluation of Ruckig profiles
 
 
+_EPS_V = 1e-12  # [rad/s] velocity residue treated as zero by the extrema fast path
+_EPS_A = 1e-9  # [rad/s^2] acceleration residue treated as zero by the extrema fast path
+
+
+def _monotone_range(p: list[float], v: list[float], a: list[float]) -> tuple[float, float] | None:
+    """``(min p, max p)`` when the boundary states prove the motion monotone, else ``None``.
+
+    If no boundary velocity is negative, a dip below zero needs an interior velocity minimum,
+    i.e. an acceleration crossing from - to + inside a phase (it is linear there); without one
+    the motion is monotone and its extremes are boundary positions. Likewise mirrored. Ruckig
+    leaves ~1e-15 residues at the ends (v = -3e-16, a = 1e-17 at rest), so signs are judged with
+    the tolerances EPS_V, EPS_A; what they can hide is a motion below
+    EPS_V * duration + EPS_A^2 / (2 j), far below RTOL. This is the common case and needs no
+    phase durations.
+    """
+    if min(v) >= -_EPS_V:
+        previous = a[0]
+        for current in a:
+            if previous < -_EPS_A and current > _EPS_A:
+                return None
+            previous = current
+        return min(p), max(p)
+    if max(v) <= _EPS_V:
+        previous = a[0]
+        for current in a:
+            if previous > _EPS_A and current < -_EPS_A:
+                return None
+            previous = current
+        return min(p), max(p)
+    return None
+
+
 class _JointPhases(NamedTuple):
     """One joint's solved motion as plain lists: phase durations ``t`` and jerks ``j`` (n each),
     and the states ``p``, ``v``, ``a`` at the n + 1 phase boundaries.
@@ -405,26 +450,20 @@ class _JointPhases(NamedTuple):
     a: list[float]
 
     @staticmethod
-    def from_ruckig(trajectory: ruckig.Trajectory, may_brake: bool) -> list[_JointPhases]:
-        """Read Ruckig's profiles; ``may_brake=False`` (a start at rest, which never needs a
-        brake pre-trajectory) skips reading the brake profiles."""
-        phases = []
-        for profile in trajectory.profiles[0]:
-            brake = profile.brake if may_brake else None
-            if brake is not None and brake.duration > 0.0:  # the start state had to be braked
-                p, v, a = brake.p, brake.v, brake.a
-                phases.append(
-                    _JointPhases(
-                        [*brake.t, *profile.t],
-                        [*brake.j, *profile.j],
-                        [p[0], p[1], *profile.p],
-                        [v[0], v[1], *profile.v],
-                        [a[0], a[1], *profile.a],
-                    )
-                )
-            else:
-                phases.append(_JointPhases(profile.t, profile.j, profile.p, profile.v, profile.a))
-        return phases
+    def from_profile(profile: ruckig.Profile, may_brake: bool) -> _JointPhases:
+        """Read one joint's Ruckig profile; ``may_brake=False`` (a start at rest, which never
+        needs a brake pre-trajectory) skips reading the brake profile."""
+        brake = profile.brake if may_brake else None
+        if brake is not None and brake.duration > 0.0:  # the start state had to be braked
+            p, v, a = brake.p, brake.v, brake.a
+            return _JointPhases(
+                [*brake.t, *profile.t],
+                [*brake.j, *profile.j],
+                [p[0], p[1], *profile.p],
+                [v[0], v[1], *profile.v],
+                [a[0], a[1], *profile.a],
+            )
+        return _JointPhases(profile.t, profile.j, profile.p, profile.v, profile.a)
 
     def position_range(self) -> tuple[float, float]:
         """Exact minimum and maximum position over the motion.
@@ -434,6 +473,9 @@ class _JointPhases(NamedTuple):
         inside constant-acceleration phases, so it is not used.)
         """
         p, v, a, j, t = self.p, self.v, self.a, self.j, self.t
+        monotone = _monotone_range(p, v, a)
+        if monotone is not None:
+            return monotone
         low, high = min(p), max(p)
         for k, d in enumerate(t):
             if d <= 0.0:
@@ -585,14 +627,44 @@ def _state(value: object, nq: int, name: str) -> NDArray[np.float64]:
 _STATE_NAMES = ("q_start", "q_goal", "v_start", "a_start", "v_goal")
 
 
+def _validate_segment_fast(
+    q_start, q_goal, limits: JointLimits, v_start, a_start, v_goal
+) -> list[list[float]] | None:
+    """The five boundary vectors as checked lists, or ``None`` when anything is unusual (then
+    :func:`_validate_segment` words the error). Plain Python: for 5 x 7 numbers it beats
+    numpy's per-call overhead, and it runs inside every timed calculation."""
+    if type(limits) is not JointLimits:
+        return None
+    nq = limits.nq
+    lower, upper = limits._state_bounds_lists
+    rows = []
+    for value, low, high in zip(
+        (q_start, q_goal, v_start, a_start, v_goal), lower, upper, strict=True
+    ):
+        if value is None:
+            rows.append(limits._zeros_list)
+            continue
+        if type(value) is not np.ndarray or value.shape != (nq,):
+            return None
+        row = value.tolist()
+        # NaN fails both comparisons; Inf fails against the finite bounds.
+        if not all(lo <= x <= hi for x, lo, hi in zip(row, low, high)):  # noqa: B905 - same nq
+            return None
+        rows.append(row)
+    if a_start is not None:
+        j_max = limits._j_max_list
+        v_high = upper[2]
+        for v, a, j, vh in zip(rows[2], rows[3], j_max, v_high):  # noqa: B905 - same nq
+            if abs(v + a * abs(a) / (2.0 * j)) > vh:
+                return None
+    return rows
+
+
 def _validate_segment(
     q_start, q_goal, limits: JointLimits, v_start, a_start, v_goal
 ) -> NDArray[np.float64]:
-    """The five boundary vectors, checked, stacked as rows of a (5, nq) array.
-
-    The happy path is a handful of vector operations (it is inside the timed calculation); the
-    slow path only runs to word the error.
-    """
+    """The five boundary vectors, checked, stacked as rows of a (5, nq) array, or the
+    :class:`TrajectoryError` that names the bad argument, joint and value."""
     if not isinstance(limits, JointLimits):
         raise TrajectoryError(f"must be a JointLimits, not {type(limits).__name__}", field="limits")
     nq = limits.nq
@@ -655,30 +727,34 @@ class Segment:
         t_offset: Start time [s] of the segment within its chain.
     """
 
-    __slots__ = ("_phases", "_q_rest", "_table", "duration", "t_offset")
+    __slots__ = ("_may_brake", "_profiles", "_q_rest", "_table", "duration", "t_offset")
 
-    def __init__(self, phases, q_rest, duration: float, t_offset: float) -> None:
-        self._phases = phases  # list[_JointPhases], or None for a zero-length motion
-        self._q_rest = q_rest
+    def __init__(self, profiles, may_brake: bool, q_rest, duration: float, t_offset: float):
+        self._profiles = profiles  # Ruckig's per-joint profiles, or None for a zero-length motion
+        self._may_brake = may_brake
+        self._q_rest = np.asarray(q_rest, dtype=float) if profiles is None else q_rest
         self._table: _PhaseTable | None = None
         self.duration = duration
         self.t_offset = t_offset
+
+    def _phases(self) -> list[_JointPhases]:
+        return [_JointPhases.from_profile(pr, self._may_brake) for pr in self._profiles]
 
     @property
     def table(self) -> _PhaseTable:
         """The closed-form description for sampling (built on first use)."""
         if self._table is None:
-            if self._phases is None:
+            if self._profiles is None:
                 self._table = _PhaseTable.at_rest(self._q_rest, self.t_offset)
             else:
-                self._table = _PhaseTable.from_phases(self._phases, self.t_offset)
+                self._table = _PhaseTable.from_phases(self._phases(), self.t_offset)
         return self._table
 
     def position_range(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Exact per-joint minimum and maximum positions [rad]."""
-        if self._phases is None:
+        if self._profiles is None:
             return self._q_rest.copy(), self._q_rest.copy()
-        low, high = zip(*(ph.position_range() for ph in self._phases), strict=True)
+        low, high = zip(*(ph.position_range() for ph in self._phases()), strict=True)
         return np.array(low), np.array(high)
 
 
@@ -704,11 +780,13 @@ def compute_segment(
         The solved :class:`Segment`.
     """
     dt = _check_dt(dt)
-    states = _validate_segment(q_start, q_goal, limits, v_start, a_start, v_goal)
+    rows = _validate_segment_fast(q_start, q_goal, limits, v_start, a_start, v_goal)
+    if rows is None:  # raises with the details, or accepts what the fast path would not read
+        rows = _validate_segment(q_start, q_goal, limits, v_start, a_start, v_goal).tolist()
     solver = _Solver.get(limits.nq, dt)
     inp = solver.inp
     # Plain lists convert into Ruckig's vectors ~10x faster than numpy arrays.
-    q_start_, q_goal_, v_start_, a_start_, v_goal_ = states.tolist()
+    q_start_, q_goal_, v_start_, a_start_, v_goal_ = rows
     inp.current_position = q_start_
     inp.target_position = q_goal_
     inp.current_velocity = v_start_
@@ -724,13 +802,19 @@ def compute_segment(
     if result not in (ruckig.Result.Working, ruckig.Result.Finished):
         raise TrajectoryError(f"Ruckig found no trajectory: {result.name}", field="q_goal")
     if trajectory.duration <= 0.0:  # already there: Ruckig leaves the profiles unset
-        return Segment(None, states[1], 0.0, t_offset)
-    at_rest = a_start is None and (v_start is None or not any(v_start_))
-    phases = _JointPhases.from_ruckig(trajectory, may_brake=not at_rest)
-    # Community Ruckig ignores position limits: check the exact extrema ourselves.
+        return Segment(None, False, q_goal_, 0.0, t_offset)
+    may_brake = not (a_start is None and (v_start is None or not any(v_start_)))
+    profiles = trajectory.profiles[0]
+    # Community Ruckig ignores position limits: check the exact extrema ourselves (monotone
+    # joints from three lists; the rest phase by phase).
     q_low, q_high = limits._position_bounds
-    for i, joint in enumerate(phases):
-        low, high = joint.position_range()
+    for i, profile in enumerate(profiles):
+        span = None
+        if not may_brake or profile.brake.duration <= 0.0:
+            span = _monotone_range(profile.p, profile.v, profile.a)
+        if span is None:
+            span = _JointPhases.from_profile(profile, may_brake).position_range()
+        low, high = span
         if low < q_low[i] or high > q_high[i]:
             moving = "v_start" if v_start_[i] != 0.0 else "v_goal"
             raise TrajectoryError(
@@ -740,7 +824,7 @@ def compute_segment(
                 field=moving,
                 value=v_start_[i] if moving == "v_start" else v_goal_[i],
             )
-    return Segment(phases, states[1], float(trajectory.duration), t_offset)
+    return Segment(profiles, may_brake, q_goal_, float(trajectory.duration), t_offset)
 
 
 def plan_segment(

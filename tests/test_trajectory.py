@@ -192,6 +192,25 @@ def test_position_range_is_exact_inside_constant_acceleration_phases():
         plan_segment([0.0], [0.0], JointLimits([-1.0], [1.0], [2.0], [1.0], [5.0]), v_start=[1.5])
 
 
+@SETTINGS
+@given(segment_problem())
+def test_position_range_bounds_dense_samples_tightly(problem):
+    limits, q_start, q_goal, v_start, a_start, v_goal = problem
+    wide = JointLimits(
+        limits.q_min - 100.0, limits.q_max + 100.0, limits.v_max, limits.a_max, limits.j_max
+    )
+    segment = compute_segment(q_start, q_goal, wide, DT, v_start, a_start, v_goal)
+    low, high = segment.position_range()
+    if segment.duration == 0.0:
+        return
+    times = np.linspace(0.0, segment.duration, 2001)
+    q = segment.table(times)[0]
+    d = times[1] - times[0]
+    slack = limits.a_max * d**2 / 2 + limits.j_max * d**3 / 6 + 1e-12
+    assert np.all(q.min(axis=0) >= low - 1e-12) and np.all(q.max(axis=0) <= high + 1e-12)
+    assert np.all(q.min(axis=0) <= low + slack) and np.all(q.max(axis=0) >= high - slack)
+
+
 def test_start_velocity_towards_a_close_limit_is_rejected_with_the_joint():
     limits = JointLimits([-1.0], [1.0], [2.0], [1.0], [10.0])
     with pytest.raises(TrajectoryError, match="joint 0 would leave its position limits"):
