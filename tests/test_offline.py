@@ -184,3 +184,37 @@ def test_offline_rejects_lists_without_sweep(tiny_dataset, capsys):
         capsys, ["experiment", "offline", "--dataset", str(tiny_dataset), "--distance", "l1"]
     )
     assert code == 2 and "chiSquared" in err
+
+
+def test_descriptor_cache_reuses_only_the_same_views(tiny_dataset, tmp_path):
+    from cell.experiments.offline import describe_views, load_views
+
+    views = load_views(tiny_dataset)
+    first = describe_views(views, "good", 5, cache_dir=tmp_path)
+    again = describe_views(views, "good", 5, cache_dir=tmp_path)
+    assert not first.from_cache and again.from_cache
+    assert (again.X == first.X).all() and again.descriptor_ms == first.descriptor_ms
+    assert not describe_views(views, "good", 3, cache_dir=tmp_path).from_cache
+    fewer = views._replace(clouds=views.clouds[:-1], y=views.y[:-1])
+    assert not describe_views(fewer, "good", 5, cache_dir=tmp_path).from_cache
+
+
+def test_cell_parts_views_are_segmented_from_the_belt():
+    from cell.experiments.cell_clouds import HEIGHT_MARGIN, render_part_clouds
+    from cell.layout import load_cell_config
+
+    config = load_cell_config()
+    rendered = render_part_clouds(views_per_part=2, parts=3, seed=1)
+    assert rendered.categories == ("WP1.1", "WP1.2", "WP1.3")
+    assert rendered.y.tolist() == [0, 0, 1, 1, 2, 2]
+    station = config.input_xy
+    for cloud in rendered.clouds:
+        assert len(cloud.xyz) > 500 and cloud.rgb.shape == cloud.xyz.shape
+        assert cloud.xyz[:, 2].min() > config.conveyor.top_z + HEIGHT_MARGIN
+        assert cloud.xyz[:, 2].max() < config.conveyor.top_z + 0.2
+        # the object sits at the input station, not spread over the visible belt and table
+        centre = cloud.xyz[:, :2].mean(axis=0)
+        assert abs(centre[0] - station[0]) < 0.03 and abs(centre[1] - station[1]) < 0.03
+    # the same seed renders the same views
+    again = render_part_clouds(views_per_part=2, parts=1, seed=1)
+    assert (again.clouds[0].xyz == rendered.clouds[0].xyz).all()

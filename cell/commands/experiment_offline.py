@@ -69,6 +69,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=Path("runs/offline"),
         help="folder for the heat map PNG and sweep.csv (default runs/offline)",
     )
+    parser.add_argument(
+        "--descriptor-cache",
+        type=Path,
+        help="keep descriptors in this folder and reuse them for the same views and describer "
+        "code (timings are those measured when they were computed); default: describe afresh",
+    )
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
 
 
@@ -134,6 +140,7 @@ def main(args: argparse.Namespace) -> int:
             folds=args.folds,
             seed=args.seed,
             out=args.out,
+            descriptor_cache=args.descriptor_cache,
             progress=lambda text: print(text, file=sys.stderr, flush=True),
         )
         table = offline.format_best_table(figures["best"])
@@ -154,6 +161,7 @@ def main(args: argparse.Namespace) -> int:
         folds=args.folds,
         seed=args.seed,
         out=args.out,
+        descriptor_cache=args.descriptor_cache,
     )
     if args.json:
         print(json.dumps(figures, indent=2))

@@ -69,6 +69,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=Path("runs/open_ended"),
         help="folder for results.json and the plots (default runs/open_ended)",
     )
+    parser.add_argument(
+        "--descriptor-cache",
+        type=Path,
+        help="keep descriptors in this folder and reuse them for the same views and describer "
+        "code (timings are those measured when they were computed); default: describe afresh",
+    )
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
 
 
@@ -113,6 +119,7 @@ def main(args: argparse.Namespace) -> int:
         seed=args.seed,
         workers=args.workers,
         backend=args.backend,
+        descriptor_cache=args.descriptor_cache,
     )
     out = args.out / f"{descriptor}_tau{args.threshold}"
     if args.plot:

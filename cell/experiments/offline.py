@@ -16,6 +16,7 @@ Vision Transformer-CNN Models", arXiv:2210.04613, 2023.
 from __future__ import annotations
 
 import csv
+import hashlib
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -78,6 +79,7 @@ class DescribedViews(NamedTuple):
         categories: Category names.
         descriptor_ms: Mean time to describe one view [ms].
         describe_seconds: Time to describe all views [s].
+        from_cache: The descriptors (and these timings) come from the descriptor cache.
     """
 
     descriptor: str
@@ -87,6 +89,7 @@ class DescribedViews(NamedTuple):
     categories: tuple[str, ...]
     descriptor_ms: float
     describe_seconds: float
+    from_cache: bool = False
 
 
 def load_views(
@@ -147,8 +150,57 @@ def make_describer(descriptor: str, bins: int | None):
     return make_cloud_describer(descriptor)
 
 
-def describe_views(views: Views, descriptor: str, bins: int | None = 15) -> DescribedViews:
-    """Describe every view once with ``descriptor``; time each call."""
+def _describer_fingerprint() -> str:
+    """A hash of perception's point-cloud code: cached descriptors of older code are stale."""
+    import perception.pointcloud as package
+
+    digest = hashlib.sha1()
+    for path in sorted(Path(package.__file__).parent.glob("*.py")):
+        digest.update(path.name.encode())
+        digest.update(path.read_bytes())
+    return digest.hexdigest()
+
+
+def _cache_key(views: Views, descriptor: str, bins: int | None) -> str:
+    digest = hashlib.sha1(f"{descriptor}|{bins}|{_describer_fingerprint()}".encode())
+    for cloud, label in zip(views.clouds, views.y, strict=True):
+        digest.update(np.ascontiguousarray(cloud.xyz).tobytes())
+        if cloud.rgb is not None:
+            digest.update(np.ascontiguousarray(cloud.rgb).tobytes())
+        digest.update(str(int(label)).encode())
+    return digest.hexdigest()[:20]
+
+
+def describe_views(
+    views: Views,
+    descriptor: str,
+    bins: int | None = 15,
+    *,
+    cache_dir: Path | None = None,
+) -> DescribedViews:
+    """Describe every view once with ``descriptor``; time each call.
+
+    With ``cache_dir``, descriptors are kept in ``<cache_dir>/<key>.npz`` with the timings
+    measured when they were computed; the key hashes the views' points and colours, the
+    descriptor name and bins, and the source of ``perception/pointcloud``, so a cached entry is
+    reused only for the same clouds and the same describer code.
+    """
+    bins = bins if descriptor in BINNED_DESCRIPTORS else None
+    path = None
+    if cache_dir is not None:
+        path = Path(cache_dir).expanduser() / f"{_cache_key(views, descriptor, bins)}.npz"
+        if path.is_file():
+            with np.load(path) as stored:
+                return DescribedViews(
+                    descriptor,
+                    bins,
+                    stored["X"],
+                    views.y,
+                    views.categories,
+                    float(stored["descriptor_ms"]),
+                    float(stored["describe_seconds"]),
+                    True,
+                )
     describer = make_describer(descriptor, bins)
     rows = []
     elapsed = 0.0
@@ -156,14 +208,15 @@ def describe_views(views: Views, descriptor: str, bins: int | None = 15) -> Desc
         start = time.perf_counter()
         rows.append(np.asarray(describer.describe(cloud), float))
         elapsed += time.perf_counter() - start
+    X = np.stack(rows)
+    descriptor_ms = 1000.0 * elapsed / max(1, len(rows))
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        scratch = path.with_suffix(".tmp.npz")
+        np.savez(scratch, X=X, descriptor_ms=descriptor_ms, describe_seconds=elapsed)
+        scratch.replace(path)
     return DescribedViews(
-        descriptor,
-        bins if descriptor in BINNED_DESCRIPTORS else None,
-        np.stack(rows),
-        views.y,
-        views.categories,
-        1000.0 * elapsed / max(1, len(rows)),
-        elapsed,
+        descriptor, bins, X, views.y, views.categories, descriptor_ms, elapsed, False
     )
 
 
@@ -219,11 +272,12 @@ def run_offline(
     folds: int,
     seed: int,
     out: Path | None,
+    descriptor_cache: Path | None = None,
 ) -> dict:
     """One configuration: describe, cross-validate, write the heat map; the JSON figures."""
     from learning.openended.evaluation import cross_validate
 
-    described = describe_views(views, descriptor, bins)
+    described = describe_views(views, descriptor, bins, cache_dir=descriptor_cache)
     start = time.perf_counter()
     (result,) = cross_validate(
         described.X, described.y, distances=(distance,), ks=(k,), folds=folds, seed=seed
@@ -248,6 +302,7 @@ def run_offline(
         "read_seconds": views.read_seconds,
         "describe_seconds": described.describe_seconds,
         "cv_seconds": cv_seconds,
+        "descriptors_from_cache": described.from_cache,
         "per_class_accuracy": dict(zip(views.categories, map(float, per_class), strict=True)),
     }
     if out is not None:
@@ -286,6 +341,7 @@ def run_sweep(
     seed: int,
     out: Path,
     progress=None,
+    descriptor_cache: Path | None = None,
 ) -> dict:
     """The grid descriptor x bins x K x distance: CSV rows, best rows, best heat map."""
     from learning.openended.evaluation import cross_validate
@@ -293,7 +349,7 @@ def run_sweep(
     rows, confusions = [], {}
     for descriptor in descriptors:
         for n_bins in bins if descriptor in BINNED_DESCRIPTORS else (None,):
-            described = describe_views(views, descriptor, n_bins)
+            described = describe_views(views, descriptor, n_bins, cache_dir=descriptor_cache)
             results = cross_validate(
                 described.X, described.y, distances=distances, ks=ks, folds=folds, seed=seed
             )

@@ -33,6 +33,7 @@ def run_open_ended(
     seed: int = 0,
     workers: int | None = None,
     backend: str = "process",
+    descriptor_cache: Path | None = None,
 ) -> tuple[dict, list]:
     """Describe the views, run the teacher ``runs`` times; (JSON figures, TeacherRun list)."""
     from learning.exceptions import ExperimentError
@@ -41,7 +42,7 @@ def run_open_ended(
 
     if runs < 1:
         raise ExperimentError(f"--runs must be >= 1, got {runs}")
-    described = describe_views(views, descriptor, bins)
+    described = describe_views(views, descriptor, bins, cache_dir=descriptor_cache)
     experiment = OpenEndedExperiment(
         described.X,
         described.y,
@@ -66,6 +67,7 @@ def run_open_ended(
         "categories_available": len(names),
         "views": len(views.clouds),
         "descriptor_ms": described.descriptor_ms,
+        "descriptors_from_cache": described.from_cache,
         "runs": [
             {
                 "run": r.run + 1,
