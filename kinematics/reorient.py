@@ -105,6 +105,9 @@ FACES: dict[str, tuple[int, int]] = {
     "+z": (2, 1),
     "-z": (2, -1),
 }
+# A straight move whose joint line is not straight enough takes about this much longer (measured
+# on the Panda and UR5 approach/lift/place moves: 1.2-1.35).
+BENT_TIME_FACTOR = 1.3
 _DOWN_COS = math.cos(math.radians(10.0))  # a face rests on a support within 10° of straight down
 
 
@@ -193,7 +196,7 @@ class PlannerOptions:
     side_grasp_min_height: float = 0.08  # [m]
     max_detailed: int = 4
     collision_step: float = 0.05  # [rad]
-    straight_tolerance: float = 0.002  # [m]
+    straight_tolerance: float = 0.003  # [m]
     transfer_via_height: float = 0.12  # [m]
     dt: float = DEFAULT_DT  # [s]
     ik_tolerance: float = 1e-4  # [m]
@@ -504,9 +507,8 @@ class ReorientationPlanner:
             time_budget=o.ik_time_budget,
             max_restarts=0,
         )
-        self._seeds: list[tuple[np.ndarray, np.ndarray]] = []  # (T_world_tool, q)
         q_home = np.asarray(model.q_home, float)
-        self._remember(q_home)
+        self._seeds: list[tuple[np.ndarray, np.ndarray]] = [(model.fk(q_home), q_home)]
         # Reach bound: distance from the first joint to the tool point never exceeds the sum of
         # the (constant) distances between consecutive joint origins and the tool point.
         pm, pd = model.pin_model, model.pin_data
@@ -527,6 +529,11 @@ class ReorientationPlanner:
         self._ruckig_input.max_acceleration = limits.a_max
         self._ruckig_input.max_jerk = limits.j_max
         self._ruckig_trajectory = ruckig.Trajectory(model.nq)
+        self._ruckig_1 = ruckig.Ruckig(1, o.dt)
+        self._ruckig_1_input = ruckig.InputParameter(1)
+        self._ruckig_1_input.current_position = [0.0]
+        self._ruckig_1_input.target_position = [1.0]
+        self._ruckig_1_trajectory = ruckig.Trajectory(1)
         # Roll shortcut: the last joint turns the tool about its own z axis.
         J = model.jacobian(q_home)
         T_home = model.fk(q_home)
@@ -537,6 +544,7 @@ class ReorientationPlanner:
             if abs(abs(dot) - 1.0) < 1e-6 and np.linalg.norm(col[:3]) < 1e-6
             else 0.0
         )
+        self._station_seeds()
 
     # ------------------------------------------------------------------ public API
     def plan(
@@ -724,10 +732,31 @@ class ReorientationPlanner:
         return rotations
 
     # ------------------------------------------------------------------ IK with seeds
-    def _remember(self, q: np.ndarray) -> None:
-        self._seeds.append((self.model.fk(q), q.copy()))
-        if len(self._seeds) > 64:
-            del self._seeds[1]  # keep home at index 0
+    def _station_seeds(self) -> None:
+        """Fixed IK seeds: home, and the tool at the place site pointing down and horizontally
+        in 8 directions (two rolls each), so a solve for any place pose starts near its branch.
+
+        The seeds are fixed (solutions of earlier plans are not added), so a plan depends only
+        on its inputs, not on the planner's history.
+        """
+        site = self.place_site
+        options = IKOptions(
+            position_tolerance=self.options.ik_tolerance,
+            rotation_tolerance=10 * self.options.ik_tolerance,
+            time_budget=0.05,
+            max_restarts=8,
+        )
+        up = np.array([0.0, 0.0, 1.0])
+        targets = [make_T(np.diag([1.0, -1.0, -1.0]), [*site.xy, site.top_z + 0.04])]
+        for k in range(8):
+            d = np.array([math.cos(k * math.pi / 4), math.sin(k * math.pi / 4), 0.0])
+            for x in (up, -up):
+                R = np.column_stack([x, np.cross(d, x), d])
+                targets.append(make_T(R, [*(np.array(site.xy) - 0.02 * d[:2]), site.top_z + 0.02]))
+        for T in targets:
+            result = self.ik.solve(T, self.model.q_home, options)
+            if result.success and self._free(result.q):
+                self._seeds.append((T, result.q))
 
     def _seed_for(self, T: np.ndarray) -> np.ndarray:
         best, best_cost = self._seeds[0][1], math.inf
@@ -748,10 +777,7 @@ class ReorientationPlanner:
             if result.success:
                 return result.q
         result = self.ik.solve(T, self._seed_for(T), self._ik_options)
-        if result.success:
-            self._remember(result.q)
-            return result.q
-        return None
+        return result.q if result.success else None
 
     def _rolled(self, q: np.ndarray, roll: float, T_target: np.ndarray) -> np.ndarray | None:
         """``q`` with the tool turned by ``roll`` about its z axis, within the joint limits."""
@@ -806,6 +832,30 @@ class ReorientationPlanner:
         if result not in (ruckig.Result.Working, ruckig.Result.Finished):
             raise TrajectoryError(f"Ruckig found no trajectory: {result.name}", field="q_goal")
         return float(self._ruckig_trajectory.duration)
+
+    def _straight_estimate(self, q0: np.ndarray, q1: np.ndarray) -> float:
+        """Expected duration [s] of a straight move: the joint line's when FK shows the line
+        straight, else that times :data:`BENT_TIME_FACTOR` (a bent or tracked path must go
+        slower: its joint speed along the path varies)."""
+        p0, p1 = self.model.fk(q0)[:3, 3], self.model.fk(q1)[:3, 3]
+        duration = self._line_duration(q0, q1)
+        if self._deviation(lambda s: q0 + s * (q1 - q0), p0, p1) > self.options.straight_tolerance:
+            duration *= BENT_TIME_FACTOR
+        return duration
+
+    def _line_duration(self, q0: np.ndarray, q1: np.ndarray) -> float:
+        """Duration [s] of :func:`joint_line` from ``q0`` to ``q1`` (the straight moves)."""
+        dq = np.abs(np.asarray(q1) - np.asarray(q0))
+        moving = dq > 1e-12
+        if not moving.any():
+            return 0.0
+        lim = self.limits
+        inp = self._ruckig_1_input
+        inp.max_velocity = [float(np.min(lim.v_max[moving] / dq[moving]))]
+        inp.max_acceleration = [float(np.min(lim.a_max[moving] / dq[moving]))]
+        inp.max_jerk = [float(np.min(lim.j_max[moving] / dq[moving]))]
+        self._ruckig_1.calculate(inp, self._ruckig_1_trajectory)
+        return float(self._ruckig_1_trajectory.duration)
 
     # ------------------------------------------------------------------ one leg
     def _plan_leg(
@@ -914,8 +964,6 @@ class ReorientationPlanner:
                     f"grasp {cand.face}/{math.degrees(cand.roll):.0f}: {error}"
                 )
                 continue
-            for q in waypoints[1:]:
-                self._remember(q)
             return plan
         return None
 
@@ -988,8 +1036,12 @@ class ReorientationPlanner:
                 return f"collision at the {name}"
             qs.append(q)
         chain = [q_start, *qs]
+        straight = [False, True, True, False] if drop else [False, True, True, False, True, True]
         try:
-            total = sum(self._duration(a, b) for a, b in zip(chain, chain[1:], strict=False))
+            total = sum(
+                self._straight_estimate(a, b) if line else self._duration(a, b)
+                for a, b, line in zip(chain[:-1], chain[1:], straight, strict=True)
+            )
         except TrajectoryError as error:
             return f"no trajectory: {error}"
         return (total, cand._replace(T_part_tool=cand.T_part_tool @ R), qs, targets)
