@@ -157,12 +157,10 @@ def plot_runs(runs: Sequence, categories: Sequence[str], threshold: float, out: 
             counts[i, c] = n
     fig, ax = plt.subplots(figsize=(max(7, 0.45 * len(categories)), 4))
     x = np.arange(len(categories))
-    ax.bar(
-        x,
-        np.nanmean(np.where(np.isnan(counts), 0, counts), axis=0),
-        color="0.8",
-        label="mean over runs",
-    )
+    introduced = ~np.isnan(counts)
+    # mean over the runs that introduced the category (0 where none did)
+    mean = np.where(introduced, counts, 0.0).sum(0) / np.maximum(introduced.sum(0), 1)
+    ax.bar(x, mean, color="0.8", label="mean over the runs that introduced it")
     for i, r in enumerate(runs):
         ax.plot(x, counts[i], ".", alpha=0.7, label=f"run {r.run + 1}")
     ax.set_xticks(x, categories, rotation=90)
