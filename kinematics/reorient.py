@@ -329,8 +329,10 @@ class _Candidate(NamedTuple):
     R_delta: np.ndarray
     T_goal: np.ndarray  # part pose at release
     T_part_tool: np.ndarray
-    q_grasp: np.ndarray
-    q_place: np.ndarray
+    q_grasp: np.ndarray  # roll 0 at the pick
+    q_place: np.ndarray | None  # roll 0 at the place pose (None: only this roll solved there)
+    q_grasp_r: np.ndarray  # this roll at the pick
+    q_place_r: np.ndarray  # this roll at the place pose
     estimate: float  # [s] cheap time estimate
 
 
@@ -923,14 +925,14 @@ class ReorientationPlanner:
                 q_grasp0, free_rolls = pick_ik[face]
                 T_place = T_goal @ T_part_tool
                 q_place0 = self._solve(T_place, q_grasp0)
-                if q_place0 is None:
-                    reasons.append(f"grasp {face}: no IK at the place pose")
-                    continue
                 for roll, qg in free_rolls:
                     label = f"grasp {face}/{math.degrees(roll):.0f}"
-                    qp = self._rolled(q_place0, roll, T_place @ _roll_T(roll))
+                    T_place_r = T_place @ _roll_T(roll)
+                    qp = None if q_place0 is None else self._rolled(q_place0, roll, T_place_r)
+                    if qp is None:  # roll 0 failed or left a limit: solve this roll itself
+                        qp = self._solve(T_place_r, qg)
                     if qp is None:
-                        reasons.append(f"{label}: roll beyond the last joint's limits at place")
+                        reasons.append(f"{label}: no IK at the place pose")
                         continue
                     if not self._free(qp):
                         reasons.append(f"{label}: collision at the place pose")
@@ -939,7 +941,7 @@ class ReorientationPlanner:
                     candidates.append(
                         _Candidate(
                             index, face, roll, R_delta, T_goal, T_part_tool, q_grasp0, q_place0,
-                            estimate,
+                            qg, qp, estimate,
                         )
                     )  # fmt: skip
         candidates.sort(key=lambda c: c.estimate)
@@ -1013,26 +1015,26 @@ class ReorientationPlanner:
             names = ["pre-grasp", "grasp", "lift", "pre-place", "place", "retreat"]
         key = (cand.index, cand.face)
         if key not in unrolled:
-            # Key poses are solved already (their seed is their solution); None = retry rolled.
+            # Roll 0, shared by the rolls of this face; None where it is not solved.
             unrolled[key] = [
-                seed if T is T_grasp or T is T_place else self._solve(T, seed)
+                None if seed is None or T is T_grasp or T is T_place else self._solve(T, seed)
                 for T, seed in zip(targets0, seeds, strict=True)
             ]
         R = _roll_T(cand.roll)
         targets = [T @ R for T in targets0]
+        n_pick = 3  # pre-grasp, grasp, lift; the rest are on the place side
         qs = []
-        checked = {"grasp", "place", "drop"}  # the key poses were checked in the search
-        for name, q0, T, seed in zip(names, unrolled[key], targets, seeds, strict=True):
-            if q0 is None:  # roll 0 failed here (a joint limit, say): solve this roll itself
-                rolled_seed = self._rolled(seed, cand.roll, T)
-                q = None if rolled_seed is None else self._solve(T, rolled_seed)
-                if q is None:
-                    return f"no IK at the {name}"
-            else:
-                q = self._rolled(q0, cand.roll, T)
-                if q is None:
-                    return f"roll beyond the last joint's limits at the {name}"
-            if name not in checked and not self._free(q):
+        for i, (name, q0, T) in enumerate(zip(names, unrolled[key], targets, strict=True)):
+            seed_r = cand.q_grasp_r if i < n_pick else cand.q_place_r
+            if name in ("grasp", "place", "drop"):
+                qs.append(seed_r)  # the key poses, solved and checked in the search
+                continue
+            q = None if q0 is None else self._rolled(q0, cand.roll, T)
+            if q is None:  # roll 0 failed here, or this roll leaves a limit: solve it itself
+                q = self._solve(T, seed_r)
+            if q is None:
+                return f"no IK at the {name}"
+            if not self._free(q):
                 return f"collision at the {name}"
             qs.append(q)
         chain = [q_start, *qs]
