@@ -60,7 +60,14 @@ from perception.base import (
 from perception.exceptions import InvalidInputError
 from perception.frames import RGBDFrame
 from perception.predicates import segment_atoms
-from perception.quantize import GLOBAL_PALETTE, Palette, fit_palette, label_image
+from perception.quantize import (
+    GLOBAL_PALETTE,
+    N_LABELS,
+    Palette,
+    fit_palette,
+    label_image,
+    merge_similar,
+)
 from perception.segmentation import Background, ObjectGeometry, ObjectView, segment_series
 
 __all__ = [
@@ -91,6 +98,8 @@ class AtomRecord(NamedTuple):
         centroid_m: Centroid relative to the object centre on the table plane (dx, dy), world
             axes [m].
         rgb: Mean colour-corrected colour [8-bit levels].
+        moments_m2: Second moments (xx, xy, yy) of its pixels about the object centre on the
+            table plane, world axes [m^2].
     """
 
     frame: int
@@ -101,6 +110,7 @@ class AtomRecord(NamedTuple):
     centroid_px: tuple[float, float]
     centroid_m: tuple[float, float]
     rgb: tuple[float, float, float]
+    moments_m2: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     @property
     def key(self) -> tuple[int, tuple[int, ...]]:
@@ -116,6 +126,7 @@ class AtomRecord(NamedTuple):
             list(self.centroid_px),
             list(self.centroid_m),
             list(self.rgb),
+            list(self.moments_m2),
         ]
 
     @classmethod
@@ -129,6 +140,7 @@ class AtomRecord(NamedTuple):
             (float(v[5][0]), float(v[5][1])),
             (float(v[6][0]), float(v[6][1])),
             (float(v[7][0]), float(v[7][1]), float(v[7][2])),
+            (float(v[8][0]), float(v[8][1]), float(v[8][2])),
         )
 
 
@@ -190,6 +202,17 @@ class YawEstimate(NamedTuple):
 
 def _pair(a: int, b: int) -> tuple[int, int]:
     return (a, b) if a <= b else (b, a)
+
+
+def _mapped_keys(descriptor, mapping: dict[int, int]) -> dict:
+    """The descriptor's formulas keyed by relabelled (label, neighbours), heaviest kept."""
+    out: dict = {}
+    for f in sorted(descriptor.formulas, key=lambda f: f.weight):
+        label = mapping.get(f.label, f.label)
+        nb = {mapping.get(b, b) for b in f.neighbours} - {label}
+        key = (label, tuple(sorted(nb - {0})) + ((0,) if 0 in nb else ()))
+        out[key] = f
+    return out
 
 
 class _Model(NamedTuple):
@@ -366,6 +389,45 @@ class MLNDescriptor(FaceDescriptor):
     def by_key(self) -> dict:
         return {f.key: f for f in self.formulas}
 
+    @cached_property
+    def label_stats(self) -> dict[int, tuple[float, float, float]]:
+        """Per label, averaged over frames: (area fraction, std along and across the object's
+        long axis [m]); the long axis is the genuine footprint's (``geometry.yaw_rad``)."""
+        c, s_ = math.cos(self.geometry.yaw_rad), math.sin(self.geometry.yaw_rad)
+        acc: dict[int, np.ndarray] = defaultdict(lambda: np.zeros(4))
+        n_frames = 0
+        for atoms in self.frames:
+            total = float(sum(a.area_px for a in atoms))
+            if total <= 0:
+                continue
+            n_frames += 1
+            for a in atoms:
+                xx, xy, yy = a.moments_m2
+                along = c * c * xx + 2 * c * s_ * xy + s_ * s_ * yy
+                across = s_ * s_ * xx - 2 * c * s_ * xy + c * c * yy
+                acc[a.label] += np.array(
+                    [a.area_px / total, along * a.area_px, across * a.area_px, a.area_px]
+                )
+        out = {}
+        for label, (frac, along, across, area) in acc.items():
+            out[label] = (
+                frac / max(n_frames, 1),
+                math.sqrt(max(along / area, 0.0)),
+                math.sqrt(max(across / area, 0.0)),
+            )
+        return out
+
+    @cached_property
+    def label_colours(self) -> dict[int, tuple[float, float, float]]:
+        """Area-weighted mean colour of each label over all frames [8-bit levels]."""
+        sums: dict[int, np.ndarray] = {}
+        areas: dict[int, float] = defaultdict(float)
+        for atoms in self.frames:
+            for a in atoms:
+                sums[a.label] = sums.get(a.label, np.zeros(3)) + np.asarray(a.rgb) * a.area_px
+                areas[a.label] += a.area_px
+        return {k: tuple(float(c) for c in v / max(areas[k], 1.0)) for k, v in sums.items()}
+
     def predicate_distribution(self) -> dict[tuple[int, int], float]:
         """Frequency of each ground atom over the frames, normalised to sum 1."""
         counts: dict[tuple[int, int], float] = defaultdict(float)
@@ -457,13 +519,57 @@ def relative_yaw(query: MLNDescriptor, reference: MLNDescriptor) -> YawEstimate:
     return YawEstimate(yaw, 0, float("nan"), True)
 
 
-def _frame_atoms(view: ObjectView, palette: Palette, min_segment_frac: float) -> list[AtomRecord]:
+def _frame_labels(
+    view: ObjectView, palette: Palette, min_segment_frac: float, merge_tolerance: float
+) -> tuple[np.ndarray, int]:
+    """Label image of one view (speckle and threshold splits merged) and the speckle size."""
     rgb = cv2.medianBlur(view.rgb, 3)  # quantisation speckle from sensor noise
     mask = cv2.erode(view.mask.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
     if mask.sum() < 4:
         mask = view.mask  # anti-aliased rim off only when the object is big enough
     labels = label_image(rgb, mask, palette)
     min_px = max(4, int(round(min_segment_frac * mask.sum())))
+    return merge_similar(labels, rgb, palette, merge_tolerance, min_px), min_px
+
+
+def _series_label_map(
+    views: Sequence[ObjectView], label_images: Sequence[np.ndarray], palette: Palette, tol: float
+) -> np.ndarray:
+    """One label per colour across the series: labels whose mean colours over the series are
+    closer than ``tol`` become the palette label of their joint mean colour. Returns a lookup
+    table label -> label."""
+    sums = np.zeros((N_LABELS + 1, 3))
+    counts = np.zeros(N_LABELS + 1)
+    for view, labels in zip(views, label_images, strict=True):
+        flat = labels.ravel()
+        colours = view.rgb.reshape(-1, 3).astype(np.float64)
+        counts += np.bincount(flat, minlength=N_LABELS + 1)
+        for c in range(3):
+            sums[:, c] += np.bincount(flat, weights=colours[:, c], minlength=N_LABELS + 1)
+    present = [int(i) for i in np.nonzero(counts[1:])[0] + 1]
+    means = {i: sums[i] / counts[i] for i in present}
+    parent = {i: i for i in present}
+
+    def root(i: int) -> int:
+        while parent[i] != i:
+            i = parent[i]
+        return i
+
+    for x in present:
+        for y in present:
+            if x < y and np.linalg.norm(means[x] - means[y]) < tol:
+                parent[root(x)] = root(y)
+    table = np.arange(N_LABELS + 1)
+    groups: dict[int, list[int]] = defaultdict(list)
+    for i in present:
+        groups[root(i)].append(i)
+    for members in groups.values():
+        mean = sum(sums[i] for i in members) / sum(counts[i] for i in members)
+        table[members] = int(palette.labels(mean[None, :])[0])
+    return table
+
+
+def _frame_atoms(view: ObjectView, labels: np.ndarray, min_px: int) -> list[AtomRecord]:
     atoms, segments = segment_atoms(labels, min_px)
     if not atoms:
         return []
@@ -482,6 +588,10 @@ def _frame_atoms(view: ObjectView, palette: Palette, min_segment_frac: float) ->
     )
     u0, v0 = view.centre_px
     x0, y0 = view.centre_world[0], view.centre_world[1]
+    dx, dy = xyz[:, 0] - x0, xyz[:, 1] - y0
+    mxx = np.bincount(flat, weights=dx * dx, minlength=n) / counts
+    mxy = np.bincount(flat, weights=dx * dy, minlength=n) / counts
+    myy = np.bincount(flat, weights=dy * dy, minlength=n) / counts
     return [
         AtomRecord(
             frame=view.frame_index,
@@ -492,6 +602,7 @@ def _frame_atoms(view: ObjectView, palette: Palette, min_segment_frac: float) ->
             centroid_px=(a.centroid_px[0] - u0, a.centroid_px[1] - v0),
             centroid_m=(float(cx[a.segment] - x0), float(cy[a.segment] - y0)),
             rgb=tuple(float(c) for c in mean_rgb[a.segment]),
+            moments_m2=(float(mxx[a.segment]), float(mxy[a.segment]), float(myy[a.segment])),
         )
         for a in atoms
     ]
@@ -510,8 +621,14 @@ class MLNDescriber(FaceDescriber):
             neighbour (quantisation speckle).
         prior_var: Gaussian prior variance sigma^2 of the weights.
         p_unseen: Probability that a relation the stored descriptor never saw holds.
-        geometry_sigma: Std-dev of the log-ratio of footprint area, length and width.
+        area_sigma: Std-dev of the log-ratio of footprint areas.
+        length_sigma_m: Std-dev of footprint length, width and height differences [m].
+        geometry_weight: Weight of the geometry term.
         attribute_weight: Weight of the shared key atoms' attribute term.
+        colour_tolerance: Largest mean-colour distance at which a query label is mapped onto
+            a different candidate label (:meth:`align`) [8-bit levels].
+        merge_tolerance: Touching segments closer than this in mean colour are one segment
+            (:func:`perception.quantize.merge_similar`) [8-bit levels].
         border_frames: Also learn from frames in which the object touches the image border.
     """
 
@@ -524,8 +641,12 @@ class MLNDescriber(FaceDescriber):
         min_segment_frac: float = 0.02,
         prior_var: float = 1.0,
         p_unseen: float = 0.1,
-        geometry_sigma: float = 0.12,
+        area_sigma: float = 0.015,
+        length_sigma_m: float = 0.0008,
+        geometry_weight: float = 1.0,
         attribute_weight: float = 1.0,
+        colour_tolerance: float = 30.0,
+        merge_tolerance: float = 20.0,
         border_frames: bool = False,
     ) -> None:
         super().__init__(threshold)
@@ -539,16 +660,28 @@ class MLNDescriber(FaceDescriber):
             raise InvalidInputError(f"prior_var must be > 0, got {prior_var}")
         if not 0.0 < p_unseen < 1.0:
             raise InvalidInputError(f"p_unseen must be in (0, 1), got {p_unseen}")
-        if not geometry_sigma > 0:
-            raise InvalidInputError(f"geometry_sigma must be > 0, got {geometry_sigma}")
+        if not area_sigma > 0:
+            raise InvalidInputError(f"area_sigma must be > 0, got {area_sigma}")
+        if not length_sigma_m > 0:
+            raise InvalidInputError(f"length_sigma_m must be > 0 m, got {length_sigma_m}")
+        if not geometry_weight >= 0:
+            raise InvalidInputError(f"geometry_weight must be >= 0, got {geometry_weight}")
         if not attribute_weight >= 0:
             raise InvalidInputError(f"attribute_weight must be >= 0, got {attribute_weight}")
+        if not merge_tolerance >= 0:
+            raise InvalidInputError(f"merge_tolerance must be >= 0, got {merge_tolerance}")
+        if not colour_tolerance >= 0:
+            raise InvalidInputError(f"colour_tolerance must be >= 0, got {colour_tolerance}")
         self.palette = palette
         self.min_segment_frac = float(min_segment_frac)
         self.prior_var = float(prior_var)
         self.p_unseen = float(p_unseen)
-        self.geometry_sigma = float(geometry_sigma)
+        self.area_sigma = float(area_sigma)
+        self.length_sigma_m = float(length_sigma_m)
+        self.geometry_weight = float(geometry_weight)
         self.attribute_weight = float(attribute_weight)
+        self.colour_tolerance = float(colour_tolerance)
+        self.merge_tolerance = float(merge_tolerance)
         self.border_frames = bool(border_frames)
 
     def describe(
@@ -564,7 +697,16 @@ class MLNDescriber(FaceDescriber):
             palette = fit_palette(pixels)
         else:
             palette = GLOBAL_PALETTE
-        per_frame = [_frame_atoms(v, palette, self.min_segment_frac) for v in views]
+        labelled = [
+            _frame_labels(v, palette, self.min_segment_frac, self.merge_tolerance) for v in views
+        ]
+        table = _series_label_map(
+            views, [lab for lab, _ in labelled], palette, self.merge_tolerance
+        )
+        per_frame = [
+            _frame_atoms(v, table[lab], min_px)
+            for v, (lab, min_px) in zip(views, labelled, strict=True)
+        ]
         kept = [(v, atoms) for v, atoms in zip(views, per_frame, strict=False) if atoms]
         if not kept:
             kept = [(views[0], [])]
@@ -609,11 +751,39 @@ class MLNDescriber(FaceDescriber):
 
     # -- matching ---------------------------------------------------------------------------
 
-    def log_pseudo_likelihood(self, query: MLNDescriptor, candidate: MLNDescriptor) -> float:
+    def align(self, query: MLNDescriptor, candidate: MLNDescriptor) -> dict[int, int]:
+        """Map the query's colour labels onto the candidate's (soft grounding of predicates).
+
+        A fixed palette cuts colour space at fixed thresholds, so a colour near a threshold
+        can land in the neighbouring label under another light. A query label that the
+        candidate does not have is mapped to the candidate label with the nearest mean colour
+        when that is within ``colour_tolerance``; other labels stay as they are.
+        """
+        mapping = {0: 0}
+        own = candidate.label_colours
+        for label, rgb in query.label_colours.items():
+            if label in own:
+                mapping[label] = label
+                continue
+            best, best_d = label, self.colour_tolerance
+            for other, orgb in own.items():
+                d = math.dist(rgb, orgb)
+                if d < best_d:
+                    best, best_d = other, d
+            mapping[label] = best
+        return mapping
+
+    def log_pseudo_likelihood(
+        self,
+        query: MLNDescriptor,
+        candidate: MLNDescriptor,
+        mapping: dict[int, int] | None = None,
+    ) -> float:
         """Mean log pseudo-likelihood per ground atom of the query's frames under the candidate.
 
         Atoms of the candidate's world: log P_c(X_j = x_j | MB_c(X_j)) on the query's world;
         query atoms outside it: log ``p_unseen`` (eq. 7, Markov blanket of shared predicates).
+        ``mapping`` relabels the query first (:meth:`align`).
         """
         model = candidate.model
         if not model.atoms:
@@ -621,8 +791,11 @@ class MLNDescriber(FaceDescriber):
         worlds = np.zeros((len(query.frames), len(model.atoms)), bool)
         outside = np.zeros(len(query.frames))
         for k, pairs in enumerate(query.frame_pairs):
-            for p in pairs:
-                j = model.index.get(p)
+            if mapping is not None:
+                pairs = {_pair(mapping[a], mapping[b]) for a, b in pairs}
+                pairs = {pq for pq in pairs if pq[0] != pq[1]}
+            for pq in pairs:
+                j = model.index.get(pq)
                 if j is None:
                     outside[k] += 1
                 else:
@@ -638,38 +811,68 @@ class MLNDescriber(FaceDescriber):
         return total / worlds.shape[0]
 
     def log_geometry(self, query: MLNDescriptor, candidate: MLNDescriptor) -> float:
-        """Gaussian log-kernel on the log-ratios of footprint area, length and width."""
-        gq, gc = query.geometry, candidate.geometry
-        ratios = [
-            math.log(max(gq.area_m2, 1e-9) / max(gc.area_m2, 1e-9)),
-            math.log(max(gq.size_m[0], 1e-6) / max(gc.size_m[0], 1e-6)),
-            math.log(max(gq.size_m[1], 1e-6) / max(gc.size_m[1], 1e-6)),
-        ]
-        return -0.5 * sum((r / self.geometry_sigma) ** 2 for r in ratios) / len(ratios)
+        """Gaussian log-kernel on the footprint (area, length, width) and the height.
 
-    def log_attributes(self, query: MLNDescriptor, candidate: MLNDescriptor) -> float:
-        """Weighted mean log-kernel over shared formulas: key atom area, colour, radius."""
-        total, norm = 0.0, 0.0
-        for f in candidate.formulas:
-            g = query.by_key.get(f.key)
-            if g is None:
-                continue
-            a, b = f.atom, g.atom
-            la = math.log(max(a.area_m2, 1e-9) / max(b.area_m2, 1e-9)) / 0.35
-            dc = float(np.linalg.norm(np.subtract(a.rgb, b.rgb))) / 14.0
-            dr = (math.hypot(*a.centroid_m) - math.hypot(*b.centroid_m)) / 0.004
-            wf = 1.0 / (1.0 + math.exp(-f.weight))
-            total += wf * (-0.5) * (la * la + dc * dc + dr * dr) / 3.0
-            norm += wf
-        return total / norm if norm > 0 else -1.0
+        ``-1/2 [(log(A_q/A_c)/s_A)^2 + ((L_q-L_c)/s_L)^2 + ((W_q-W_c)/s_L)^2 + ((H_q-H_c)/s_L)^2]``
+        with s_A = ``area_sigma`` and s_L = ``length_sigma_m``; the height term is left out
+        when either descriptor has no height (no background).
+        """
+        gq, gc = query.geometry, candidate.geometry
+        z = [
+            math.log(max(gq.area_m2, 1e-9) / max(gc.area_m2, 1e-9)) / self.area_sigma,
+            (gq.size_m[0] - gc.size_m[0]) / self.length_sigma_m,
+            (gq.size_m[1] - gc.size_m[1]) / self.length_sigma_m,
+        ]
+        if math.isfinite(gq.height_m) and math.isfinite(gc.height_m):
+            z.append((gq.height_m - gc.height_m) / self.length_sigma_m)
+        return -0.5 * sum(v * v for v in z)
+
+    def log_attributes(
+        self,
+        query: MLNDescriptor,
+        candidate: MLNDescriptor,
+        mapping: dict[int, int] | None = None,
+    ) -> float:
+        """Log-kernel on the key atoms' attributes, label by label (after :meth:`align`).
+
+        With f(l) a label's share of the object's area and (a(l), c(l)) the spread of its
+        pixels along and across the object's long axis:
+        ``-1/2 [(sum_l |f_q(l) - f_c(l)|) / 0.3]^2 - 1/2 sum_l f(l) |d spread(l)|^2 / s^2``
+        with s = 1.5 ``length_sigma_m``. Spreads tell a pattern's orientation on the face
+        (stripes along or across), which neighbour relations alone cannot.
+        """
+        mapping = mapping or {}
+        sq: dict[int, list] = {}
+        for label, (f, a, c) in query.label_stats.items():
+            m = mapping.get(label, label)
+            if m in sq:  # two query labels on one candidate label: area-weighted merge
+                f0, a0, c0 = sq[m]
+                sq[m] = [f0 + f, (a0 * f0 + a * f) / (f0 + f), (c0 * f0 + c * f) / (f0 + f)]
+            else:
+                sq[m] = [f, a, c]
+        sc = candidate.label_stats
+        l1 = 0.0
+        spread = 0.0
+        sigma = 1.5 * self.length_sigma_m
+        for label in set(sq) | set(sc):
+            fq, aq, cq = sq.get(label, (0.0, 0.0, 0.0))
+            fc, ac, cc = sc.get(label, (0.0, 0.0, 0.0))
+            l1 += abs(fq - fc)
+            if label in sq and label in sc:
+                spread += min(fq, fc) * ((aq - ac) ** 2 + (cq - cc) ** 2) / sigma**2
+        return -0.5 * (l1 / 0.3) ** 2 - 0.5 * spread
+
+    def log_similarity(self, query: MLNDescriptor, candidate: MLNDescriptor) -> float:
+        """PLL per atom + geometry + attributes (the log of :meth:`similarity`)."""
+        mapping = self.align(query, candidate)
+        return (
+            self.log_pseudo_likelihood(query, candidate, mapping)
+            + self.geometry_weight * self.log_geometry(query, candidate)
+            + self.attribute_weight * self.log_attributes(query, candidate, mapping)
+        )
 
     def similarity(self, query: MLNDescriptor, candidate: MLNDescriptor) -> float:
-        log_score = (
-            self.log_pseudo_likelihood(query, candidate)
-            + self.log_geometry(query, candidate)
-            + self.attribute_weight * self.log_attributes(query, candidate)
-        )
-        return float(math.exp(max(log_score, -700.0)))
+        return float(math.exp(max(self.log_similarity(query, candidate), -700.0)))
 
     def shared_atoms(
         self, query: MLNDescriptor, candidate: MLNDescriptor

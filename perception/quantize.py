@@ -50,7 +50,9 @@ class Palette(NamedTuple):
         rgb = np.asarray(rgb, dtype=np.float32)
         out = np.empty(rgb.shape, dtype=np.int32)
         for c in range(3):
-            out[..., c] = np.searchsorted(np.asarray(self.edges[c], np.float32), rgb[..., c])
+            out[..., c] = np.searchsorted(
+                np.asarray(self.edges[c], np.float32), rgb[..., c], "right"
+            )
         return out
 
     def labels(self, rgb: np.ndarray) -> np.ndarray:
@@ -113,3 +115,61 @@ def label_image(rgb: np.ndarray, mask: np.ndarray, palette: Palette = GLOBAL_PAL
     labels = np.zeros(mask.shape, dtype=np.int32)
     labels[mask] = palette.labels(rgb[mask])
     return labels
+
+
+def merge_similar(
+    labels: np.ndarray,
+    rgb: np.ndarray,
+    palette: Palette = GLOBAL_PALETTE,
+    tolerance: float = 20.0,
+    min_segment_px: int = 0,
+) -> np.ndarray:
+    """Undo splits of one colour by a palette threshold: merge touching look-alike segments.
+
+    A fixed threshold that runs through a uniform colour (a face at 192 +- noise) cuts it into
+    two labels. Touching segments whose mean colours are closer than ``tolerance`` are merged
+    (union-find over the neighbour relations) and the merged segment takes the label of its
+    mean colour. A real colour edge survives: the two sides of a palette threshold crossed by
+    a real edge or a gradient differ by about one level (64) in mean colour.
+
+    Args:
+        labels: (H, W) labels from :func:`label_image`.
+        rgb: (H, W, 3) colours the labels came from.
+        palette: The palette that relabels merged segments.
+        tolerance: Largest mean-colour distance of merged neighbours [8-bit levels].
+        min_segment_px: Speckle size merged first (:func:`perception.predicates.segment_image`).
+
+    Returns:
+        (H, W) int32 labels.
+    """
+    from perception.predicates import neighbour_pairs, segment_image
+
+    segments, seg_labels = segment_image(labels, min_segment_px)
+    n = len(seg_labels)
+    if n <= 2:
+        return np.where(segments > 0, seg_labels[segments], 0).astype(np.int32)
+    flat = segments.ravel()
+    counts = np.bincount(flat, minlength=n).astype(np.float64)
+    colours = rgb.reshape(-1, 3).astype(np.float64)
+    sums = np.stack([np.bincount(flat, weights=colours[:, c], minlength=n) for c in range(3)], 1)
+    means = sums / np.maximum(counts, 1.0)[:, None]
+    parent = list(range(n))
+
+    def root(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    for i, j in neighbour_pairs(segments):
+        if i > 0 and j > 0 and np.linalg.norm(means[i] - means[j]) < tolerance:
+            parent[root(i)] = root(j)
+    roots = np.array([root(i) for i in range(n)])
+    group_sums = np.zeros((n, 3))
+    group_counts = np.zeros(n)
+    np.add.at(group_sums, roots, sums)
+    np.add.at(group_counts, roots, counts)
+    group_labels = palette.labels(group_sums / np.maximum(group_counts, 1.0)[:, None])
+    new = group_labels[roots]
+    new[0] = 0
+    return new[segments].astype(np.int32)

@@ -205,12 +205,13 @@ class Background:
 
         ``gain_c = sum(mean_rgb_c) / sum(rgb_c)`` over background pixels away from the object.
         """
-        far = ~cv2.dilate(object_mask.astype(np.uint8), np.ones((7, 7), np.uint8)).astype(bool)
-        if far.sum() < 50:
+        near = cv2.dilate(object_mask.astype(np.uint8), np.ones((7, 7), np.uint8))
+        far = (1 - near).astype(np.uint8)
+        if cv2.countNonZero(far) < 50:
             return np.ones(3)
-        observed = frame.rgb[far].astype(np.float64).sum(axis=0)
-        reference = self.mean_rgb[far].astype(np.float64).sum(axis=0)
-        return np.clip(reference / np.maximum(observed, 1.0), 0.25, 4.0)
+        observed = np.array(cv2.mean(frame.rgb, mask=far)[:3])
+        reference = np.array(cv2.mean(self.mean_rgb, mask=far)[:3])
+        return np.clip(reference / np.maximum(observed, 1e-3), 0.25, 4.0)
 
 
 def _fallback_foreground(frame: RGBDFrame, min_height_m: float) -> np.ndarray:
@@ -334,6 +335,10 @@ def _geometry(view: ObjectView, background: Background | None, genuine: int, n: 
     area_m2 = float(np.sum(z * z) / (K[0, 0] * K[1, 1]))
     xy = view.xyz_world[view.mask][:, :2].astype(np.float32)
     (_, _), (w, h), angle_deg = cv2.minAreaRect(xy)
+    # The rectangle runs through the outermost pixel centres; a pixel's footprint on the object
+    # (median depth / focal length) restores the half pixel lost at each side.
+    pixel_m = float(np.median(z)) / math.sqrt(K[0, 0] * K[1, 1])
+    w, h = w + pixel_m, h + pixel_m
     length, width, yaw = (w, h, math.radians(angle_deg))
     if h > w:
         length, width, yaw = h, w, yaw + math.pi / 2

@@ -88,6 +88,13 @@ class KeypointDescriber(FaceDescriber):
         self.side_px = int(side_px)
         self._matcher = cv2.BFMatcher(self.norm, crossCheck=False)
 
+    def _check(self, descriptor: object, where: str) -> None:
+        super()._check(descriptor, where)
+        if descriptor.describer != self.name:
+            raise InvalidInputError(
+                f"{where}: {self.name} cannot match a {descriptor.describer!r} descriptor"
+            )
+
     @abstractmethod
     def _detector(self):
         """An OpenCV Feature2D."""
