@@ -6,3 +6,35 @@ Arrays go in, descriptors come out. It never imports pybullet or cell.
 from perception.exceptions import InvalidInputError, PerceptionError
 
 __all__ = ["InvalidInputError", "PerceptionError"]
+
+# Face describers (seed 000): exported lazily, so importing perception.frames (every camera
+# does) does not load OpenCV, scipy and mahotas.
+_FACE_EXPORTS = {
+    "DEFAULT_DESCRIBER": "perception.base",
+    "FaceDescriber": "perception.base",
+    "FaceDescriptor": "perception.base",
+    "Match": "perception.base",
+    "SharedAtom": "perception.base",
+    "describer_names": "perception.base",
+    "descriptor_from_dict": "perception.base",
+    "make_describer": "perception.base",
+    "register_describer": "perception.base",
+    "Background": "perception.segmentation",
+    "ObjectGeometry": "perception.segmentation",
+    "segment_series": "perception.segmentation",
+    "MLNDescriber": "perception.mln",
+    "MLNDescriptor": "perception.mln",
+    "YawEstimate": "perception.mln",
+    "relative_yaw": "perception.mln",
+    "NoObjectError": "perception.exceptions",
+    "UnknownFaceDescriberError": "perception.exceptions",
+}
+__all__ += sorted(_FACE_EXPORTS)
+
+
+def __getattr__(name: str):
+    if name in _FACE_EXPORTS:
+        import importlib
+
+        return getattr(importlib.import_module(_FACE_EXPORTS[name]), name)
+    raise AttributeError(f"module 'perception' has no attribute {name!r}")
