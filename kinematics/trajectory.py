@@ -61,6 +61,8 @@ ATOL = 1e-12
 
 PassThrough = Literal["zero", "mean_velocity"]
 PASS_THROUGH_CHOICES: tuple[str, ...] = ("zero", "mean_velocity")
+# Mean-speed multiples tried at inner waypoints, in order (see plan_chain).
+PASS_THROUGH_SCALES: tuple[float, ...] = (3.0, 1.0)
 
 
 def _float_vector(value: object, size: int | None, name: str) -> NDArray[np.float64]:
@@ -872,20 +874,52 @@ def plan_segment(
 
 
 def _mean_velocity_pass_through(
-    waypoints: NDArray[np.float64], durations: NDArray[np.float64], v_max: NDArray[np.float64]
+    waypoints: NDArray[np.float64],
+    durations: NDArray[np.float64],
+    v_max: NDArray[np.float64],
+    scale: float = 1.0,
 ) -> NDArray[np.float64]:
-    """Pass-through velocities: per joint, the smaller mean speed of the two adjacent segments
-    when the joint keeps its direction, else 0."""
+    """Pass-through velocities: per joint, ``scale`` times the smaller mean speed of the two
+    adjacent segments when the joint keeps its direction (capped at ``v_max``), else 0."""
     v = np.zeros_like(waypoints)
     d_in = np.diff(waypoints, axis=0)[:-1]
     d_out = np.diff(waypoints, axis=0)[1:]
-    speed_in = np.abs(d_in) / np.maximum(durations[:-1, None], 1e-12)
-    speed_out = np.abs(d_out) / np.maximum(durations[1:, None], 1e-12)
+    speed_in = scale * np.abs(d_in) / np.maximum(durations[:-1, None], 1e-12)
+    speed_out = scale * np.abs(d_out) / np.maximum(durations[1:, None], 1e-12)
     same_direction = d_in * d_out > 0.0
     v[1:-1] = np.where(
         same_direction, np.sign(d_in) * np.minimum(np.minimum(speed_in, speed_out), v_max), 0.0
     )
     return v
+
+
+def _flow_through(solve, v: NDArray[np.float64], n_seg: int, v_max) -> list[Segment]:
+    """Plan every segment of a chain with pass-through velocities ``v`` (waypoints x joints),
+    slowing them where a segment does not fit."""
+    segments: list[Segment] = []
+    k = 0
+    while k < n_seg:
+        try:
+            segments.append(solve(k, v, sum(s.duration for s in segments)))
+            k += 1
+        except TrajectoryError:
+            # Too fast to fit: halve the pass-through velocity at the goal (0 after a few
+            # halvings), else at the start, which re-plans the previous segment.
+            if np.any(v[k + 1] != 0.0):
+                v[k + 1] = _slow_down(v[k + 1], v_max)
+            elif np.any(v[k] != 0.0):
+                v[k] = _slow_down(v[k], v_max)
+                segments.pop()
+                k -= 1
+            else:
+                raise
+    return segments
+
+
+def _slow_down(v: NDArray[np.float64], v_max: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Half the velocities; 0 once they are below 1/16 of a scale-1 guess (about v_max / 64)."""
+    half = 0.5 * v
+    return np.where(np.abs(half) < v_max / 64.0, 0.0, half)
 
 
 def plan_chain(
@@ -903,13 +937,16 @@ def plan_chain(
     * ``"zero"``: stop at every waypoint. Always feasible, slowest.
     * ``"mean_velocity"`` (default): plan the zero-velocity chain first to get each segment's
       synchronised duration ``T_k``; then a joint that keeps its direction through waypoint
-      ``i`` passes it at ``sign(d) * min(|d_in| / T_in, |d_out| / T_out, v_max)``, the smaller of
-      its mean speeds over the two adjacent segments (a joint reversing passes at 0). Using the
-      *mean* (below the peak) speed keeps the time-synchronised neighbours from needing detours.
-      Every segment is then re-planned with these boundary states; if one is infeasible (its
-      exact position extrema leave the limits, or Ruckig fails) the velocity at its goal, then at
-      its start, is set to 0 and the affected segments are re-planned, so the result is always at
-      least as feasible as ``"zero"``.
+      ``i`` passes it at ``sign(d) * min(c |d_in| / T_in, c |d_out| / T_out, v_max)``: ``c``
+      times the smaller of its mean speeds over the two adjacent segments (a joint reversing
+      passes at 0), for ``c = 3`` and ``c = 1`` (:data:`PASS_THROUGH_SCALES`). On the Panda,
+      ``c = 3`` alone cut chains of steady moves to ~0.70 of the stopping time
+      (``c = 1``: 0.86, ``c = 2``: 0.76), while ``c >= 4`` made the time-synchronised joints
+      detour to arrive with their speeds and lost. Every segment is re-planned with these
+      boundary states; where one does not fit (its exact position extrema leave the limits, or
+      Ruckig fails) the velocity at its goal, then at its start, is halved (0 after a few
+      halvings) and the affected segments re-planned. The fastest of the candidates and the
+      stopping chain is returned: never slower than ``"zero"``, and feasible whenever it is.
 
     Segments are whole numbers of ``dt`` long, so every waypoint is hit exactly by a sample.
 
@@ -963,23 +1000,14 @@ def plan_chain(
         segments.append(solve(k, v, sum(s.duration for s in segments)))
     if pass_through == "mean_velocity" and n_seg > 1:
         durations = np.array([s.duration for s in segments])
-        v = _mean_velocity_pass_through(points, durations, limits.v_max)
-        segments = []
-        k = 0
-        while k < n_seg:
-            t0 = sum(s.duration for s in segments)
-            try:
-                segments.append(solve(k, v, t0))
-                k += 1
-            except TrajectoryError:
-                if np.any(v[k + 1] != 0.0):
-                    v[k + 1] = 0.0
-                elif np.any(v[k] != 0.0):
-                    v[k] = 0.0  # the previous segment must now end at rest: re-plan it
-                    segments.pop()
-                    k -= 1
-                else:
-                    raise
+        best, best_duration = segments, float(durations.sum())
+        for scale in PASS_THROUGH_SCALES:
+            v = _mean_velocity_pass_through(points, durations, limits.v_max, scale)
+            flowing = _flow_through(solve, v, n_seg, limits.v_max)
+            total = sum(s.duration for s in flowing)
+            if total < best_duration:
+                best, best_duration = flowing, total
+        segments = best
     knots = np.concatenate([[0.0], np.cumsum([s.duration for s in segments])])
     evaluator = _ChainEvaluator([s.table for s in segments], knots)
     return Trajectory.from_evaluator(evaluator, float(knots[-1]), dt, tuple(knots))

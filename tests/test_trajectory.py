@@ -250,6 +250,8 @@ def test_chain_passes_every_waypoint_within_limits(problem, pass_through):
     if pass_through == "zero":
         for knot in trajectory.knot_times:
             assert_close(trajectory.sample(knot).qd, 0.0, 1e-7 * np.max(limits.v_max), "stop")
+    else:  # never slower than stopping at every waypoint
+        assert trajectory.duration <= plan_chain(waypoints, limits, DT, "zero").duration + 1e-9
 
 
 def test_mean_velocity_chain_flows_through_collinear_waypoints_and_is_faster():

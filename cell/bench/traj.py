@@ -144,6 +144,7 @@ def run_traj_benchmark(arm: str, n: int, seed: int = 0, dt: float = DEFAULT_DT) 
         "chain_p95_ms": float(np.percentile(chain_ms, 95)),
         "chain_duration_ratio_median": float(np.median(ratios)),
         "chain_duration_ratio_min": float(np.min(ratios)),
+        "chain_duration_ratio_max": float(np.max(ratios)),
         "max_waypoint_error": waypoint_error,
         "violations": n_violations,
         "max_violation": worst,
