@@ -14,6 +14,11 @@ Timed quantities:
 * ``ruckig_median_us``: Ruckig's ``calculate`` alone on the same problems, for reference.
 * ``chain_median_ms`` / ``chain_p95_ms``: a whole 5-waypoint :func:`plan_chain` with the default
   ``mean_velocity`` pass-through, sampling included.
+
+Chain quality: ``chain_duration_ratio_*`` is the duration with the default pass-through over the
+duration stopping at every waypoint, on the random chains (joints mostly reverse, so little is
+gained) and, as ``steady_chain_duration_ratio_median``, on chains whose joints keep their
+direction (n / 10 of them).
 """
 
 from __future__ import annotations
@@ -125,6 +130,20 @@ def run_traj_benchmark(arm: str, n: int, seed: int = 0, dt: float = DEFAULT_DT) 
                 waypoint_error, float(np.max(np.abs(trajectory.q[indices] - waypoints)))
             )
 
+    # Steady chains: every joint keeps its direction (what the pass-through rule is for).
+    steady_ratios = []
+    for _ in range(max(1, n // 10)):
+        step = rng.uniform(-0.3, 0.3, model.nq)
+        lengths = np.cumsum(rng.uniform(0.5, 1.5, CHAIN_WAYPOINTS - 1))
+        waypoints = model.mid_q() + np.vstack([np.zeros(model.nq), lengths[:, None] * step])
+        waypoints = np.clip(waypoints, model.q_min, model.q_max)
+        chain = plan_chain(waypoints, limits, dt, pass_through="mean_velocity")
+        stop = plan_chain(waypoints, limits, dt, pass_through="zero")
+        steady_ratios.append(chain.duration / stop.duration)
+        violations = check_limits(chain, limits)
+        n_violations += len(violations)
+        worst = max([worst, *(v.excess for v in violations)])
+
     return {
         "arm": model.name,
         "nq": model.nq,
@@ -146,6 +165,8 @@ def run_traj_benchmark(arm: str, n: int, seed: int = 0, dt: float = DEFAULT_DT) 
         "chain_duration_ratio_min": float(np.min(ratios)),
         "chain_duration_ratio_max": float(np.max(ratios)),
         "max_waypoint_error": waypoint_error,
+        "steady_chains": len(steady_ratios),
+        "steady_chain_duration_ratio_median": float(np.median(steady_ratios)),
         "violations": n_violations,
         "max_violation": worst,
     }

@@ -16,7 +16,7 @@ first. The MuJoCo model is compiled from the arm config's URDF once per solver:
 One iteration is one ``mink.solve_ik`` QP (FrameTask with Levenberg-Marquardt damping,
 ConfigurationLimit as inequality constraints, daqp or osqp through qpsolvers) integrated over
 ``dt = 1``, a full Gauss-Newton step. Descents that stall restart from random configurations
-within the time budget, exactly like the ``qp`` backend.
+within the time budget, exactly like the ``qp`` backend (same restart distribution).
 """
 
 from __future__ import annotations
@@ -34,12 +34,13 @@ from scipy.linalg.lapack import dposv
 from kinematics.arm_config import urdf_with_absolute_meshes
 from kinematics.exceptions import ConfigError
 from kinematics.ik.base import IKOptions, IKResult, IKSolver, clock
+from kinematics.ik.qp import _RESTART_SCALES
 from kinematics.model import TOOL_FRAME, RobotModel
 
 _STALL_WINDOW = 4  # iterations over which the error must halve, or the descent restarts
 _STALL_RATIO = 0.5
 _LM_DAMPING = 0.05  # mink FrameTask lm_damping: mu = 0.05 |e|^2 (the qp backend's 0.1 E)
-_LIMIT_GAIN = 0.95  # mink ConfigurationLimit gain: a step closes 95% of the gap to a limit
+_LIMIT_GAIN = 1.0  # mink ConfigurationLimit gain: a step may close the whole gap to a limit
 
 
 def mujoco_xml_from_urdf(model: RobotModel) -> str:
@@ -124,9 +125,19 @@ class MinkIK(IKSolver):
                 field="urdf",
             )
         # MuJoCo qpos index of each model joint (both orders are the URDF's, but map by name).
-        self._qpos_index = np.array([mj.joint(name).qposadr[0] for name in model.joint_names])
+        qpos_index = [int(mj.joint(name).qposadr[0]) for name in model.joint_names]
+        if qpos_index != list(range(model.nq)):
+            # Both parse the URDF tree depth-first; a serial arm gives the same order.
+            raise ConfigError(
+                f"MuJoCo joint order {joint_names} differs from the model's "
+                f"{list(model.joint_names)}",
+                file=model.config.file,
+                field="urdf",
+            )
         self._q_min = np.array(model.q_min)
         self._q_max = np.array(model.q_max)
+        self._q_mid = 0.5 * (self._q_min + self._q_max)
+        self._q_half = 0.5 * (self._q_max - self._q_min)
         self.configuration = mink.Configuration(mj)
         self._task = mink.FrameTask(
             TOOL_FRAME,
@@ -136,14 +147,30 @@ class MinkIK(IKSolver):
             gain=1.0,
             lm_damping=_LM_DAMPING,
         )
-        self._limits = [mink.ConfigurationLimit(mj, gain=_LIMIT_GAIN)]
+        limit = mink.ConfigurationLimit(mj, gain=_LIMIT_GAIN)
+        self._limits = [limit]
+        hinge_or_slide = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
+        if any(int(mj.jnt_type[j]) not in hinge_or_slide for j in range(mj.njnt)):
+            raise ConfigError(
+                "the mink backend supports hinge and slide joints only",
+                file=model.config.file,
+                field="urdf",
+            )
+        self._limit_dof = np.array(limit.indices, dtype=int)
+        limited_joints = [j for j in range(mj.njnt) if mj.jnt_limited[j]]
+        self._limit_qpos = np.array([mj.jnt_qposadr[j] for j in limited_joints], dtype=int)
+        self._limit_lower = limit.lower[self._limit_qpos]
+        self._limit_upper = limit.upper[self._limit_qpos]
+        self._limit_gain = limit.gain
+        self._every_dof_limited_at_full_gain = limit.gain == 1.0 and np.array_equal(
+            self._limit_dof, np.arange(mj.nv)
+        )
         self._site_id = mj.site(TOOL_FRAME).id
         self._default_options = IKOptions()
 
     def _to_mujoco(self, q: np.ndarray) -> np.ndarray:
-        qpos = np.zeros(self.mj_model.nq)
-        qpos[self._qpos_index] = q
-        return qpos
+        """MuJoCo ``qpos`` of a model configuration (same order, checked at construction)."""
+        return np.array(q, dtype=float)
 
     def solve(
         self,
@@ -187,7 +214,8 @@ class MinkIK(IKSolver):
                 break
             if rng is None:
                 rng = np.random.default_rng(options.seed)
-            q = rng.uniform(self._q_min, self._q_max)
+            scale = _RESTART_SCALES[restarts % len(_RESTART_SCALES)]
+            q = self._q_mid + scale * self._q_half * rng.uniform(-1.0, 1.0, self.model.nq)
             restarts += 1
         q = best[1]
         position_error, rotation_error = self.pose_errors(q, T)
@@ -214,7 +242,7 @@ class MinkIK(IKSolver):
         """One mink descent from ``q``: (best q, success, iterations, best squared error)."""
         configuration = self.configuration
         data = configuration.data
-        site_id, qpos_index = self._site_id, self._qpos_index
+        site_id = self._site_id
         p_target, R_target = T[:3, 3], T[:3, :3]
         position_tolerance_sq = options.position_tolerance**2
         rotation_tolerance_sq = options.rotation_tolerance**2
@@ -224,10 +252,11 @@ class MinkIK(IKSolver):
         window_sq = math.inf
         used = options.max_iterations
         for iteration in range(options.max_iterations):
-            q = data.qpos[qpos_index].copy()
-            position_sq = float(np.sum((p_target - data.site_xpos[site_id]) ** 2))
-            R = data.site_xmat[site_id].reshape(3, 3)
-            rotation_sq = float(np.sum(pin.log3(R_target @ R.T) ** 2))
+            q = configuration.q  # a copy of data.qpos
+            d = p_target - data.site_xpos[site_id]
+            w = pin.log3(R_target.dot(data.site_xmat[site_id].reshape(3, 3).T))
+            position_sq = d.dot(d)
+            rotation_sq = w.dot(w)
             error_sq = position_sq + rotation_sq
             if error_sq < best_sq:
                 best_sq, best_q = error_sq, q
@@ -245,10 +274,9 @@ class MinkIK(IKSolver):
             if dq is None:
                 used = iteration + 1
                 break
-            configuration.integrate_inplace(dq, 1.0)
-            # The QP keeps q inside its limits; remove the last rounding error too.
-            data.qpos[qpos_index] = np.clip(data.qpos[qpos_index], q_min, q_max)
-            configuration.update()
+            # Hinge and slide joints only (checked at construction): integration is addition.
+            # The QP keeps q inside its limits; the clamp removes the last rounding error.
+            configuration.update(np.minimum(np.maximum(q + dq, q_min), q_max))
         return best_q, False, used, best_sq
 
     def step(self, tasks: list, options: IKOptions) -> np.ndarray | None:
@@ -274,9 +302,23 @@ class MinkIK(IKSolver):
         H.flat[:: H.shape[0] + 1] += mu
         c = -(w @ W)
         _, dq, info = dposv(H, -c)
+        if info == 0:
+            # mink's G dq <= h for hinge/slide joints, evaluated without building G and h.
+            q = configuration.data.qpos
+            if self._every_dof_limited_at_full_gain:
+                q_next = q + dq
+                if ((self._limit_lower <= q_next) & (q_next <= self._limit_upper)).all():
+                    return dq
+            else:
+                q_limited = q[self._limit_qpos]
+                step = dq[self._limit_dof]
+                gain = self._limit_gain
+                if (
+                    (gain * (self._limit_lower - q_limited) <= step)
+                    & (step <= gain * (self._limit_upper - q_limited))
+                ).all():
+                    return dq
         inequality = self._limits[0].compute_qp_inequalities(configuration, 1.0)
-        if info == 0 and (inequality.G @ dq <= inequality.h).all():
-            return dq
         problem = qpsolvers.Problem(H, c, inequality.G, inequality.h)
         solution = qpsolvers.solve_problem(problem, solver=options.qp_solver)
         return solution.x if solution.found else None

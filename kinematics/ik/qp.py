@@ -21,9 +21,12 @@ solution whenever it satisfies the bounds, which is most steps; only when a boun
 is the bounded QP handed to the QP solver (qpsolvers' daqp by default; OSQP, set up once per
 solver and then only ``update()``-d, when ``IKOptions.qp_solver == "osqp"``).
 
-A descent that has not converged within ``max_iterations`` or stalls restarts from a configuration
-drawn uniformly within the limits, until the time budget is spent: restarts are what lift the
-solve rate on targets whose mid-range seed falls in the wrong basin.
+A descent that has not converged within ``max_iterations`` or stalls (its squared error has not
+halved over 4 iterations) restarts from a random configuration, until the time budget is spent:
+restarts are what lift the solve rate on targets whose seed falls in the wrong basin. Restarts
+are drawn uniformly in the joint box shrunk about its middle by 0.5, 0.5, then the full box, in
+turn: on the Panda a descent from the half box succeeds about 70% of the time against 46% from
+the full box, where limits are in the way more often.
 """
 
 from __future__ import annotations
@@ -41,6 +44,10 @@ from kinematics.model import RobotModel
 _LWA = pin.LOCAL_WORLD_ALIGNED
 _STALL_WINDOW = 4  # iterations over which the error must shrink by _STALL_RATIO, or restart
 _STALL_RATIO = 0.5
+# Restart configurations are uniform in the joint box shrunk about its middle by these factors,
+# in turn: descents from the inner box succeed far more often (fewer limits in the way), while
+# the full box keeps every solution reachable.
+_RESTART_SCALES = (0.5, 0.5, 1.0)
 _ERROR_DAMPING = 0.1  # Levenberg-Marquardt damping per unit of squared error e^T e / 2
 
 
@@ -61,6 +68,8 @@ class QPIK(IKSolver):
         self._q_min = np.array(model.q_min)
         self._q_max = np.array(model.q_max)
         self._q_home = np.array(model.q_home)
+        self._q_mid = 0.5 * (self._q_min + self._q_max)
+        self._q_half = 0.5 * (self._q_max - self._q_min)
         self._nq = model.nq
         n = self._nq
         self._B = np.zeros((6, n + 1))
@@ -111,7 +120,8 @@ class QPIK(IKSolver):
                 break
             if rng is None:
                 rng = np.random.default_rng(options.seed)
-            q = rng.uniform(self._q_min, self._q_max)
+            scale = _RESTART_SCALES[restarts % len(_RESTART_SCALES)]
+            q = self._q_mid + scale * self._q_half * rng.uniform(-1.0, 1.0, self._nq)
             restarts += 1
         q = best[1]
         position_error, rotation_error = self.pose_errors(q, T)
@@ -142,6 +152,7 @@ class QPIK(IKSolver):
         # B = [J | e]; B^T B holds J^T J, J^T e and e^T e in one small matmul.
         B, BtB, H, g, H_diagonal = self._B, self._BtB, self._H, self._g, self._H_diagonal
         e = self._e
+        e_position = e[:3]
         position_tolerance_sq = options.position_tolerance**2
         rotation_tolerance_sq = options.rotation_tolerance**2
         tolerance_sq = position_tolerance_sq + rotation_tolerance_sq
@@ -154,8 +165,8 @@ class QPIK(IKSolver):
         for iteration in range(options.max_iterations):
             B[:, :n] = pin.computeFrameJacobian(model, data, q, frame_id, _LWA)
             X = pin.updateFramePlacement(model, data, frame_id)
-            e[:3] = p_target - X.translation
-            e[3:] = pin.log3(R_target @ X.rotation.T)
+            np.subtract(p_target, X.translation, out=e_position)
+            e[3:] = pin.log3(R_target.dot(X.rotation.T))
             np.dot(B.T, B, out=BtB)
             error_sq = BtB[n, n]
             if error_sq < best_sq:
@@ -185,7 +196,7 @@ class QPIK(IKSolver):
                 used = iteration + 1
                 break
             q_next = q + dq
-            if (q_next < q_min).any() or (q_next > q_max).any():
+            if not ((q_min <= q_next) & (q_next <= q_max)).all():
                 dq = self._bounded_step(q, options.qp_solver)
                 if dq is None:
                     used = iteration + 1
