@@ -218,3 +218,40 @@ def test_cell_parts_views_are_segmented_from_the_belt():
     # the same seed renders the same views
     again = render_part_clouds(views_per_part=2, parts=1, seed=1)
     assert (again.clouds[0].xyz == rendered.clouds[0].xyz).all()
+
+
+def test_cross_validation_on_synthetic_descriptors():
+    import numpy as np
+
+    from learning.exceptions import MemoryInputError
+    from learning.openended.evaluation import cross_validate, fold_indices, score
+
+    rng = np.random.default_rng(0)
+    y = np.repeat(np.arange(4), 12)
+    X = rng.random((48, 16)) * 0.01
+    X[np.arange(48), y * 4] += 1.0  # each category owns a bin: separable
+    results = cross_validate(X, y, distances=("cosine", "kLDivergance"), ks=(1, 5), folds=4)
+    assert [(r.distance, r.k) for r in results] == [
+        ("cosine", 1),
+        ("cosine", 5),
+        ("kLDivergance", 1),
+        ("kLDivergance", 5),
+    ]
+    for r in results:
+        assert r.instance_accuracy == 1.0 and r.class_accuracy == 1.0
+        assert r.confusion.sum() == 48 and (np.diag(r.confusion) == 12).all()
+    # stratified: every fold holds 3 views of each category, and the folds partition the views
+    splits = fold_indices(y, 4)
+    assert all((np.bincount(y[test]) == 3).all() for _, test in splits)
+    assert sorted(np.concatenate([test for _, test in splits]).tolist()) == list(range(48))
+    # average class accuracy weighs categories equally, instance accuracy weighs views
+    truth = np.array([0] * 8 + [1] * 2)
+    answer = np.array([0] * 8 + [0, 1])
+    instance, per_class, confusion = score(truth, answer, 2)
+    assert instance == 0.9 and per_class == 0.75
+    with pytest.raises(MemoryInputError, match="at least 13 views per category"):
+        fold_indices(y, 13)
+    with pytest.raises(MemoryInputError, match="at least 2 folds"):
+        fold_indices(y, 1)
+    with pytest.raises(MemoryInputError, match="K must be one of"):
+        cross_validate(X, y, ks=(2,), folds=4)
