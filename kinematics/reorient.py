@@ -48,6 +48,7 @@ from dataclasses import dataclass
 from typing import NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
+import pinocchio as pin
 import ruckig
 
 from kinematics.exceptions import KinematicsError, NoFeasiblePlanError, TrajectoryError
@@ -514,8 +515,6 @@ class ReorientationPlanner:
         # Reach bound: distance from the first joint to the tool point never exceeds the sum of
         # the (constant) distances between consecutive joint origins and the tool point.
         pm, pd = model.pin_model, model.pin_data
-        import pinocchio as pin
-
         pin.forwardKinematics(pm, pd, q_home)
         pin.updateFramePlacements(pm, pd)
         origins = [pd.oMi[j].translation.copy() for j in range(1, pm.njoints)]
@@ -825,7 +824,7 @@ class ReorientationPlanner:
 
     def _duration(self, q0: np.ndarray, q1: np.ndarray) -> float:
         """Ruckig's rest-to-rest time [s] (the calculation only: no profile is read out)."""
-        if np.allclose(q0, q1, atol=1e-12, rtol=0.0):
+        if float(np.max(np.abs(np.asarray(q1) - np.asarray(q0)))) <= 1e-12:
             return 0.0
         inp = self._ruckig_input
         inp.current_position = q0
@@ -841,7 +840,9 @@ class ReorientationPlanner:
         slower: its joint speed along the path varies)."""
         p0, p1 = self.model.fk(q0)[:3, 3], self.model.fk(q1)[:3, 3]
         duration = self._line_duration(q0, q1)
-        if self._deviation(lambda s: q0 + s * (q1 - q0), p0, p1) > self.options.straight_tolerance:
+        # The bow of a near-straight line is largest about its middle: one FK is enough here.
+        line = lambda s: q0 + s * (q1 - q0)  # noqa: E731
+        if self._deviation(line, p0, p1, at=(0.5,)) > self.options.straight_tolerance:
             duration *= BENT_TIME_FACTOR
         return duration
 
@@ -1057,7 +1058,7 @@ class ReorientationPlanner:
         ``straight_tolerance`` of the tool line; otherwise the line is tracked by IK
         (:func:`kinematics.cartesian.cartesian_segment`), which ends within the IK tolerance.
         """
-        if np.allclose(q0, q1, atol=1e-12, rtol=0.0):
+        if float(np.max(np.abs(np.asarray(q1) - np.asarray(q0)))) <= 1e-12:
             return plan_segment(q0, q1, self.limits, self.options.dt)
         p0, p1 = T0[:3, 3], T1[:3, 3]
         tol = self.options.straight_tolerance
@@ -1087,13 +1088,16 @@ class ReorientationPlanner:
         except TrajectoryError as error:
             raise _InfeasibleError(f"the straight move cannot be tracked: {error}") from error
 
-    def _deviation(self, path, p0: np.ndarray, p1: np.ndarray) -> float:
-        """Largest distance [m] of the tool from the segment p0-p1 along a joint path q(s)."""
+    def _deviation(self, path, p0: np.ndarray, p1: np.ndarray, at=(0.25, 0.5, 0.75)) -> float:
+        """Largest distance [m] of the tool from the segment p0-p1 along a joint path q(s),
+        sampled at the path parameters ``at``."""
         d = p1 - p0
         length_sq = float(d @ d)
         worst = 0.0
-        for s in (0.25, 0.5, 0.75):
-            p = self.model.fk(np.asarray(path(s), float))[:3, 3]
+        pm, pd, frame = self.model.pin_model, self.model.pin_data, self.model.tool_frame_id
+        for s in at:
+            pin.forwardKinematics(pm, pd, np.asarray(path(s), float))
+            p = pin.updateFramePlacement(pm, pd, frame).translation
             u = 0.0 if length_sq == 0 else float(np.clip((p - p0) @ d / length_sq, 0.0, 1.0))
             worst = max(worst, float(np.linalg.norm(p - (p0 + u * d))))
         return worst
