@@ -97,3 +97,30 @@ __all__ += [
     "make_ik",
     "register_ik",
 ]
+
+# Reorientation planning (appended separately to keep edits apart).
+from kinematics.exceptions import NoFeasiblePlanError  # noqa: E402
+from kinematics.reorient import (  # noqa: E402
+    CollisionChecker,
+    Grasp,
+    Motion,
+    PartBox,
+    PickPlacePlan,
+    PlacementSite,
+    PlannerOptions,
+    RegraspInfo,
+    ReorientationPlanner,
+)
+
+__all__ += [
+    "CollisionChecker",
+    "Grasp",
+    "Motion",
+    "NoFeasiblePlanError",
+    "PartBox",
+    "PickPlacePlan",
+    "PlacementSite",
+    "PlannerOptions",
+    "RegraspInfo",
+    "ReorientationPlanner",
+]
