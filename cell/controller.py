@@ -74,6 +74,9 @@ class JointController:
         self.settle_timeout = float(settle_timeout)
         self.q_cmd = world.joint_state().q
         self.commanded_samples = 0
+        # Running extremes of every commanded sample, per joint [rad].
+        self.q_cmd_min = np.full(len(world.joint_ids), np.inf)
+        self.q_cmd_max = np.full(len(world.joint_ids), -np.inf)
         self.limit_violations = 0  # commanded samples outside [q_min, q_max]
         self.planned_time = 0.0  # [s] sum of executed trajectories' durations
         self.executed_time = 0.0  # [s] sum of simulated time spent executing them
@@ -116,6 +119,8 @@ class JointController:
         below = (q_traj < self.q_min - tol) | (q_traj > self.q_max + tol)
         self.limit_violations += int(np.count_nonzero(below.any(axis=1)))
         self.commanded_samples += len(q_traj)
+        self.q_cmd_min = np.minimum(self.q_cmd_min, q_traj.min(axis=0))
+        self.q_cmd_max = np.maximum(self.q_cmd_max, q_traj.max(axis=0))
         # Sample 0 is the start state: command from sample 1 on.
         for k in range(1, len(q_traj)):
             self.q_cmd = q_traj[k]

@@ -2,11 +2,12 @@
 
 Where it sits: the state machine (:mod:`cell.state_machine`) asks the tool to grip after the
 controller has brought the tool point onto a face, and to release at the place pose. The tool is
-physical: the cup is a body rigidly fixed to the arm's tool link, and a part is held only while
-a fixed constraint joins it to the cup. That constraint is created **only** when the cup really
-touches a face: PyBullet reports a point of the part within ``attach_distance`` of the cup's lip
-and the face normal there is aligned with the cup axis within ``attach_angle_deg``. Otherwise
-:meth:`SuctionCup.grip` reports a miss and nothing is held.
+physical: the cup is a cylinder link that :class:`cell.world.CellWorld` adds to the arm's URDF on
+the tool link, and a part is held only while a fixed constraint joins it to the cup. That
+constraint is created **only** when the cup really touches a face: PyBullet reports a point of
+the part within ``attach_distance`` of the cup's lip and the face normal there is aligned with
+the cup axis within ``attach_angle_deg``. Otherwise :meth:`SuctionCup.grip` reports a miss and
+nothing is held.
 
 The tool point of the kinematic model is the cup's lip (:func:`tool_point_offset`), so IK and the
 planner aim the lip, not the flange, at the face.
@@ -28,6 +29,7 @@ from cell._pybullet import p
 from cell.exceptions import CellError
 
 __all__ = [
+    "CUP_STUB",
     "GripResult",
     "ParallelGripper",
     "SuctionCup",
@@ -36,6 +38,9 @@ __all__ = [
     "make_tool",
     "tool_point_offset",
 ]
+
+
+CUP_STUB = 0.01  # [m] the cup reaches this far behind the arm's tool point, into the hand
 
 
 @dataclass(frozen=True)
@@ -122,59 +127,15 @@ class SuctionCup(Tool):
     """
 
     def __init__(self, world, spec: SuctionSpec | None = None) -> None:
+        if world.cup_link < 0:
+            raise CellError(
+                "the world was built without a suction cup: pass suction=SuctionSpec(...) to "
+                "CellWorld"
+            )
         self.world = world
-        self.spec = spec if spec is not None else SuctionSpec()
-        c = world.client
-        s = self.spec
-        # The cup is a cylinder between the arm's tool point and the lip (plus a stub behind the
-        # tool point so the cup visibly meets the hand).
-        stub = 0.01
-        height = s.length + stub
-        col = p.createCollisionShape(
-            p.GEOM_CYLINDER, radius=s.radius, height=height, physicsClientId=c
-        )
-        vis = p.createVisualShape(
-            p.GEOM_CYLINDER,
-            radius=s.radius,
-            length=height,
-            rgbaColor=[0.15, 0.45, 0.85, 1.0],
-            physicsClientId=c,
-        )
-        # Cup frame: origin at the lip centre, z along the tool's z (out of the cup).
-        T_world_lip = world.T_world_tool() @ tool_point_offset(s)
-        centre_in_cup = [0.0, 0.0, -height / 2]
-        T_world_centre = T_world_lip.copy()
-        T_world_centre[:3, 3] = T_world_lip[:3, :3] @ centre_in_cup + T_world_lip[:3, 3]
-        from kinematics.rotations import matrix_to_quat_xyzw
-
-        self.body = p.createMultiBody(
-            baseMass=0.02,
-            baseCollisionShapeIndex=col,
-            baseVisualShapeIndex=vis,
-            basePosition=T_world_centre[:3, 3].tolist(),
-            baseOrientation=matrix_to_quat_xyzw(T_world_centre[:3, :3]).tolist(),
-            physicsClientId=c,
-        )
-        self._T_centre_lip = np.eye(4)
-        self._T_centre_lip[2, 3] = height / 2
-        # Rigid mount on the tool link, in the link's frame.
-        T_link_centre = world.T_link_tool @ tool_point_offset(s)
-        T_link_centre[:3, 3] = T_link_centre[:3, :3] @ centre_in_cup + T_link_centre[:3, 3]
-        self.mount = p.createConstraint(
-            world.robot_id,
-            world.tool_link,
-            self.body,
-            -1,
-            p.JOINT_FIXED,
-            [0.0, 0.0, 0.0],
-            T_link_centre[:3, 3].tolist(),
-            [0.0, 0.0, 0.0],
-            parentFrameOrientation=matrix_to_quat_xyzw(T_link_centre[:3, :3]).tolist(),
-            physicsClientId=c,
-        )
-        p.changeConstraint(self.mount, maxForce=5000.0, physicsClientId=c)
-        for link in range(-1, p.getNumJoints(world.robot_id, physicsClientId=c)):
-            p.setCollisionFilterPair(world.robot_id, self.body, link, -1, 0, physicsClientId=c)
+        self.spec = spec if spec is not None else world.suction
+        self.body = world.robot_id
+        self.link = world.cup_link
         self._grip: int | None = None
         self._held = -1
         self.attach_count = 0
@@ -183,11 +144,14 @@ class SuctionCup(Tool):
 
     def T_world_lip(self) -> np.ndarray:
         """Measured pose of the cup's lip (origin at the lip centre, z out of the cup)."""
-        xyz, quat = p.getBasePositionAndOrientation(self.body, physicsClientId=self.world.client)
+        state = p.getLinkState(
+            self.body, self.link, computeForwardKinematics=True,
+            physicsClientId=self.world.client,
+        )  # fmt: skip
         T = np.eye(4)
-        T[:3, :3] = np.array(p.getMatrixFromQuaternion(quat)).reshape(3, 3)
-        T[:3, 3] = xyz
-        return T @ self._T_centre_lip
+        T[:3, :3] = np.array(p.getMatrixFromQuaternion(state[5])).reshape(3, 3)
+        T[:3, 3] = state[4]
+        return T
 
     # ------------------------------------------------------------------ gripping
 
@@ -230,13 +194,14 @@ class SuctionCup(Tool):
             return result
         c = self.world.client
         # Fix the part where it is now, relative to the cup (no pull, no jump).
-        cup_xyz, cup_quat = p.getBasePositionAndOrientation(self.body, physicsClientId=c)
+        state = p.getLinkState(self.body, self.link, physicsClientId=c)
+        cup_xyz, cup_quat = state[4], state[5]
         part_xyz, part_quat = p.getBasePositionAndOrientation(result.body, physicsClientId=c)
         inv_xyz, inv_quat = p.invertTransform(cup_xyz, cup_quat)
         rel_xyz, rel_quat = p.multiplyTransforms(inv_xyz, inv_quat, part_xyz, part_quat)
         self._grip = p.createConstraint(
             self.body,
-            -1,
+            self.link,
             result.body,
             -1,
             p.JOINT_FIXED,
@@ -248,7 +213,7 @@ class SuctionCup(Tool):
         )
         p.changeConstraint(self._grip, maxForce=self.spec.max_force, physicsClientId=c)
         # The sealed lip and the face no longer push each other apart.
-        p.setCollisionFilterPair(self.body, result.body, -1, -1, 0, physicsClientId=c)
+        p.setCollisionFilterPair(self.body, result.body, self.link, -1, 0, physicsClientId=c)
         self._held = result.body
         self.attach_count += 1
         return result
@@ -259,7 +224,7 @@ class SuctionCup(Tool):
         c = self.world.client
         p.removeConstraint(self._grip, physicsClientId=c)
         if self._held in self.world.parts:
-            p.setCollisionFilterPair(self.body, self._held, -1, -1, 1, physicsClientId=c)
+            p.setCollisionFilterPair(self.body, self._held, self.link, -1, 1, physicsClientId=c)
         self._grip = None
         self._held = -1
 
@@ -269,7 +234,11 @@ class SuctionCup(Tool):
         if self._grip is None:
             return False
         points = p.getClosestPoints(
-            self.body, self._held, 2 * self.spec.attach_distance, physicsClientId=self.world.client
+            self.body,
+            self._held,
+            2 * self.spec.attach_distance,
+            linkIndexA=self.link,
+            physicsClientId=self.world.client,
         )
         return bool(points)
 
@@ -349,10 +318,10 @@ class ParallelGripper(Tool):
         return self._held
 
 
-def make_tool(world, name: str, suction: SuctionSpec | None = None) -> Tool:
+def make_tool(world, name: str) -> Tool:
     """The tool named in the layout (``arm.tool``): "suction" or "gripper"."""
     if name == "suction":
-        return SuctionCup(world, suction)
+        return SuctionCup(world)
     if name == "gripper":
         return ParallelGripper(world)
     from cell.exceptions import CellConfigError

@@ -21,24 +21,40 @@ Ground truth (part poses) is read here only by :meth:`CellWorld.part_pose`, whic
 from __future__ import annotations
 
 import math
+from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
 
 from cell._pybullet import p, pybullet_data
 from cell.camera import CameraSpec, Frame, render
-from cell.exceptions import CellConfigError
+from cell.exceptions import CellConfigError, CellError
 from cell.layout import CellConfig
 from kinematics.arm_config import ArmConfig
 from kinematics.rotations import matrix_to_quat_xyzw, rpy_to_matrix
 
-__all__ = ["BELT_THICKNESS", "CellWorld", "JointState"]
+__all__ = ["BELT_THICKNESS", "CUP_LINK", "CellWorld", "JointState"]
+
+CUP_LINK = "cell_suction_cup"  # the cup's link, added to the arm's URDF (lip at its origin)
 
 BELT_THICKNESS = 0.012  # [m] the slab; its top is the conveyor's top_z
 BELT_MARGIN = 0.06  # [m] slab beyond the conveyor's ends
 BELT_FORCE = 500.0  # [N] the belt drive: far stronger than any part's inertia
 WALL = 0.01  # [m] reject bin wall thickness
 PART_FRICTION = 0.9
+
+
+def _absolute_mesh(name: str, arm: ArmConfig) -> str:
+    """A URDF mesh path as an absolute file path (``package://`` and relative paths resolved)."""
+    if name.startswith("package://"):
+        rest = name[len("package://") :]
+        for directory in arm.package_dirs:
+            if (Path(directory) / rest).is_file():
+                return str((Path(directory) / rest).resolve())
+        return name
+    if name and "://" not in name and not name.startswith("/"):
+        return str((Path(arm.urdf_path).parent / name).resolve())
+    return name
 
 
 class JointState(NamedTuple):
@@ -74,11 +90,15 @@ class CellWorld:
         arm: ArmConfig,
         gui: bool = False,
         rng: np.random.Generator | None = None,
+        suction=None,
     ) -> None:
         self.config = config
         self.arm = arm
+        self.suction = suction  # a cell.tool.SuctionSpec: the cup becomes a link of the arm
         self.rng = rng if rng is not None else np.random.default_rng(0)
         self.client = p.connect(p.GUI if gui else p.DIRECT)
+        if self.client < 0:
+            raise CellError("cannot open the PyBullet GUI (is there a display?); drop --gui")
         c = self.client
         self.dt = float(config.timestep)  # [s]
         self.steps = 0
@@ -176,9 +196,13 @@ class CellWorld:
         for directory in arm.package_dirs:
             p.setAdditionalSearchPath(str(directory), physicsClientId=c)
         T = arm.T_world_base
+        urdf_path = arm.urdf_path
+        self._urdf_dir = None
+        if self.suction is not None:
+            urdf_path = self._urdf_with_cup(arm, self.suction)
         try:
             self.robot_id = p.loadURDF(
-                str(arm.urdf_path),
+                str(urdf_path),
                 T[:3, 3].tolist(),
                 matrix_to_quat_xyzw(T[:3, :3]).tolist(),
                 useFixedBase=True,
@@ -221,6 +245,7 @@ class CellWorld:
                 choices=sorted(links),
             )
         self.T_link_tool = np.asarray(arm.T_flange_tool, dtype=float)
+        self.cup_link = links.get(CUP_LINK, -1)
         # Initial state of the arm (before any physics): home, locked joints at their values.
         for j, q in zip(self.joint_ids, arm.q_home, strict=True):
             p.resetJointState(self.robot_id, j, float(q), physicsClientId=c)
@@ -239,6 +264,70 @@ class CellWorld:
             p.changeDynamics(
                 self.robot_id, link, linearDamping=0.0, angularDamping=0.0, physicsClientId=c
             )
+
+    def _urdf_with_cup(self, arm: ArmConfig, spec) -> str:
+        """The arm's URDF with the suction cup as one more fixed link on the tool link.
+
+        A link of the arm's own multibody is rigid and costs the solver nothing, unlike a
+        separate body held by a constraint. Mesh paths still resolve: the copy is read with the
+        arm's package directories on PyBullet's search path, and relative mesh paths are made
+        absolute.
+        """
+        import tempfile
+        import xml.etree.ElementTree as ET
+
+        from cell.tool import CUP_STUB, tool_point_offset
+        from kinematics.rotations import matrix_to_rpy
+
+        tree = ET.parse(arm.urdf_path)
+        root = tree.getroot()
+        links = {e.get("name") for e in root.findall("link")}
+        parent = arm.tool_frame
+        if parent not in links:
+            for joint in root.findall("joint"):
+                if joint.get("name") == parent:
+                    parent = joint.find("child").get("link")
+                    break
+        if parent not in links:
+            raise CellConfigError(
+                "the tool frame is neither a link nor a joint of the URDF",
+                file=arm.file,
+                field="tool.frame",
+                value=arm.tool_frame,
+                choices=sorted(links),
+            )
+        for mesh in root.iter("mesh"):
+            mesh.set("filename", _absolute_mesh(mesh.get("filename", ""), arm))
+        T_link_lip = np.asarray(arm.T_flange_tool, float) @ tool_point_offset(spec)
+        height = spec.length + CUP_STUB
+        link = ET.SubElement(root, "link", name=CUP_LINK)
+        for tag in ("visual", "collision"):
+            element = ET.SubElement(link, tag)
+            ET.SubElement(element, "origin", xyz=f"0 0 {-height / 2}", rpy="0 0 0")
+            geometry = ET.SubElement(element, "geometry")
+            ET.SubElement(geometry, "cylinder", radius=str(spec.radius), length=str(height))
+            if tag == "visual":
+                material = ET.SubElement(element, "material", name="cup_blue")
+                ET.SubElement(material, "color", rgba="0.15 0.45 0.85 1")
+        inertial = ET.SubElement(link, "inertial")
+        ET.SubElement(inertial, "origin", xyz=f"0 0 {-height / 2}", rpy="0 0 0")
+        ET.SubElement(inertial, "mass", value="0.02")
+        ET.SubElement(inertial, "inertia", ixx="1e-6", ixy="0", ixz="0", iyy="1e-6", iyz="0",
+                      izz="1e-6")  # fmt: skip
+        joint = ET.SubElement(root, "joint", name=CUP_LINK + "_joint", type="fixed")
+        ET.SubElement(joint, "parent", link=parent)
+        ET.SubElement(joint, "child", link=CUP_LINK)
+        rpy = matrix_to_rpy(T_link_lip[:3, :3])
+        ET.SubElement(
+            joint,
+            "origin",
+            xyz=" ".join(f"{v:.9g}" for v in T_link_lip[:3, 3]),
+            rpy=" ".join(f"{v:.9g}" for v in rpy),
+        )
+        self._urdf_dir = tempfile.TemporaryDirectory(prefix="cell_arm_")
+        path = Path(self._urdf_dir.name) / Path(arm.urdf_path).name
+        tree.write(path)
+        return str(path)
 
     # ------------------------------------------------------------------ time
 
@@ -370,6 +459,9 @@ class CellWorld:
         if self.client is not None and p.isConnected(self.client):
             p.disconnect(self.client)
         self.client = None
+        if self._urdf_dir is not None:
+            self._urdf_dir.cleanup()
+            self._urdf_dir = None
 
     def __enter__(self) -> CellWorld:
         return self

@@ -19,9 +19,9 @@ def panda_cell(with_cup: bool = True):
 
     config = load_cell_config()
     arm = load_arm_config("panda")
-    world = CellWorld(config, arm, rng=np.random.default_rng(0))
     spec = SuctionSpec()
-    cup = SuctionCup(world, spec) if with_cup else None
+    world = CellWorld(config, arm, rng=np.random.default_rng(0), suction=spec if with_cup else None)
+    cup = SuctionCup(world) if with_cup else None
     arm_tool = dataclasses.replace(
         arm, T_flange_tool=np.asarray(arm.T_flange_tool) @ tool_point_offset(spec)
     )

@@ -1,0 +1,61 @@
+"""``cell bench cell``: speed and motion figures of the whole cell, as JSON.
+
+Runs the cell headless (cameras included) on a fresh memory and reports the real-time factor,
+the median cycle time in simulated seconds by reorientation kind (0, 90 and 180 degrees of
+face change, from ground truth), the median planning time per cycle, the limit violations of
+every commanded joint sample, and the executed cycle time over the planned trajectory time.
+A cycle is one attempt: perceive, plan, pick, transfer, place and camera 2's verdict.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+from pathlib import Path
+
+HELP = "cell speed: real-time factor, cycle time by rotation kind, planning time (JSON)"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--parts", type=int, default=20, help="parts to run")
+    parser.add_argument("--arm", default=None, help="arm name or config path")
+    parser.add_argument("--seed", type=int, default=0, help="random seed")
+    parser.add_argument("--config", default=None, help="cell layout (default: urdf/cell.toml)")
+    parser.add_argument("--out", default=None, help="run folder (default: a temporary one)")
+    parser.add_argument("--json", action="store_true", help="print JSON only (the default)")
+
+
+def main(args: argparse.Namespace) -> int:
+    from cell.exceptions import CellConfigError
+    from cell.layout import load_cell_config
+    from cell.run import CellRun, RunOptions
+
+    if args.parts < 1:
+        raise CellConfigError("must be at least 1", field="--parts", value=args.parts)
+    config = load_cell_config(args.config)
+    with tempfile.TemporaryDirectory(prefix="cell_bench_") as tmp:
+        out = Path(args.out) if args.out else Path(tmp)
+        run = CellRun(config, RunOptions(parts=args.parts, seed=args.seed, out=out, arm=args.arm))
+        try:
+            summary = run.run()
+        finally:
+            run.close()
+    result = {
+        "real_time_factor": summary["real_time_factor"],
+        "cycle_s_median": summary["cycle_s_median"],
+        "cycles_by_kind": {
+            k: sum(c["kind"] == k for c in summary["cycles"]) for k in ("0", "90", "180")
+        },
+        "median_cycle_s": summary["median_cycle_s"],
+        "planning_ms_median": summary["planning_ms_median"],
+        "limit_violations": summary["limit_violations"],
+        "executed_over_planned": summary["executed_over_planned"],
+        "parts": summary["parts"],
+        "true_successes": summary["true_successes"],
+        "sim_time_s": summary["sim_time_s"],
+        "wall_time_s": summary["wall_time_s"],
+        "arm": summary["arm"],
+    }
+    print(json.dumps(result))
+    return 0

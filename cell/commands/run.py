@@ -1,0 +1,118 @@
+"""``cell run``: the main job. Parts arrive, the cell reorients them and learns from camera 2.
+
+Writes ``events.jsonl``, ``summary.json``, ``strip.png`` and the learner's memory to ``--out``
+and prints the summary's headline figures as one JSON line on stdout; the progress bar (with
+the live window accuracy) goes to stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+HELP = "run the cell: parts arrive, are reoriented face-up, and the cell learns from camera 2"
+
+DEFAULT_PARTS = 10
+HEADLINE = (
+    "parts",
+    "true_successes",
+    "self_judged_successes",
+    "rejects",
+    "regrasps",
+    "median_cycle_s",
+    "planning_ms_median",
+    "sim_time_s",
+    "wall_time_s",
+    "real_time_factor",
+    "limit_violations",
+)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--config", default=None, help="cell layout (default: urdf/cell.toml)")
+    parser.add_argument("--arm", default=None, help="arm name in urdf/arms/ or a TOML path")
+    parser.add_argument("--parts", type=int, default=DEFAULT_PARTS, help="parts to process")
+    parser.add_argument("--seed", type=int, default=0, help="random seed")
+    parser.add_argument(
+        "--lighting", default=None, choices=("controlled", "uncontrolled"), help="lighting mode"
+    )
+    parser.add_argument("--out", default="runs/latest", help="run folder")
+    parser.add_argument("--gui", action="store_true", help="open a PyBullet window")
+    parser.add_argument(
+        "--memory", default=None, help="learner memory (SQLite; default: inside the run folder)"
+    )
+    parser.add_argument("--perception", default=None, help="perception service name")
+    parser.add_argument("--learning", default=None, help="learning service name")
+    parser.add_argument(
+        "--parts-from",
+        default=None,
+        nargs="+",
+        metavar="ID",
+        help="draw parts only from these part types (default: all)",
+    )
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _check(args: argparse.Namespace) -> None:
+    from cell.exceptions import CellConfigError
+
+    if args.parts < 1:
+        raise CellConfigError("must be at least 1", field="--parts", value=args.parts)
+    is_path = args.arm is not None and (args.arm.endswith(".toml") or "/" in args.arm)
+    if is_path and not Path(args.arm).is_file():
+        raise CellConfigError("arm config file does not exist", field="--arm", value=args.arm)
+    from cell.services import learning_names, perception_names
+
+    if args.perception is not None and args.perception not in perception_names():
+        raise CellConfigError(
+            "unknown perception service",
+            field="--perception",
+            value=args.perception,
+            choices=perception_names(),
+        )
+    if args.learning is not None and args.learning not in learning_names():
+        raise CellConfigError(
+            "unknown learning service",
+            field="--learning",
+            value=args.learning,
+            choices=learning_names(),
+        )
+    if args.parts_from:
+        from cell.parts import PART_IDS
+
+        for part_id in args.parts_from:
+            if part_id not in PART_IDS:
+                raise CellConfigError(
+                    "unknown part id", field="--parts-from", value=part_id, choices=PART_IDS
+                )
+
+
+def main(args: argparse.Namespace) -> int:
+    from cell.layout import load_cell_config
+    from cell.run import CellRun, RunOptions
+
+    _check(args)
+    config = load_cell_config(args.config)
+    options = RunOptions(
+        parts=args.parts,
+        seed=args.seed,
+        out=Path(args.out),
+        arm=args.arm,
+        lighting=args.lighting,
+        memory=Path(args.memory) if args.memory else None,
+        perception=args.perception,
+        learning=args.learning,
+        gui=args.gui,
+        part_ids=args.parts_from,
+        progress=not args.no_progress,
+    )
+    run = CellRun(config, options)
+    try:
+        summary = run.run()
+    finally:
+        run.close()
+    headline = {k: summary.get(k) for k in HEADLINE}
+    headline["out"] = str(options.out)
+    print(json.dumps(headline))
+    return 0 if summary.get("fault") is None else 1

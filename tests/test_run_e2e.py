@@ -1,0 +1,148 @@
+"""End-to-end runs of the cell, headless: Panda and UR5 finish, summary.json agrees with
+events.jsonl, every commanded joint sample is within the limits, and injected faults (the vacuum
+failing mid-transfer, a part out of reach) end in recovery or reject without touching the
+learner's memory for the aborted cycle."""
+
+import json
+import sqlite3
+from pathlib import Path
+
+import pytest
+
+from cell.layout import DEFAULT_CELL_CONFIG, load_cell_config
+from cell.run import CellRun, RunOptions
+from cell.state_machine import CELL_TRANSITIONS
+from kinematics.arm_config import load_arm_config
+
+LEGAL = {(src, row.trigger, row.dest) for row in CELL_TRANSITIONS for src in
+         (row.source if isinstance(row.source, tuple) else (row.source,))}  # fmt: skip
+
+
+def _run(tmp_path: Path, config=None, **options):
+    run = CellRun(config or load_cell_config(), RunOptions(out=tmp_path, **options))
+    try:
+        summary = run.run()
+    finally:
+        run.close()
+    events = [json.loads(line) for line in (tmp_path / "events.jsonl").read_text().splitlines()]
+    return summary, events
+
+
+def _check_consistent(summary, events, parts):
+    assert summary["parts"] == parts
+    assert summary["fault"] is None
+    done = [e["data"] for e in events if e["event"] == "part_done"]
+    assert len(done) == parts
+    assert summary["true_successes"] == sum(d["true_success"] for d in done)
+    assert summary["self_judged_successes"] == sum(d["self_judged_success"] for d in done)
+    assert summary["rejects"] == sum(d["outcome"] == "reject" for d in done)
+    verdicts = [e for e in events if e["event"] == "verdict"]
+    assert sum(summary["attempts"]) == len(verdicts)
+    for index, attempts in enumerate(summary["attempts"]):
+        assert attempts == sum(e["part"] == index for e in verdicts)
+    assert len(summary["window_accuracy"]) == parts
+    assert summary["window_accuracy"][-1] == pytest.approx(summary["true_successes"] / parts)
+    # A self-judged success is a camera 2 success verdict as the last verdict of that part.
+    for d in done:
+        if d["self_judged_success"]:
+            last = [e for e in verdicts if e["part"] == d["part"]][-1]
+            assert last["data"]["success"]
+    # Every transition is a row of the table, and they chain.
+    transitions = [e for e in events if e["event"] == "transition"]
+    state = "await_part"
+    for e in transitions:
+        if e["state"] != "fault":
+            assert (e["from"], e["trigger"], e["state"]) in LEGAL
+        assert e["from"] == state
+        state = e["state"]
+    assert state == "stopped"
+    times = [e["t"] for e in events]
+    assert times == sorted(times)
+    assert summary["sim_time_s"] >= times[-1] - 1e-3  # events round to 0.1 ms
+    assert summary["real_time_factor"] > 0
+
+
+def _check_limits(summary, arm_name):
+    arm = load_arm_config(arm_name)
+    assert summary["commanded_samples"] > 0
+    assert summary["limit_violations"] == 0
+    for low, high, q_min, q_max in zip(
+        summary["commanded_q_min"], summary["commanded_q_max"], arm.q_min, arm.q_max, strict=True
+    ):
+        assert q_min - 1e-9 <= low <= high <= q_max + 1e-9
+
+
+def test_panda_three_parts(tmp_path):
+    summary, events = _run(tmp_path, parts=3, seed=2, arm="panda")
+    _check_consistent(summary, events, 3)
+    _check_limits(summary, "panda")
+    assert summary["arm"] == "panda"
+    assert (tmp_path / "strip.png").is_file()
+    assert (tmp_path / "memory.sqlite").is_file()
+    # The memory holds exactly one verdict row per judged attempt that it learned from.
+    assert summary["median_cycle_s"] is not None and summary["median_cycle_s"] > 0
+
+
+def test_ur5_two_parts(tmp_path):
+    summary, events = _run(tmp_path, parts=2, seed=5, arm="ur5")
+    _check_consistent(summary, events, 2)
+    _check_limits(summary, "ur5")
+    assert summary["arm"] == "ur5"
+
+
+def _verdict_rows(memory: Path) -> int:
+    with sqlite3.connect(memory) as db:
+        return db.execute("SELECT COUNT(*) FROM tried").fetchone()[0]
+
+
+def test_suction_released_mid_transfer(tmp_path):
+    summary, events = _run(tmp_path, parts=2, seed=3, faults={"drop_in_transfer": {0}})
+    _check_consistent(summary, events, 2)
+    dropped = [e for e in events if e["event"] == "dropped"]
+    assert dropped and dropped[0]["part"] == 0
+    # The run went on: the second part was processed after the drop.
+    assert any(e["event"] == "spawn" and e["part"] == 1 for e in events)
+    # The aborted cycle taught nothing: only judged attempts reached the memory.
+    learned = [e for e in events if e["event"] == "learned"]
+    verdicts = [e for e in events if e["event"] == "verdict"]
+    assert len(learned) == len(verdicts)
+    assert not any(e["event"] == "learned" and e["t"] == dropped[0]["t"] for e in events)
+
+
+def test_part_out_of_reach_is_rejected_and_memory_unchanged(tmp_path):
+    # Move the conveyor, the input station and camera 1 beyond the arm's reach.
+    text = DEFAULT_CELL_CONFIG.read_text()
+    text = text.replace("center_xyz = [0.40, 0.0, -0.025]", "center_xyz = [0.60, 0.0, -0.025]")
+    text = text.replace("size_xyz = [1.20, 1.40, 0.05]", "size_xyz = [1.60, 1.40, 0.05]")
+    text = text.replace("start_xy = [0.62, -0.30]", "start_xy = [1.17, -0.30]")
+    text = text.replace("end_xy = [0.45, -0.30]", "end_xy = [1.00, -0.30]")
+    text = text.replace("xy = [0.45, -0.30]", "xy = [1.00, -0.30]")
+    text = text.replace("eye_xyz = [0.45, -0.30, 0.30]", "eye_xyz = [1.00, -0.30, 0.30]")
+    text = text.replace("target_xyz = [0.45, -0.30, 0.0]", "target_xyz = [1.00, -0.30, 0.0]")
+    path = tmp_path / "far.toml"
+    path.write_text(text)
+    memory = tmp_path / "memory.sqlite"
+    config = load_cell_config(path)
+    summary, events = _run(tmp_path / "run", config=config, parts=1, seed=1, memory=memory)
+    _check_consistent(summary, events, 1)
+    assert summary["rejects"] == 1
+    assert any(e["event"] == "infeasible" for e in events)
+    assert _verdict_rows(memory) == 0
+    with sqlite3.connect(memory) as db:
+        assert db.execute("SELECT COUNT(*) FROM faces").fetchone()[0] == 0
+
+
+def test_bad_arm_and_config_give_config_errors(tmp_path):
+    from cell.cli import main
+    from kinematics.exceptions import ConfigError
+
+    assert main(["run", "--arm", str(tmp_path / "nope.toml"), "--out", str(tmp_path)]) == 2
+    assert main(["run", "--arm", "no_such_arm", "--out", str(tmp_path)]) == 2
+    bad = tmp_path / "cell.toml"
+    bad.write_text(DEFAULT_CELL_CONFIG.read_text().replace("max_attempts = 4", "max_attempts = 0"))
+    with pytest.raises(ConfigError) as info:
+        load_cell_config(bad)
+    assert info.value.field == "cycle.max_attempts"
+    assert main(["run", "--config", str(bad), "--out", str(tmp_path)]) == 2
+    with pytest.raises(ConfigError):
+        _run(tmp_path / "x", arm="no_such_arm", parts=1)

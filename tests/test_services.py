@@ -1,0 +1,178 @@
+"""Perception and learning services: the registries (built-ins, decorators, entry points), the
+24 box hypotheses, and the eliminate learner's memory (elimination, persistence across runs,
+foreign files refused, nothing written without a verdict)."""
+
+import sqlite3
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+from cell.camera import Lighting, render
+from cell.exceptions import MemoryFileError, UnknownServiceError
+from cell.layout import load_cell_config
+from cell.parts import load_part_meta
+from cell.parts.stage import PartStage
+from cell.services import (
+    TargetInfo,
+    box_rotations,
+    chroma_histogram,
+    learning_names,
+    make_learning,
+    make_perception,
+    perception_names,
+    register_learning,
+)
+from cell.validation import Verdict
+
+
+@pytest.fixture(scope="module")
+def scene():
+    """Real renders: the empty station and two parts' faces, seen by camera 2."""
+    config = load_cell_config()
+    with PartStage(config) as stage:
+        empty = render(stage.client, config.camera2, Lighting("controlled"))
+        views = {}
+        for part_id in ("WP3.1", "WP1.2"):
+            meta = load_part_meta(part_id)
+            views[part_id] = stage.render_face(meta, meta.stable_faces[0], 0.3)
+    perception = make_perception("histogram")
+    perception.fit_background("camera1", [empty])
+    observations = {k: perception.observe([v]) for k, v in views.items()}
+    targets = [
+        TargetInfo(pid, (0.15, 0.1), 0.0, False, np.full(64, 1 / 64), 0.28)
+        for pid in ("WP3.1", "WP1.2")
+    ]
+    return perception, observations, targets
+
+
+def test_registries_list_the_defaults_and_refuse_unknown_names():
+    assert {"histogram", "mln"} <= set(perception_names())
+    assert "eliminate" in learning_names()
+    with pytest.raises(UnknownServiceError) as info:
+        make_perception("no_such_describer")
+    assert "histogram" in info.value.choices
+    with pytest.raises(UnknownServiceError):
+        make_learning("no_such_learner", None, [], "x.sqlite")
+
+
+def test_register_learning_by_name(tmp_path, scene):
+    perception, observations, targets = scene
+
+    class Always:
+        name = "always"
+
+        def __init__(self, perception, targets, memory_path):
+            self.memory_path = memory_path
+
+    register_learning("always", Always)
+    assert "always" in learning_names()
+    assert (
+        make_learning("always", perception, targets, tmp_path / "m").memory_path == tmp_path / "m"
+    )
+
+
+def test_entry_point_group_adds_a_learner(tmp_path, monkeypatch):
+    # A real installed-distribution layout on sys.path: importlib.metadata finds it.
+    package = tmp_path / "plugin_learner.py"
+    package.write_text(
+        textwrap.dedent(
+            """
+            class PluginLearner:
+                name = "plugin"
+                def __init__(self, perception, targets, memory_path):
+                    self.ok = True
+            """
+        )
+    )
+    dist = tmp_path / "plugin_learner-1.0.dist-info"
+    dist.mkdir()
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: plugin-learner\nVersion: 1.0\n")
+    (dist / "entry_points.txt").write_text(
+        "[robot_cell.learning]\nplugin = plugin_learner:PluginLearner\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    assert "plugin" in learning_names()
+    assert make_learning("plugin", None, [], tmp_path / "m").ok
+    sys.modules.pop("plugin_learner", None)
+
+
+def test_box_rotations_are_the_24_proper_symmetries():
+    rotations = box_rotations()
+    assert len(rotations) == 24
+    np.testing.assert_allclose(rotations[0], np.eye(3))
+    for R in rotations:
+        np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
+        assert np.linalg.det(R) == pytest.approx(1.0)
+        assert set(np.abs(R).ravel()) == {0.0, 1.0}
+    keys = {tuple(np.rint(R).astype(int).ravel()) for R in rotations}
+    assert len(keys) == 24
+
+
+def test_chroma_histogram_is_normalised():
+    rgb = np.zeros((4, 4, 3), np.uint8)
+    rgb[..., 0] = 200
+    mask = np.ones((4, 4), bool)
+    h = chroma_histogram(rgb, mask)
+    assert h.sum() == pytest.approx(1.0)
+    assert h.max() == pytest.approx(1.0)  # one colour, one bin
+    assert chroma_histogram(rgb, np.zeros((4, 4), bool)).sum() == 0.0
+
+
+def _fail(success=False, best=0.1, offset=0.0):
+    return Verdict(success, 0.52, best, best, offset, "")
+
+
+def test_eliminate_learns_persists_and_only_writes_on_verdicts(tmp_path, scene):
+    perception, observations, targets = scene
+    memory = tmp_path / "memory.sqlite"
+    learner = make_learning("eliminate", perception, targets, memory)
+    empty_digest = learner.memory_digest
+    obs = observations["WP3.1"]
+    first = learner.decide(obs)
+    assert first.source == "explore" and first.face_key == -1
+    # Deciding writes nothing: an aborted cycle leaves the memory as it was.
+    learner.decide(obs, exclude=[first.hypothesis])
+    assert learner.memory_digest == empty_digest
+    # A rejected hypothesis with the wrong face up eliminates every hypothesis with that face up.
+    learner.feedback(obs, first, False, _fail())
+    second = learner.decide(obs)
+    assert second.hypothesis != first.hypothesis
+    same_up = [h for h, R in enumerate(box_rotations()) if np.allclose(R[2], first.R_world_goal[2])]
+    assert second.hypothesis not in same_up or second.part_type != first.part_type
+    # A "right face, turned by 90" verdict gives the corrected hypothesis next.
+    learner.feedback(obs, second, False, _fail(best=0.8, offset=90.0))
+    third = learner.decide(obs)
+    assert third.source == "hint"
+    R_expected = np.array([[0, 1, 0], [-1, 0, 0], [0, 0, 1.0]]) @ second.R_world_goal
+    np.testing.assert_allclose(third.R_world_goal, R_expected, atol=1e-9)
+    learner.feedback(obs, third, True, _fail(success=True, best=0.8))
+    known = learner.decide(obs)
+    assert known.source == "memory" and known.hypothesis == third.hypothesis
+    assert known.part_type == third.part_type
+    learner.close()
+    # A second run resumes from the file.
+    again = make_learning("eliminate", perception, targets, memory)
+    resumed = again.decide(obs)
+    assert resumed.source == "memory" and resumed.hypothesis == third.hypothesis
+    # Another face is not confused with the known one.
+    other = again.decide(observations["WP1.2"])
+    assert other.source == "explore"
+    again.close()
+
+
+def test_foreign_or_corrupt_memory_is_refused(tmp_path, scene):
+    perception, observations, targets = scene
+    garbage = tmp_path / "garbage.sqlite"
+    garbage.write_bytes(b"this is not a database at all" * 100)
+    with pytest.raises(MemoryFileError):
+        make_learning("eliminate", perception, targets, garbage)
+    foreign = tmp_path / "foreign.sqlite"
+    with sqlite3.connect(foreign) as db:
+        db.execute("CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL)")
+        db.execute("INSERT INTO meta VALUES ('learner', 'somebody else v9')")
+    with pytest.raises(MemoryFileError, match="somebody else"):
+        make_learning("eliminate", perception, targets, foreign)
+    with pytest.raises(MemoryFileError):
+        make_learning("eliminate", perception, [], tmp_path / "none.sqlite")
