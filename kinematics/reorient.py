@@ -17,26 +17,34 @@ Search, cheapest test first (planning target: 50 ms a cycle):
    lowest rests on the site's top, centred on its xy. A rotation that leaves no face down is
    rejected.
 2. Grasps: every face but the one on the support at pick and the one on the support at the goal,
-   and not facing down at either end (the tool would point up). For each face, IK of the two key
-   poses (grasp at pick, place at the goal) with seeds from a cache of earlier solutions; the
-   pick IK is shared by all candidates. When the last joint's axis is the tool z axis (Panda,
-   UR), each roll is the roll-0 solution with the last joint turned, so rolls cost no IK.
-3. Key configurations are checked against joint limits and the injected
-   :class:`CollisionChecker`, and ranked by the Ruckig time of approach + transfer.
-4. The best few get all six waypoints (pre-grasp, grasp, lift, pre-place, place, retreat) by IK,
-   collision checks, and their exact Ruckig durations; the shortest wins.
-5. Only the winner gets sampled trajectories, and those are collision-checked densely (every
-   ``collision_step`` of joint travel). The straight-line moves (grasp, lift, place, retreat)
-   are joint-space Ruckig segments accepted when FK shows them straight within
-   ``straight_tolerance``; otherwise they are tracked by IK through points along the line.
+   not facing down at either end (the tool would point up), and no side grasp on a face lower
+   than ``side_grasp_min_height`` (the reach maps: a horizontal hand near the table hits it).
+   For each face, IK of the two key poses (grasp at pick, place at the goal), seeded from the
+   neighbouring pose, then from fixed station seeds (home, and the tool down or horizontal in 8
+   directions at the place site); the pick IK is shared by all candidates. When the last joint's
+   axis is the tool z axis (Panda, UR), each roll is the roll-0 solution with the last joint
+   turned, so rolls cost no IK (a roll that leaves the last joint's range is solved itself).
+3. Key configurations are checked against the injected :class:`CollisionChecker` and ranked by
+   the Ruckig time of approach + transfer.
+4. The best ``max_detailed`` get all six waypoints (pre-grasp, grasp, lift, pre-place, place,
+   retreat) by IK, collision checks, and Ruckig durations of the whole chain; the shortest wins.
+5. Only the winner gets sampled trajectories, collision-checked densely (every
+   ``collision_step`` of joint travel); a transfer that collides is retried through a raised
+   via point. The straight moves (grasp, lift, place, retreat) are in-phase joint lines
+   (:func:`joint_line`) when FK shows them within ``straight_tolerance`` of the tool's line,
+   else parabolas through the IK solution of the line's midpoint, else tracked by IK
+   (:func:`kinematics.cartesian.cartesian_segment`).
+
+Plans are deterministic: they depend on their inputs only (no cache of earlier solutions).
 
 Regrasp: when no candidate can be done in one pick-place (a 180° flip with a top grasp), the
-rotation is split into a 90° tilt about a horizontal world axis onto the place site
-(``R_first``) and the rest (``R_rest = R_delta @ R_first^T``). Both legs are planned; the plan
-returned is the *first leg*, with ``needs_regrasp=True`` and a :class:`RegraspInfo` holding the
-predicted second leg. The cell should re-measure the part with camera 2 and call
-:meth:`ReorientationPlanner.plan_second_leg`, which maps the measured box frame onto the
-predicted one and plans the remaining rotation from where the part really lies.
+rotation is split into a 90° tilt about a horizontal axis of the part onto the place site
+(``R_first``) and the rest (``R_rest = R_delta @ R_first^T``). Both legs' waypoints are checked
+(IK and collisions); the plan returned is the *first leg* with trajectories, with
+``needs_regrasp=True`` and a :class:`RegraspInfo`. The cell re-measures the part with camera 2
+and calls :meth:`ReorientationPlanner.plan_second_leg`, which maps the measured box frame onto
+the predicted one (the nearest box symmetry) and plans the remaining rotation from where the part
+really lies, to the same final orientation.
 """
 
 from __future__ import annotations
