@@ -38,6 +38,7 @@ from kinematics.model import RobotModel
 
 PEERS = ("pybullet", "tracik", "rtb_lm")
 LIMIT_TOLERANCE = 1e-9  # [rad] a solution on a joint limit, up to rounding, is within it
+WARM_UP = 10  # untimed solves before each solver's timed run (lazy imports, caches)
 PYBULLET_MAX_ITERATIONS = 1000  # calculateInverseKinematics has no time budget; see run_pybullet
 
 
@@ -54,6 +55,11 @@ def make_targets(model: RobotModel, n: int, seed: int = 0) -> Targets:
     rng = np.random.default_rng(seed)
     q = np.array([model.random_q(rng) for _ in range(n)])
     return Targets(q=q, T_world_tool=np.array([model.fk(qi) for qi in q]))
+
+
+def _warm_up_targets(model: RobotModel) -> np.ndarray:
+    """Targets for the untimed warm-up calls: another seed than the benchmark's."""
+    return make_targets(model, WARM_UP, seed=987_654).T_world_tool
 
 
 def verify(
@@ -104,6 +110,8 @@ def run_ours(model: RobotModel, backend: str, targets: Targets, options: IKOptio
     """Our backend under the protocol."""
     solver = make_ik(model, backend)
     q_seed = model.mid_q()
+    for T in _warm_up_targets(model):  # first calls pay for lazy imports and caches
+        solver.solve(T, q_seed, options)
     times, solved, iterations = [], [], []
     claimed_unverified = 0
     for T in targets.T_world_tool:
@@ -157,7 +165,8 @@ def run_pybullet(model: RobotModel, targets: Targets, options: IKOptions) -> dic
         model_index = [[name for _, name in movable].index(joint) for joint in model.joint_names]
         T_tool_flange = np.linalg.inv(model.config.T_flange_tool)
         times, solved = [], []
-        for T in targets.T_world_tool:
+        warm_up = len(targets.T_world_tool[:WARM_UP])
+        for T in [*targets.T_world_tool[:WARM_UP], *targets.T_world_tool]:
             T_flange = T @ T_tool_flange
             position = T_flange[:3, 3].tolist()
             orientation = pin.Quaternion(T_flange[:3, :3]).coeffs().tolist()  # x, y, z, w
@@ -176,7 +185,7 @@ def run_pybullet(model: RobotModel, targets: Targets, options: IKOptions) -> dic
             times.append(time.perf_counter() - start)
             q = np.array(solution)[model_index]
             solved.append(verify(model, q, T, options.position_tolerance))
-        figures = summarise(times, solved, None)
+        figures = summarise(times[warm_up:], solved[warm_up:], None)
         figures["max_iterations"] = PYBULLET_MAX_ITERATIONS
         return figures
     finally:
@@ -212,6 +221,10 @@ def run_tracik(model: RobotModel, targets: Targets, options: IKOptions) -> dict:
     T_tool_flange = np.linalg.inv(model.config.T_flange_tool)
     q_seed = model.mid_q()
     times, solved = [], []
+    for T in _warm_up_targets(model):
+        T_base_flange = T_base_world @ T @ T_tool_flange
+        quaternion = pin.Quaternion(T_base_flange[:3, :3])
+        pytracik.ik(solver, q_seed, *T_base_flange[:3, 3], *quaternion.coeffs())
     for T in targets.T_world_tool:
         T_base_flange = T_base_world @ T @ T_tool_flange
         x, y, z = T_base_flange[:3, 3]
@@ -251,6 +264,8 @@ def run_rtb_lm(model: RobotModel, targets: Targets, options: IKOptions) -> dict:
     chain = robot.ets(start=start_link, end=end_link)
     if chain.n != model.nq:
         return skipped(f"Robotics Toolbox chain has {chain.n} joints, the model {model.nq}")
+    for T in _warm_up_targets(model):
+        chain.ik_LM(T_base_world @ T @ T_tool_flange, q0=q_seed, tol=0.5 * tolerance**2)
     times, solved, iterations = [], [], []
     for T in targets.T_world_tool:
         T_base_flange = T_base_world @ T @ T_tool_flange
@@ -292,6 +307,10 @@ def benchmark_ik(
         "tolerance_rad": options.rotation_tolerance,
         "time_budget_ms": options.time_budget * 1e3,
         "qp_solver": options.qp_solver,
+        # Wall-clock figures depend on what else runs: the 1-minute load average and the
+        # number of CPUs, at the start, say how busy the machine was.
+        "load_average_start": round(os.getloadavg()[0], 2),
+        "cpu_count": os.cpu_count(),
     }
     report.update(run_ours(model, backend, targets, options))
     report["peers"] = {}
@@ -304,6 +323,7 @@ def benchmark_ik(
         note = report["peers"][name].get("note")
         if note:
             log(f"{model.name}: peer {name} skipped: {note}")
+    report["load_average_end"] = round(os.getloadavg()[0], 2)
     return report
 
 
