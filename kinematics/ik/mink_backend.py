@@ -34,7 +34,7 @@ from scipy.linalg.lapack import dposv
 from kinematics.arm_config import urdf_with_absolute_meshes
 from kinematics.exceptions import ConfigError
 from kinematics.ik.base import IKOptions, IKResult, IKSolver, clock
-from kinematics.ik.qp import _RESTART_SCALES
+from kinematics.ik.qp import _RESTART_SCALES, _within
 from kinematics.model import TOOL_FRAME, RobotModel
 
 _STALL_WINDOW = 4  # iterations over which the error must halve, or the descent restarts
@@ -162,6 +162,8 @@ class MinkIK(IKSolver):
         self._limit_lower = limit.lower[self._limit_qpos]
         self._limit_upper = limit.upper[self._limit_qpos]
         self._limit_gain = limit.gain
+        self._limit_lower_list = self._limit_lower.tolist()
+        self._limit_upper_list = self._limit_upper.tolist()
         self._every_dof_limited_at_full_gain = limit.gain == 1.0 and np.array_equal(
             self._limit_dof, np.arange(mj.nv)
         )
@@ -306,8 +308,7 @@ class MinkIK(IKSolver):
             # mink's G dq <= h for hinge/slide joints, evaluated without building G and h.
             q = configuration.data.qpos
             if self._every_dof_limited_at_full_gain:
-                q_next = q + dq
-                if ((self._limit_lower <= q_next) & (q_next <= self._limit_upper)).all():
+                if _within((q + dq).tolist(), self._limit_lower_list, self._limit_upper_list):
                     return dq
             else:
                 q_limited = q[self._limit_qpos]

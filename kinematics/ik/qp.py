@@ -51,6 +51,14 @@ _RESTART_SCALES = (0.5, 0.5, 1.0)
 _ERROR_DAMPING = 0.1  # Levenberg-Marquardt damping per unit of squared error e^T e / 2
 
 
+def _within(q: list[float], q_min: list[float], q_max: list[float]) -> bool:
+    """``q_min <= q <= q_max`` for every joint; on Python floats, 3x cheaper than numpy at n=7."""
+    for value, low, high in zip(q, q_min, q_max, strict=True):  # noqa: SIM110 (faster than all())
+        if not low <= value <= high:
+            return False
+    return True
+
+
 class QPIK(IKSolver):
     """Damped-least-squares QP differential IK with joint-limit constraints and restarts.
 
@@ -68,6 +76,8 @@ class QPIK(IKSolver):
         self._q_min = np.array(model.q_min)
         self._q_max = np.array(model.q_max)
         self._q_home = np.array(model.q_home)
+        self._q_min_list = self._q_min.tolist()
+        self._q_max_list = self._q_max.tolist()
         self._q_mid = 0.5 * (self._q_min + self._q_max)
         self._q_half = 0.5 * (self._q_max - self._q_min)
         self._nq = model.nq
@@ -149,6 +159,7 @@ class QPIK(IKSolver):
         """One damped descent from ``q``: (best q, success, iterations, best squared error)."""
         model, data, frame_id = self._pin_model, self._pin_data, self._frame_id
         q_min, q_max, n = self._q_min, self._q_max, self._nq
+        q_min_list, q_max_list = self._q_min_list, self._q_max_list
         # B = [J | e]; B^T B holds J^T J, J^T e and e^T e in one small matmul.
         B, BtB, H, g, H_diagonal = self._B, self._BtB, self._H, self._g, self._H_diagonal
         e = self._e
@@ -196,7 +207,7 @@ class QPIK(IKSolver):
                 used = iteration + 1
                 break
             q_next = q + dq
-            if not ((q_min <= q_next) & (q_next <= q_max)).all():
+            if not _within(q_next.tolist(), q_min_list, q_max_list):
                 dq = self._bounded_step(q, options.qp_solver)
                 if dq is None:
                     used = iteration + 1
