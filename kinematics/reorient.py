@@ -879,11 +879,12 @@ class ReorientationPlanner:
         *,
         build: bool = True,
         pick_cache: dict | None = None,
-    ) -> PickPlacePlan | _LegCheck | None:
+    ) -> PickPlacePlan | list[_LegCheck] | None:
         """The fastest feasible pick-place of ``box`` for any of ``rotations``, or ``None``.
 
-        ``build=False`` stops before the trajectories: it returns the best candidate's
-        waypoints (:class:`_LegCheck`), every waypoint solved and collision-free.
+        ``build=False`` stops before the trajectories: it returns the detailed candidates, fastest
+        first (:class:`_LegCheck`: every waypoint solved and collision-free), for
+        :meth:`_build_best`.
         ``pick_cache`` shares the pick IK between calls with the same box and ``q_start``.
         """
         o = self.options
@@ -965,17 +966,27 @@ class ReorientationPlanner:
             else:
                 detailed.append(result)
         detailed.sort(key=lambda item: item[0])
+        checks = [_LegCheck(*item) for item in detailed]
         if not build:
-            return _LegCheck(*detailed[0]) if detailed else None
-        for _, cand, waypoints, targets in detailed:
+            return checks
+        return self._build_best(checks, q_start, drop, rejections)
+
+    def _build_best(
+        self,
+        checks: list[_LegCheck],
+        q_start: np.ndarray,
+        drop: bool,
+        rejections: dict[str, list[str]],
+    ) -> PickPlacePlan | None:
+        """Trajectories for the fastest candidate whose motions pass the dense checks."""
+        for check in checks:
+            cand = check.candidate
             try:
-                plan = self._build(cand, waypoints, targets, q_start, drop)
+                return self._build(cand, check.waypoints, check.targets, q_start, drop)
             except (TrajectoryError, _InfeasibleError) as error:
                 rejections[f"R_delta[{cand.index}]"].append(
                     f"grasp {cand.face}/{math.degrees(cand.roll):.0f}: {error}"
                 )
-                continue
-            return plan
         return None
 
     def _pick_rolls(
@@ -1221,24 +1232,25 @@ class ReorientationPlanner:
             for name, R_first in tilts:
                 key = f"regrasp R_delta[{index}] via {name}"
                 first_rej: dict[str, list[str]] = {}
-                check = self._plan_leg(
+                checks = self._plan_leg(
                     box, [R_first], q_start, first_rej, build=False, pick_cache=pick_cache
                 )
-                if check is None:
+                if not checks:
                     rejections[key] = ["first leg: " + r for r in first_rej["R_delta[0]"]]
                     continue
                 # The part at rest on the site after the first leg (no release clearance).
-                T_mid = check.candidate.T_goal.copy()
+                T_mid = checks[0].candidate.T_goal.copy()
                 T_mid[2, 3] -= self.options.place_clearance
                 R_rest = R_delta @ R_first.T
                 second_rej: dict[str, list[str]] = {}
                 second = self._plan_leg(
-                    PartBox(T_mid, extents), [R_rest], check.waypoints[-1], second_rej, build=False
-                )
-                if second is None:
+                    PartBox(T_mid, extents), [R_rest], checks[0].waypoints[-1], second_rej,
+                    build=False,
+                )  # fmt: skip
+                if not second:
                     rejections[key] = ["second leg: " + r for r in second_rej["R_delta[0]"]]
                     continue
-                first = self._plan_leg(box, [R_first], q_start, first_rej, pick_cache=pick_cache)
+                first = self._build_best(checks, q_start, False, first_rej)
                 if first is None:
                     rejections[key] = ["first leg: " + r for r in first_rej["R_delta[0]"]]
                     continue
@@ -1248,7 +1260,7 @@ class ReorientationPlanner:
                     T_world_part_intermediate=T_mid,
                     R_world_part_final=R_delta @ R_pick,
                     extents_xyz=extents,
-                    second_leg_estimate=second.duration_estimate,
+                    second_leg_estimate=second[0].duration_estimate,
                 )
                 return first._replace(
                     candidate_index=index, regrasps=1, needs_regrasp=True, regrasp=info
