@@ -170,6 +170,14 @@ class JointLimits:
         return self.j_max.tolist()
 
     @functools.cached_property
+    def _a_max_list(self) -> list[float]:
+        return self.a_max.tolist()
+
+    @functools.cached_property
+    def _v_max_list(self) -> list[float]:
+        return self.v_max.tolist()
+
+    @functools.cached_property
     def _position_bounds(self) -> tuple[list[float], list[float]]:
         """The position rows of :attr:`_state_bounds` as plain lists (for the extrema check)."""
         lower, upper = self._state_bounds
@@ -662,6 +670,59 @@ def _validate_segment_fast(
     return rows
 
 
+_SHAVES = (1e-9, 1e-7)  # relative limit reductions retried after a Ruckig step failure
+
+
+def _calculate_with_shaved_limits(
+    solver: _Solver, limits: JointLimits, trajectory: ruckig.Trajectory
+) -> ruckig.Result:
+    """Retry a calculation that Ruckig 0.19.4 failed on with slightly lower limits.
+
+    Ruckig's step 1 can fail on a valid problem that sits exactly on the boundary between two
+    profile shapes (e.g. a 0.01 rad move with a_max = 0.5, j_max = 5, where the acceleration
+    peaks at exactly a_max: "error in step 1"). Lowering the velocity, acceleration and jerk
+    limits by a relative 1e-9 (then 1e-7) moves it off the boundary; the result still meets the
+    true limits.
+
+    Raises:
+        TrajectoryError: still failing, with Ruckig's message.
+    """
+    inp = solver.inp
+    message = ""
+    try:
+        for shave in _SHAVES:
+            factor = 1.0 - shave
+            inp.max_velocity = (limits.v_max * factor).tolist()
+            inp.max_acceleration = (limits.a_max * factor).tolist()
+            inp.max_jerk = (limits.j_max * factor).tolist()
+            try:
+                return solver.otg.calculate(inp, trajectory)
+            except ruckig.RuckigError as error:
+                message = str(error).strip().replace("\n", " ")
+    finally:
+        solver.limits = None  # the solver's limits are no longer the caller's: rewrite them
+    raise TrajectoryError(f"Ruckig found no trajectory: {message[:300]}", field="q_goal")
+
+
+_BRAKE_MARGIN = 1e-6  # relative: start states this close to a limit may get a Ruckig brake
+
+
+def _may_brake(v_start: list[float], a_start: list[float], limits: JointLimits) -> bool:
+    """Whether Ruckig may prepend a brake pre-trajectory for this (validated) start state.
+
+    Ruckig brakes when ``|a| > a_max``, ``|v| > v_max`` or ``|v + a|a|/(2 j)| > v_max``.
+    Validation allows these up to a relative 1e-9 (rounding), so only a start within
+    ``_BRAKE_MARGIN`` of a threshold can be braked; only then are the brake profiles read.
+    """
+    keep = 1.0 - _BRAKE_MARGIN
+    for v, a, vm, am, jm in zip(  # noqa: B905 - same nq
+        v_start, a_start, limits._v_max_list, limits._a_max_list, limits._j_max_list
+    ):
+        if abs(a) > keep * am or abs(v) > keep * vm or abs(v + a * abs(a) / (2 * jm)) > keep * vm:
+            return True
+    return False
+
+
 def _validate_segment(
     q_start, q_goal, limits: JointLimits, v_start, a_start, v_goal
 ) -> NDArray[np.float64]:
@@ -798,33 +859,35 @@ def compute_segment(
     trajectory = ruckig.Trajectory(limits.nq)
     try:
         result = solver.otg.calculate(inp, trajectory)
-    except RuntimeError as error:  # ruckig.RuckigError: input checks inside the library
-        message = str(error).strip().replace("\n", " ")
-        raise TrajectoryError(f"Ruckig rejected the motion: {message[:300]}") from error
+    except ruckig.RuckigError:
+        result = _calculate_with_shaved_limits(solver, limits, trajectory)
     if result not in (ruckig.Result.Working, ruckig.Result.Finished):
         raise TrajectoryError(f"Ruckig found no trajectory: {result.name}", field="q_goal")
     if trajectory.duration <= 0.0:  # already there: Ruckig leaves the profiles unset
         return Segment(None, False, q_goal_, 0.0, t_offset)
-    may_brake = not (a_start is None and (v_start is None or not any(v_start_)))
+    moving = (v_start is not None and any(v_start_)) or (a_start is not None and any(a_start_))
+    may_brake = moving and _may_brake(v_start_, a_start_, limits)
     profiles = trajectory.profiles[0]
     # Community Ruckig ignores position limits: check the exact extrema ourselves (monotone
     # joints from three lists; the rest phase by phase).
     q_low, q_high = limits._position_bounds
     for i, profile in enumerate(profiles):
-        span = None
-        if not may_brake or profile.brake.duration <= 0.0:
-            span = _monotone_range(profile.p, profile.v, profile.a)
-        if span is None:
-            span = _JointPhases.from_profile(profile, may_brake).position_range()
-        low, high = span
+        if may_brake and profile.brake.duration > 0.0:
+            low, high = _JointPhases.from_profile(profile, True).position_range()
+        else:
+            p, v, a = profile.p, profile.v, profile.a
+            span = _monotone_range(p, v, a)
+            if span is None:
+                span = _JointPhases(profile.t, profile.j, p, v, a).position_range()
+            low, high = span
         if low < q_low[i] or high > q_high[i]:
-            moving = "v_start" if v_start_[i] != 0.0 else "v_goal"
+            culprit = "v_start" if v_start_[i] != 0.0 else "v_goal"
             raise TrajectoryError(
                 f"joint {i} would leave its position limits [{limits.q_min[i]:.6g}, "
                 f"{limits.q_max[i]:.6g}] rad (reaches [{low:.6g}, {high:.6g}]): the boundary "
                 "velocities cannot be braked in the room left",
-                field=moving,
-                value=v_start_[i] if moving == "v_start" else v_goal_[i],
+                field=culprit,
+                value=v_start_[i] if culprit == "v_start" else v_goal_[i],
             )
     return Segment(profiles, may_brake, q_goal_, float(trajectory.duration), t_offset)
 

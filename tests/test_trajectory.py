@@ -80,6 +80,10 @@ def reference_ruckig(limits, q_start, q_goal, v_start, a_start, v_goal):
     return trajectory
 
 
+def limits_rates(limits):
+    return limits.v_max, limits.a_max, limits.j_max
+
+
 def assert_close(actual, expected, atol, what):
     error = np.max(np.abs(np.asarray(actual) - np.asarray(expected)))
     assert error <= atol, f"{what}: max error {error:.3g} > {atol:.3g}"
@@ -131,7 +135,13 @@ def test_samples_match_ruckig_at_time_and_jerk_matches_finite_differences(proble
         trajectory = plan_segment(q_start, q_goal, limits, DT, v_start, a_start, v_goal)
     except TrajectoryError:
         return  # covered by the test above
-    reference = reference_ruckig(*problem)
+    try:
+        reference = reference_ruckig(*problem)
+    except ruckig.RuckigError:  # Ruckig's boundary failure: compare with what the retry used
+        shaved = JointLimits(
+            limits.q_min, limits.q_max, *(x * (1 - 1e-9) for x in limits_rates(limits))
+        )
+        reference = reference_ruckig(shaved, *problem[1:])
     assert reference.duration == pytest.approx(trajectory.duration, abs=1e-12)
     for k in range(0, len(trajectory), max(1, len(trajectory) // 25)):
         p, v, a = reference.at_time(trajectory.t[k])
@@ -209,6 +219,41 @@ def test_position_range_bounds_dense_samples_tightly(problem):
     slack = limits.a_max * d**2 / 2 + limits.j_max * d**3 / 6 + 1e-12
     assert np.all(q.min(axis=0) >= low - 1e-12) and np.all(q.max(axis=0) <= high + 1e-12)
     assert np.all(q.min(axis=0) <= low + slack) and np.all(q.max(axis=0) >= high - slack)
+
+
+@pytest.mark.parametrize(
+    ("v_start", "a_start"),
+    [
+        ([1.0, -1.0, 0.5], [0.0, 0.0, 2.0]),  # at v_max; at a_max
+        ([0.9, -0.9, 0.0], [1.0, -1.0, -2.0]),  # v + a|a|/(2j) = 0.9 + 1/10 = v_max exactly
+        ([1.0 + 1e-10, 0.0, 0.0], [0.0, 2.0 * (1 + 1e-10), 0.0]),  # rounding above the limits
+    ],
+)
+def test_start_states_on_the_limits_plan_exactly(v_start, a_start):
+    limits = JointLimits([-10.0] * 3, [10.0] * 3, [1.0] * 3, [2.0] * 3, [5.0] * 3)
+    q_start, q_goal = [0.0, 0.0, 0.0], [2.0, -2.0, 1.0]
+    trajectory = plan_segment(q_start, q_goal, limits, v_start=v_start, a_start=a_start)
+    assert check_limits(trajectory, limits, rtol=1e-8) == []
+    reference = reference_ruckig(limits, q_start, q_goal, v_start, a_start, [0.0] * 3)
+    for k in range(0, len(trajectory), 10):
+        p, v, a = reference.at_time(trajectory.t[k])
+        assert_close(trajectory.q[k], p, 1e-9, "position vs Ruckig")
+        assert_close(trajectory.qd[k], v, 1e-9, "velocity vs Ruckig")
+
+
+def test_ruckig_boundary_failure_is_retried():
+    # Ruckig 0.19.4 itself raises "error in step 1" here: the acceleration would peak at exactly
+    # a_max (0.01 = 2 a^3 / j^2). The retry with limits lower by 1e-9 plans it.
+    with pytest.raises(ruckig.RuckigError):
+        reference_ruckig(
+            JointLimits([0.0], [1.0], [1.0], [0.5], [5.0]), [0.5], [0.51], [0.0], [0.0], [0.0]
+        )
+    limits = JointLimits([0.0, 0.0], [1.0, 1.0], [1.0, 1.0], [0.5, 1.0], [5.0, 5.0])
+    trajectory = plan_segment([0.5, 0.0], [0.51, 0.0], limits)
+    assert check_limits(trajectory, limits) == []
+    assert trajectory.q[-1, 0] == pytest.approx(0.51, abs=1e-12)
+    # The solver's limits are restored for the next call.
+    assert check_limits(plan_segment([0.0, 0.0], [1.0, 1.0], limits), limits) == []
 
 
 def test_start_velocity_towards_a_close_limit_is_rejected_with_the_joint():

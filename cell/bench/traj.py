@@ -96,15 +96,21 @@ def run_traj_benchmark(arm: str, n: int, seed: int = 0, dt: float = DEFAULT_DT) 
         compute_segment(q_start, q_goal, limits, dt)
 
     calc_us, plan_us, worst, n_violations, infeasible = [], [], 0.0, 0, 0
+    rest_us, moving_us = [], []
     end_error = 0.0
-    for q_start, q_goal, v_start, a_start in problems:
+    for k, (q_start, q_goal, v_start, a_start) in enumerate(problems):
+        moving = bool(k % 2)
         start = time.perf_counter()
         try:
-            segment = compute_segment(q_start, q_goal, limits, dt, v_start, a_start)
+            if moving:
+                segment = compute_segment(q_start, q_goal, limits, dt, v_start, a_start)
+            else:
+                segment = compute_segment(q_start, q_goal, limits, dt)
         except TrajectoryError:
             infeasible += 1  # a start velocity that must carry a joint past its limit
             continue
         calc_us.append((time.perf_counter() - start) * 1e6)
+        (moving_us if moving else rest_us).append(calc_us[-1])
         trajectory = Trajectory.from_evaluator(segment.table, segment.duration, dt)
         plan_us.append((time.perf_counter() - start) * 1e6)
         violations = check_limits(trajectory, limits)
@@ -153,6 +159,8 @@ def run_traj_benchmark(arm: str, n: int, seed: int = 0, dt: float = DEFAULT_DT) 
         "median_us": float(np.median(calc_us)),
         "p95_us": float(np.percentile(calc_us, 95)),
         "mean_us": float(np.mean(calc_us)),
+        "rest_start_median_us": float(np.median(rest_us)),
+        "moving_start_median_us": float(np.median(moving_us)),
         "plan_median_us": float(np.median(plan_us)),
         "ruckig_median_us": float(np.median(ruckig_us)),
         "segments_infeasible": infeasible,
