@@ -674,18 +674,36 @@ class ReorientationPlanner:
     def plan_to_home(self, q_start: np.ndarray, q_goal: np.ndarray | None = None) -> Motion:
         """A joint-space motion to ``q_goal`` (default: the model's home), collision-checked.
 
+        When the direct motion collides (a retreat beside the pedestal, say), the tool first
+        rises ``transfer_via_height`` straight up, and the motion goes on from there.
+
         Raises:
-            NoFeasiblePlanError: The motion collides.
+            NoFeasiblePlanError: Both the direct and the raised motion collide.
         """
         q_start = self._check_q(q_start)
         q_goal = self._check_q(self.model.q_home if q_goal is None else q_goal)
         trajectory = plan_segment(q_start, q_goal, self.limits, self.options.dt)
         where = self._trajectory_collision(trajectory)
-        if where is not None:
-            raise NoFeasiblePlanError(
-                "the motion home collides", {"home": [f"collision at t={where:.3f} s"]}
-            )
-        return Motion(HOME, trajectory, None, None)
+        if where is None:
+            return Motion(HOME, trajectory, None, None)
+        reasons = [f"the direct motion collides at t={where:.3f} s"]
+        T_start = self.model.fk(q_start)
+        T_up = _translate(T_start, np.array([0.0, 0.0, self.options.transfer_via_height]))
+        q_up = self._solve(T_up, q_start)
+        if q_up is None or not self._free(q_up):
+            reasons.append("no clear configuration straight above the start")
+        else:
+            try:
+                trajectory = plan_chain(
+                    np.array([q_start, q_up, q_goal]), self.limits, self.options.dt
+                )
+                where = self._trajectory_collision(trajectory)
+                if where is None:
+                    return Motion(HOME, trajectory, None, None)
+                reasons.append(f"the raised motion collides at t={where:.3f} s")
+            except TrajectoryError as error:
+                reasons.append(f"the raised motion has no trajectory: {error}")
+        raise NoFeasiblePlanError("the motion home collides", {"home": reasons})
 
     # ------------------------------------------------------------------ checks
     def _check_q(self, q: np.ndarray) -> np.ndarray:
