@@ -13,7 +13,13 @@ Ruckig Pro, a cloud call) and it ignores position limits, so:
   (:func:`plan_chain`);
 * position limits are enforced by computing each joint's exact position extrema from the
   solved profile (Ruckig 0.19.4's own ``position_extrema`` misses extremes inside
-  constant-acceleration phases) and rejecting a motion that leaves ``[q_min, q_max]``.
+  constant-acceleration phases) and rejecting a motion that leaves ``[q_min, q_max]``;
+* a valid problem on which Ruckig's step 1 fails (a boundary between two profile shapes) is
+  retried with limits lowered by a relative 1e-9.
+
+Bad input (NaN, wrong sizes, states beyond the limits, non-positive limits) is rejected before
+Ruckig sees it, as a :class:`~kinematics.exceptions.TrajectoryError` naming the argument, joint
+and value; Ruckig's own exceptions never escape.
 
 Segment durations are rounded up to whole control periods (Ruckig's discrete duration), so every
 segment of a chain starts and ends on a sample and the waypoints are hit exactly.
@@ -28,6 +34,7 @@ from __future__ import annotations
 
 import functools
 import math
+import operator
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Literal, NamedTuple
@@ -479,36 +486,37 @@ class _JointPhases(NamedTuple):
         """Exact minimum and maximum position over the motion.
 
         Extremes lie at phase boundaries or where the velocity ``v + a tau + j tau^2 / 2``
-        crosses zero inside a phase. (Ruckig 0.19.4's own ``position_extrema`` misses extremes
-        inside constant-acceleration phases, so it is not used.)
+        crosses zero inside a phase: either its sign differs at the two ends, or the
+        acceleration (linear in the phase) crosses zero inside and the velocity extreme there
+        has the other sign. (Ruckig 0.19.4's own ``position_extrema`` misses extremes inside
+        constant-acceleration phases, so it is not used.)
         """
+        monotone = _monotone_range(self.p, self.v, self.a)
+        return monotone if monotone is not None else self._phase_range()
+
+    def _phase_range(self) -> tuple[float, float]:
         p, v, a, j, t = self.p, self.v, self.a, self.j, self.t
-        monotone = _monotone_range(p, v, a)
-        if monotone is not None:
-            return monotone
         low, high = min(p), max(p)
-        for k, d in enumerate(t):
-            if d <= 0.0:
-                continue
-            vk, ak, jk = v[k], a[k], j[k]
-            if vk * v[k + 1] >= 0.0:
-                # No sign change between the ends: a zero needs a velocity extreme inside the
-                # phase with the opposite sign.
+        v0, a0 = v[0], a[0]
+        for k in range(len(t)):
+            v1, a1 = v[k + 1], a[k + 1]
+            crossing = (v0 < 0.0) != (v1 < 0.0)
+            if not crossing and (a0 < 0.0) != (a1 < 0.0) and j[k] != 0.0:
+                v_extreme = v0 - a0 * a0 / (2.0 * j[k])
+                crossing = (v_extreme < 0.0) != (v0 + v1 < 0.0)
+            if crossing:
+                jk, d = j[k], t[k]
                 if jk == 0.0:
-                    continue
-                tau_star = -ak / jk
-                if not (0.0 < tau_star < d) or (vk - ak * ak / (2.0 * jk)) * (vk + v[k + 1]) >= 0:
-                    continue
-            if jk == 0.0:
-                roots = (-vk / ak,) if ak != 0.0 else ()
-            else:
-                disc = ak * ak - 2.0 * jk * vk
-                root = math.sqrt(disc) if disc > 0.0 else 0.0
-                roots = ((-ak + root) / jk, (-ak - root) / jk)
-            for tau in roots:
-                if 0.0 < tau < d:
-                    x = p[k] + tau * (vk + tau * (ak / 2.0 + tau * jk / 6.0))
-                    low, high = min(low, x), max(high, x)
+                    roots = (-v0 / a0,) if a0 != 0.0 else ()
+                else:
+                    disc = a0 * a0 - 2.0 * jk * v0
+                    root = math.sqrt(disc) if disc > 0.0 else 0.0
+                    roots = ((-a0 + root) / jk, (-a0 - root) / jk)
+                for tau in roots:
+                    if 0.0 < tau < d:
+                        x = p[k] + tau * (v0 + tau * (a0 / 2.0 + tau * jk / 6.0))
+                        low, high = min(low, x), max(high, x)
+            v0, a0 = v1, a1
         return low, high
 
 
@@ -658,7 +666,7 @@ def _validate_segment_fast(
             return None
         row = value.tolist()
         # NaN fails both comparisons; Inf fails against the finite bounds.
-        if not all(lo <= x <= hi for x, lo, hi in zip(row, low, high)):  # noqa: B905 - same nq
+        if not (all(map(operator.le, low, row)) and all(map(operator.le, row, high))):
             return None
         rows.append(row)
     if a_start is not None:
@@ -878,7 +886,7 @@ def compute_segment(
             p, v, a = profile.p, profile.v, profile.a
             span = _monotone_range(p, v, a)
             if span is None:
-                span = _JointPhases(profile.t, profile.j, p, v, a).position_range()
+                span = _JointPhases(profile.t, profile.j, p, v, a)._phase_range()
             low, high = span
         if low < q_low[i] or high > q_high[i]:
             culprit = "v_start" if v_start_[i] != 0.0 else "v_goal"
