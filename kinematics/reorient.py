@@ -683,7 +683,7 @@ class ReorientationPlanner:
         q_start = self._check_q(q_start)
         q_goal = self._check_q(self.model.q_home if q_goal is None else q_goal)
         trajectory = plan_segment(q_start, q_goal, self.limits, self.options.dt)
-        where = self._trajectory_collision(trajectory)
+        where = self._trajectory_collision(trajectory, leaving=True)
         if where is None:
             return Motion(HOME, trajectory, None, None)
         reasons = [f"the direct motion collides at t={where:.3f} s"]
@@ -697,7 +697,7 @@ class ReorientationPlanner:
                 trajectory = plan_chain(
                     np.array([q_start, q_up, q_goal]), self.limits, self.options.dt
                 )
-                where = self._trajectory_collision(trajectory)
+                where = self._trajectory_collision(trajectory, leaving=True)
                 if where is None:
                     return Motion(HOME, trajectory, None, None)
                 reasons.append(f"the raised motion collides at t={where:.3f} s")
@@ -1139,8 +1139,13 @@ class ReorientationPlanner:
             worst = max(worst, float(np.linalg.norm(p - (p0 + u * d))))
         return worst
 
-    def _trajectory_collision(self, trajectory: Trajectory) -> float | None:
-        """Time [s] of the first colliding checked sample, or ``None`` when clear."""
+    def _trajectory_collision(self, trajectory: Trajectory, leaving: bool = False) -> float | None:
+        """Time [s] of the first colliding checked sample, or ``None`` when clear.
+
+        With ``leaving``, a motion that starts in collision (the arm stopped against something
+        after a tracking error) may leave it: colliding samples before the first clear one are
+        allowed, any later one is not.
+        """
         if self.collision is None:
             return None
         q = trajectory.q
@@ -1149,9 +1154,13 @@ class ReorientationPlanner:
         travel = np.concatenate([[0.0], np.cumsum(np.max(np.abs(np.diff(q, axis=0)), axis=1))])
         bucket = np.floor(travel / self.options.collision_step)
         picks = np.flatnonzero(np.diff(bucket) > 0) + 1
+        escaping = leaving and self.collision.in_collision(q[0])
         for i in [*picks.tolist(), len(q) - 1]:
             if self.collision.in_collision(q[i]):
-                return float(trajectory.t[i])
+                if not escaping:
+                    return float(trajectory.t[i])
+            else:
+                escaping = False
         return None
 
     def _transfer_via(
@@ -1195,7 +1204,7 @@ class ReorientationPlanner:
                 trajectory = self._straight(q_now, q_goal, T_now, T_goal)
             else:
                 trajectory = plan_segment(q_now, q_goal, self.limits, o.dt)
-            where = self._trajectory_collision(trajectory)
+            where = self._trajectory_collision(trajectory, leaving=kind == APPROACH)
             if where is not None and kind == TRANSFER:
                 trajectory = self._transfer_via(q_now, T_now, q_goal, T_goal)
                 where = None if trajectory is not None else where

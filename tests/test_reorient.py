@@ -332,3 +332,20 @@ def test_without_a_checker_the_side_prefilter_still_applies():
     plan = planner.plan(box, [np.eye(3)], model.q_home, pick_support_z=BELT_TOP)
     assert plan.grasp.face == "+z"
     assert any("side grasp below" in r for r in plan.rejections["R_delta[0]"])
+
+
+def test_a_start_in_collision_may_be_left(panda):
+    """After a tracking error the arm can rest against the pedestal: the approach may leave that
+    contact (only samples after the first clear one must be clear)."""
+    x, y = panda.site.xy
+    T_in = make_T(np.diag([1.0, -1, -1]), [x, y, panda.site.top_z - 0.02])
+    q_in = QPIK(panda.model).solve(T_in, panda.model.q_home).q
+    assert panda.collision.in_collision(q_in)
+    plan = panda.planner.plan(panda.box, [np.eye(3)], q_in, pick_support_z=BELT_TOP)
+    approach = plan.motions[0].trajectory
+    np.testing.assert_allclose(approach.q[0], q_in, atol=1e-9)
+    clear = [not panda.collision.in_collision(q) for q in approach.q]
+    first_clear = clear.index(True)
+    assert all(clear[first_clear:])
+    home = panda.planner.plan_to_home(q_in)
+    assert not panda.collision.in_collision(home.trajectory.q[-1])
