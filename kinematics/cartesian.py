@@ -30,14 +30,19 @@ Method:
    ``sdd_max = min((a - Q2 sd_max^2) / Q1, j / (9 Q2 sd_max))``, then
    ``sddd_max = (j - Q3 sd_max^3 - 3 Q2 sd_max sdd_max) / Q1`` (minimum over joints), and plan
    ``s`` from rest at 0 to rest at 1 with a 1-D jerk-limited Ruckig profile under these limits.
-   This is conservative (the worst joint and the worst path point set the pace for the whole
-   path) but guaranteed; the sampled result is verified with
-   :func:`~kinematics.trajectory.check_limits` before it is returned.
+   This is guaranteed but conservative (the worst joint and the worst path point set the pace
+   for the whole path, each term at its own maximum), so the profile is then sped up
+   uniformly, ``s(lambda t)`` (velocities scale by ``lambda``, accelerations ``lambda^2``, jerks
+   ``lambda^3``), until the most loaded joint uses 98 % of a limit, measured on a grid 4x finer
+   than the samples; the faster timing is kept only if it passes that dense check and
+   :func:`~kinematics.trajectory.check_limits`. Either way the returned samples are verified
+   with :func:`~kinematics.trajectory.check_limits`.
 """
 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -61,17 +66,18 @@ START_POSITION_TOLERANCE = 1e-4  # [m]
 START_ROTATION_TOLERANCE = 1e-3  # [rad]
 
 
-class CartesianPath:
+class CartesianPath(NamedTuple):
     """An IK-tracked straight tool path: path parameters and joint configurations.
 
     Attributes:
         s: Path parameters, shape (M + 1,), ``0 = s_0 < ... < s_M = 1``.
-        q: IK solutions, shape (M + 1, nq); ``q[0]`` is the start configuration.
-        T_world_tool: The target poses, shape (M + 1, 4, 4).
+        q: IK solutions [rad], shape (M + 1, nq); ``q[0]`` is the start configuration.
+        T_world_tool: The target tool poses, shape (M + 1, 4, 4).
     """
 
-    def __init__(self, s: NDArray[np.float64], q: NDArray[np.float64], T_world_tool) -> None:
-        self.s, self.q, self.T_world_tool = s, q, T_world_tool
+    s: NDArray[np.float64]
+    q: NDArray[np.float64]
+    T_world_tool: NDArray[np.float64]
 
 
 def _pose(value: ArrayLike, name: str) -> NDArray[np.float64]:
@@ -250,6 +256,30 @@ class _CartesianEvaluator:
         )
 
 
+SPEEDUP_MARGIN = 0.98  # fraction of the binding limit the uniform speed-up aims at
+
+
+def _timed(spline: CubicSpline, sd: float, sdd: float, sddd: float, dt: float) -> Trajectory:
+    """q(s(t)) with s a rest-to-rest jerk-limited Ruckig profile under (sd, sdd, sddd)."""
+    s_trajectory = plan_segment([0.0], [1.0], JointLimits([0.0], [1.0], [sd], [sdd], [sddd]), dt)
+    evaluator = _CartesianEvaluator(spline, s_trajectory)
+    duration = s_trajectory.duration
+    return Trajectory.from_evaluator(evaluator, duration, dt, (0.0, duration))
+
+
+def _limit_usage(trajectory: Trajectory, limits: JointLimits) -> float:
+    """The uniform time compression the binding limit allows, as a usage ratio:
+    ``max(|qd|/v, sqrt(|qdd|/a), cbrt(|qddd|/j))`` over joints, on a grid 4x finer than the
+    samples (so a peak between samples is not missed)."""
+    times = np.linspace(0.0, trajectory.duration, 4 * len(trajectory) + 1)
+    state = trajectory.evaluator(times)
+    return max(
+        float(np.max(np.abs(state.qd) / limits.v_max)),
+        float(np.sqrt(np.max(np.abs(state.qdd) / limits.a_max))),
+        float(np.cbrt(np.max(np.abs(state.qddd) / limits.j_max))),
+    )
+
+
 def time_cartesian_path(path: CartesianPath, limits: JointLimits, dt: float) -> Trajectory:
     """Steps 3 and 4 of the module docstring: spline and time a tracked path.
 
@@ -268,12 +298,17 @@ def time_cartesian_path(path: CartesianPath, limits: JointLimits, dt: float) -> 
         zeros = np.zeros_like(q)
         return Trajectory(np.zeros(1), q, zeros, zeros, zeros, knot_times=(0.0, 0.0))
     sd, sdd, sddd = _path_rate_limits(Q1, Q2, Q3, limits)
-    s_limits = JointLimits([0.0], [1.0], [sd], [sdd], [sddd])
-    s_trajectory = plan_segment([0.0], [1.0], s_limits, dt)
-    evaluator = _CartesianEvaluator(spline, s_trajectory)
-    trajectory = Trajectory.from_evaluator(
-        evaluator, s_trajectory.duration, dt, (0.0, s_trajectory.duration)
-    )
+    trajectory = _timed(spline, sd, sdd, sddd, dt)
+    # The bound above holds everywhere but is conservative (worst joint, worst path point, each
+    # term at its own maximum). Speed the whole profile up uniformly, s(lambda t), so the most
+    # loaded joint reaches SPEEDUP_MARGIN of a limit on a 4x finer grid than the samples; keep
+    # the result only if it then passes the same dense check and check_limits.
+    usage = _limit_usage(trajectory, limits)
+    if usage < SPEEDUP_MARGIN / 1.02:
+        lam = SPEEDUP_MARGIN / usage
+        faster = _timed(spline, sd * lam, sdd * lam**2, sddd * lam**3, dt)
+        if _limit_usage(faster, limits) <= 1.0 and not check_limits(faster, limits):
+            trajectory = faster
     violations = check_limits(trajectory, limits)
     if violations:
         first = violations[0]
