@@ -86,7 +86,7 @@ class CycleConfig:
         validation_threshold: Camera 2 similarity at or above which a placement succeeds.
     """
 
-    max_attempts: int = 4
+    max_attempts: int = 6
     perception: str = "histogram"
     learning: str = "eliminate"
     settle_s: float = 0.3

@@ -351,6 +351,8 @@ class EliminateLearner(LearningService):
             raise MemoryFileError("the eliminate learner needs at least one target image")
         self.size_tolerance = float(size_tolerance)
         self.colour_weight = 1.0
+        self._ranked: dict[int, tuple] = {}
+        self._descriptors: dict[int, Any] = {}  # face id -> descriptor (rows never change)
         self.path = Path(memory_path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         try:
@@ -380,7 +382,11 @@ class EliminateLearner(LearningService):
         rows = self._faces()
         if not rows:
             return -1, 0.0, None, None
-        stored = [self.perception.descriptor_from_dict(json.loads(r[1])) for r in rows]
+        stored = []
+        for r in rows:
+            if r[0] not in self._descriptors:
+                self._descriptors[r[0]] = self.perception.descriptor_from_dict(json.loads(r[1]))
+            stored.append(self._descriptors[r[0]])
         matches = self.perception.match(observation.descriptor, stored)
         best = matches[0]
         if not best.identified:
@@ -395,6 +401,9 @@ class EliminateLearner(LearningService):
         long side must lie along the target's long side (modulo a half turn; any quarter turn
         for a square face). Mismatches are ranked by how far off they are.
         """
+        cached = self._ranked.get(id(observation))
+        if cached is not None and cached[0] is observation:
+            return cached[1]
         extents = np.asarray(observation.estimate.extents_xyz, float)
         scored = []
         for t_index, target in enumerate(self.targets):
@@ -417,7 +426,9 @@ class EliminateLearner(LearningService):
                 score = size_err + 0.5 * yaw_err + self.colour_weight * colour
                 scored.append((score, t_index, h))
         scored.sort()
-        return [(self.targets[t].part_type, h) for _, t, h in scored]
+        ranked = [(self.targets[t].part_type, h) for _, t, h in scored]
+        self._ranked = {id(observation): (observation, ranked)}  # the part in process only
+        return ranked
 
     # ------------------------------------------------------------------ the interface
 

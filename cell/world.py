@@ -42,6 +42,7 @@ BELT_MARGIN = 0.06  # [m] slab beyond the conveyor's ends
 BELT_FORCE = 500.0  # [N] the belt drive: far stronger than any part's inertia
 WALL = 0.01  # [m] reject bin wall thickness
 PART_FRICTION = 0.9
+SOLVER_ITERATIONS = 10
 
 
 def _absolute_mesh(name: str, arm: ArmConfig) -> str:
@@ -103,6 +104,9 @@ class CellWorld:
         self.dt = float(config.timestep)  # [s]
         self.steps = 0
         p.setTimeStep(self.dt, physicsClientId=c)
+        # Ten solver iterations hold every contact and constraint of the cell (the arm is
+        # motor-driven, parts rest or are held rigidly) at a fifth less time per step.
+        p.setPhysicsEngineParameter(numSolverIterations=SOLVER_ITERATIONS, physicsClientId=c)
         p.setGravity(0.0, 0.0, -9.81, physicsClientId=c)
         p.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=c)
         self._pre_step = []  # callbacks run before every physics step (the tool, the belt)

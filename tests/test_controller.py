@@ -9,6 +9,7 @@ from _cell_fixtures import T_down, panda_cell
 
 from cell.controller import JointController
 from cell.exceptions import CellError, TrackingError
+from kinematics.ik.base import IKOptions
 from kinematics.trajectory import JointLimits, Trajectory, plan_segment
 
 
@@ -53,7 +54,7 @@ def test_blocked_motion_raises_tracking_error(cell):
     world, model, ik, controller, limits = cell
     # Drive the tool 10 cm into the table top.
     q0 = np.clip(world.joint_state().q, model.q_min, model.q_max)
-    target = ik.solve(T_down(0.45, 0.1, -0.10), q0)
+    target = ik.solve(T_down(0.45, 0.1, -0.10), q0, IKOptions(time_budget=0.5))
     trajectory = plan_segment(q0, target.q, limits)
     with pytest.raises(TrackingError) as info:
         controller.execute(trajectory)

@@ -139,7 +139,7 @@ def test_bad_arm_and_config_give_config_errors(tmp_path):
     assert main(["run", "--arm", str(tmp_path / "nope.toml"), "--out", str(tmp_path)]) == 2
     assert main(["run", "--arm", "no_such_arm", "--out", str(tmp_path)]) == 2
     bad = tmp_path / "cell.toml"
-    bad.write_text(DEFAULT_CELL_CONFIG.read_text().replace("max_attempts = 4", "max_attempts = 0"))
+    bad.write_text(DEFAULT_CELL_CONFIG.read_text().replace("max_attempts = 6", "max_attempts = 0"))
     with pytest.raises(ConfigError) as info:
         load_cell_config(bad)
     assert info.value.field == "cycle.max_attempts"

@@ -8,6 +8,7 @@ from _cell_fixtures import T_down, panda_cell
 from cell.exceptions import CellError
 from cell.parts import load_part_meta, orientation_with_face_down
 from cell.tool import SuctionSpec
+from kinematics.ik.base import IKOptions
 from kinematics.trajectory import JointLimits, plan_segment
 
 
@@ -37,7 +38,7 @@ def _part_on_pedestal(world, config, part_id="WP3.1"):
 def _move(cell, T, q_from=None):
     config, world, cup, model, ik, controller, limits = cell
     q0 = world.joint_state().q if q_from is None else q_from
-    result = ik.solve(T, q0)
+    result = ik.solve(T, q0, IKOptions(time_budget=0.5))
     assert result.success
     controller.execute(plan_segment(np.clip(q0, model.q_min, model.q_max), result.q, limits))
     return result.q

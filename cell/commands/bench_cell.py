@@ -53,6 +53,7 @@ def main(args: argparse.Namespace) -> int:
         "executed_over_planned": summary["executed_over_planned"],
         "parts": summary["parts"],
         "true_successes": summary["true_successes"],
+        "self_judged_successes": summary["self_judged_successes"],
         "sim_time_s": summary["sim_time_s"],
         "wall_time_s": summary["wall_time_s"],
         "arm": summary["arm"],
