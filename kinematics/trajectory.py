@@ -740,13 +740,15 @@ def _validate_segment(
         raise TrajectoryError(f"must be a JointLimits, not {type(limits).__name__}", field="limits")
     nq = limits.nq
     zeros = limits._zeros
-    values = [
-        q_start,
-        q_goal,
-        zeros if v_start is None else v_start,
-        zeros if a_start is None else a_start,
-        zeros if v_goal is None else v_goal,
-    ]
+
+    def rate(value):  # a scalar velocity or acceleration applies to every joint (v_start=0)
+        if value is None:
+            return zeros
+        if isinstance(value, int | float) and not isinstance(value, bool):
+            return np.full(nq, float(value))
+        return value
+
+    values = [q_start, q_goal, rate(v_start), rate(a_start), rate(v_goal)]
     try:
         states = np.array(values, dtype=float)
     except (TypeError, ValueError):
@@ -921,10 +923,11 @@ def plan_segment(
         q_goal: Goal positions [rad], shape (nq,), within the position limits.
         limits: Joint limits.
         dt: Control period [s] (default :data:`DEFAULT_DT`, 1/240 s).
-        v_start: Start velocities [rad/s] (default 0), ``|v_start| <= v_max``.
-        a_start: Start accelerations [rad/s^2] (default 0), ``|a_start| <= a_max``, and such
-            that the velocity does not overshoot ``v_max`` before the jerk can stop it.
-        v_goal: Goal velocities [rad/s] (default 0), ``|v_goal| <= v_max``.
+        v_start: Start velocities [rad/s], shape (nq,), or one number for every joint
+            (default 0); ``|v_start| <= v_max``.
+        a_start: Start accelerations [rad/s^2], likewise (default 0); ``|a_start| <= a_max``,
+            and such that the velocity does not overshoot ``v_max`` before the jerk can stop it.
+        v_goal: Goal velocities [rad/s], likewise (default 0); ``|v_goal| <= v_max``.
 
     Returns:
         The sampled :class:`Trajectory`, with ``knot_times = (0, duration)``.

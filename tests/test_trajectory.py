@@ -419,6 +419,14 @@ def test_bad_inputs_raise_trajectory_error_naming_the_field(call, field):
     assert field.split(".")[-1] in str(info.value)
 
 
+def test_scalar_rates_apply_to_every_joint():
+    a = plan_segment([0.0, 0.0], [0.5, -0.5], LIMITS2, v_start=0, a_start=0.0, v_goal=0)
+    b = plan_segment([0.0, 0.0], [0.5, -0.5], LIMITS2)
+    np.testing.assert_array_equal(a.q, b.q)
+    c = plan_segment([0.0, 0.0], [0.5, 0.5], LIMITS2, v_start=0.2)
+    np.testing.assert_allclose(c.qd[0], [0.2, 0.2])
+
+
 def test_error_names_the_joint_and_the_value():
     with pytest.raises(TrajectoryError, match=r"joint 1 is outside its position limits") as info:
         plan_segment([0.0, 0.0], [0.0, 1.25], LIMITS2)
