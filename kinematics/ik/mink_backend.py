@@ -248,22 +248,27 @@ class MinkIK(IKSolver):
         p_target, R_target = T[:3, 3], T[:3, :3]
         position_tolerance_sq = options.position_tolerance**2
         rotation_tolerance_sq = options.rotation_tolerance**2
+        check_sq = 4.0 * (position_tolerance_sq + rotation_tolerance_sq)
         q_min, q_max = self._q_min, self._q_max
         configuration.update(self._to_mujoco(q))
         best_sq, best_q = math.inf, q
         window_sq = math.inf
         used = options.max_iterations
+        frame_task = tasks[0]
         for iteration in range(options.max_iterations):
             q = configuration.q  # a copy of data.qpos
-            d = p_target - data.site_xpos[site_id]
-            w = pin.log3(R_target.dot(data.site_xmat[site_id].reshape(3, 3).T))
-            position_sq = d.dot(d)
-            rotation_sq = w.dot(w)
-            error_sq = position_sq + rotation_sq
+            # mink's frame residual is -log6(T_target^-1 T): its norm is the rotation angle and,
+            # to second order in that angle, the position error. It drives best-q tracking and
+            # stall detection; success is decided on the exact errors.
+            residual = frame_task.compute_qp_residual(configuration)
+            error_sq = residual[1].dot(residual[1])
             if error_sq < best_sq:
                 best_sq, best_q = error_sq, q
-            if position_sq <= position_tolerance_sq and rotation_sq <= rotation_tolerance_sq:
-                return q, True, iteration + 1, error_sq
+            if error_sq <= check_sq:
+                d = p_target - data.site_xpos[site_id]
+                w = pin.log3(R_target.dot(data.site_xmat[site_id].reshape(3, 3).T))
+                if d.dot(d) <= position_tolerance_sq and w.dot(w) <= rotation_tolerance_sq:
+                    return q, True, iteration + 1, error_sq
             if iteration % _STALL_WINDOW == 0:
                 if iteration and error_sq > _STALL_RATIO * window_sq:
                     used = iteration + 1
@@ -272,7 +277,7 @@ class MinkIK(IKSolver):
             if clock() >= deadline:
                 used = iteration + 1
                 break
-            dq = self.step(tasks, options)
+            dq = self.step(tasks, options, residual)
             if dq is None:
                 used = iteration + 1
                 break
@@ -281,7 +286,9 @@ class MinkIK(IKSolver):
             configuration.update(np.minimum(np.maximum(q + dq, q_min), q_max))
         return best_q, False, used, best_sq
 
-    def step(self, tasks: list, options: IKOptions) -> np.ndarray | None:
+    def step(
+        self, tasks: list, options: IKOptions, first_residual: tuple | None = None
+    ) -> np.ndarray | None:
         """The displacement ``dq`` of ``mink.solve_ik(configuration, tasks, dt=1, ...)``.
 
         The QP is mink's own (``H, c`` from the tasks' weighted residuals and LM terms,
@@ -289,12 +296,17 @@ class MinkIK(IKSolver):
         does. Its unconstrained minimiser ``-H^-1 c`` is the QP solution whenever it meets
         ``G dq <= h``, which is most steps, so the QP solver (qpsolvers, ``options.qp_solver``)
         only runs when a limit binds. ``tests/test_ik.py`` checks this against ``mink.solve_ik``.
+        ``first_residual`` is ``tasks[0].compute_qp_residual(configuration)`` when the caller
+        already has it.
         """
         configuration = self.configuration
         jacobians, errors = [], []
         mu = options.damping
-        for task in tasks:
-            weighted_jacobian, weighted_error, task_mu = task.compute_qp_residual(configuration)
+        for index, task in enumerate(tasks):
+            if index == 0 and first_residual is not None:
+                weighted_jacobian, weighted_error, task_mu = first_residual
+            else:
+                weighted_jacobian, weighted_error, task_mu = task.compute_qp_residual(configuration)
             jacobians.append(weighted_jacobian)
             errors.append(weighted_error)
             mu += task_mu
@@ -302,8 +314,9 @@ class MinkIK(IKSolver):
         w = errors[0] if len(errors) == 1 else np.concatenate(errors)
         H = W.T @ W
         H.flat[:: H.shape[0] + 1] += mu
-        c = -(w @ W)
-        _, dq, info = dposv(H, -c)
+        g = w @ W
+        c = -g
+        _, dq, info = dposv(H, g)
         if info == 0:
             # mink's G dq <= h for hinge/slide joints, evaluated without building G and h.
             q = configuration.data.qpos
@@ -319,8 +332,14 @@ class MinkIK(IKSolver):
                     & (step <= gain * (self._limit_upper - q_limited))
                 ).all():
                     return dq
-        inequality = self._limits[0].compute_qp_inequalities(configuration, 1.0)
-        problem = qpsolvers.Problem(H, c, inequality.G, inequality.h)
+        if self._every_dof_limited_at_full_gain:
+            # Then G = [I; -I] and h = [q_max - q; q - q_min]: the same QP with box bounds,
+            # which the QP solvers handle natively.
+            q = configuration.data.qpos
+            problem = qpsolvers.Problem(H, c, lb=self._limit_lower - q, ub=self._limit_upper - q)
+        else:
+            inequality = self._limits[0].compute_qp_inequalities(configuration, 1.0)
+            problem = qpsolvers.Problem(H, c, inequality.G, inequality.h)
         solution = qpsolvers.solve_problem(problem, solver=options.qp_solver)
         return solution.x if solution.found else None
 
