@@ -79,9 +79,15 @@ def verify(
     return bool(position_error <= tolerance and rotation_error <= tolerance)
 
 
-def summarise(times: list[float], solved: list[bool], iterations: list[int] | None) -> dict:
-    """The JSON figures of one solver."""
+def summarise(
+    times: list[float],
+    cpu_times: list[float],
+    solved: list[bool],
+    iterations: list[int] | None,
+) -> dict:
+    """The JSON figures of one solver: wall-clock times, and CPU times for a busy machine."""
     t = np.array(times) * 1e3
+    cpu = np.array(cpu_times) * 1e3
     return {
         "solve_rate": float(np.mean(solved)) if solved else None,
         "median_ms": float(np.median(t)) if len(t) else None,
@@ -89,6 +95,8 @@ def summarise(times: list[float], solved: list[bool], iterations: list[int] | No
         "p95_ms": float(np.percentile(t, 95)) if len(t) else None,
         "mean_iterations": float(np.mean(iterations)) if iterations else None,
         "n": len(solved),
+        "cpu_median_ms": float(np.median(cpu)) if len(cpu) else None,
+        "cpu_mean_ms": float(np.mean(cpu)) if len(cpu) else None,
     }
 
 
@@ -101,6 +109,8 @@ def skipped(note: str) -> dict:
         "p95_ms": None,
         "mean_iterations": None,
         "n": 0,
+        "cpu_median_ms": None,
+        "cpu_mean_ms": None,
         "note": note,
     }
 
@@ -112,17 +122,18 @@ def run_ours(model: RobotModel, backend: str, targets: Targets, options: IKOptio
     q_seed = model.mid_q()
     for T in _warm_up_targets(model):  # first calls pay for lazy imports and caches
         solver.solve(T, q_seed, options)
-    times, solved, iterations = [], [], []
+    times, cpu_times, solved, iterations = [], [], [], []
     claimed_unverified = 0
     for T in targets.T_world_tool:
-        start = time.perf_counter()
+        start, cpu_start = time.perf_counter(), time.process_time()
         result = solver.solve(T, q_seed, options)
         times.append(time.perf_counter() - start)
+        cpu_times.append(time.process_time() - cpu_start)
         ok = verify(model, result.q, T, max(options.position_tolerance, options.rotation_tolerance))
         claimed_unverified += bool(result.success and not ok)
         solved.append(ok)
         iterations.append(result.iterations)
-    figures = summarise(times, solved, iterations)
+    figures = summarise(times, cpu_times, solved, iterations)
     figures["claimed_but_unverified"] = claimed_unverified
     return figures
 
@@ -164,13 +175,13 @@ def run_pybullet(model: RobotModel, targets: Targets, options: IKOptions) -> dic
         seed = [q_mid.get(name, model.config.locked_joints.get(name, 0.0)) for _, name in movable]
         model_index = [[name for _, name in movable].index(joint) for joint in model.joint_names]
         T_tool_flange = np.linalg.inv(model.config.T_flange_tool)
-        times, solved = [], []
+        times, cpu_times, solved = [], [], []
         warm_up = len(targets.T_world_tool[:WARM_UP])
         for T in [*targets.T_world_tool[:WARM_UP], *targets.T_world_tool]:
             T_flange = T @ T_tool_flange
             position = T_flange[:3, 3].tolist()
             orientation = pin.Quaternion(T_flange[:3, :3]).coeffs().tolist()  # x, y, z, w
-            start = time.perf_counter()
+            start, cpu_start = time.perf_counter(), time.process_time()
             for (index, _), value in zip(movable, seed, strict=True):
                 p.resetJointState(body, index, value, physicsClientId=client)
             solution = p.calculateInverseKinematics(
@@ -183,9 +194,10 @@ def run_pybullet(model: RobotModel, targets: Targets, options: IKOptions) -> dic
                 physicsClientId=client,
             )
             times.append(time.perf_counter() - start)
+            cpu_times.append(time.process_time() - cpu_start)
             q = np.array(solution)[model_index]
             solved.append(verify(model, q, T, options.position_tolerance))
-        figures = summarise(times[warm_up:], solved[warm_up:], None)
+        figures = summarise(times[warm_up:], cpu_times[warm_up:], solved[warm_up:], None)
         figures["max_iterations"] = PYBULLET_MAX_ITERATIONS
         return figures
     finally:
@@ -220,7 +232,7 @@ def run_tracik(model: RobotModel, targets: Targets, options: IKOptions) -> dict:
     T_base_world = np.linalg.inv(model.T_world_base)
     T_tool_flange = np.linalg.inv(model.config.T_flange_tool)
     q_seed = model.mid_q()
-    times, solved = [], []
+    times, cpu_times, solved = [], [], []
     for T in _warm_up_targets(model):
         T_base_flange = T_base_world @ T @ T_tool_flange
         quaternion = pin.Quaternion(T_base_flange[:3, :3])
@@ -229,13 +241,14 @@ def run_tracik(model: RobotModel, targets: Targets, options: IKOptions) -> dict:
         T_base_flange = T_base_world @ T @ T_tool_flange
         x, y, z = T_base_flange[:3, 3]
         quaternion = pin.Quaternion(T_base_flange[:3, :3])
-        start = time.perf_counter()
+        start, cpu_start = time.perf_counter(), time.process_time()
         result = pytracik.ik(
             solver, q_seed, x, y, z, quaternion.x, quaternion.y, quaternion.z, quaternion.w
         )
         times.append(time.perf_counter() - start)
+        cpu_times.append(time.process_time() - cpu_start)
         solved.append(result[0] >= 0 and verify(model, result[1:], T, tolerance))
-    return summarise(times, solved, None)
+    return summarise(times, cpu_times, solved, None)
 
 
 def run_rtb_lm(model: RobotModel, targets: Targets, options: IKOptions) -> dict:
@@ -266,15 +279,16 @@ def run_rtb_lm(model: RobotModel, targets: Targets, options: IKOptions) -> dict:
         return skipped(f"Robotics Toolbox chain has {chain.n} joints, the model {model.nq}")
     for T in _warm_up_targets(model):
         chain.ik_LM(T_base_world @ T @ T_tool_flange, q0=q_seed, tol=0.5 * tolerance**2)
-    times, solved, iterations = [], [], []
+    times, cpu_times, solved, iterations = [], [], [], []
     for T in targets.T_world_tool:
         T_base_flange = T_base_world @ T @ T_tool_flange
-        start = time.perf_counter()
+        start, cpu_start = time.perf_counter(), time.process_time()
         result = chain.ik_LM(T_base_flange, q0=q_seed, tol=0.5 * tolerance**2, joint_limits=True)
         times.append(time.perf_counter() - start)
+        cpu_times.append(time.process_time() - cpu_start)
         solved.append(bool(result.success) and verify(model, result.q, T, tolerance))
         iterations.append(int(result.iterations))
-    return summarise(times, solved, iterations)
+    return summarise(times, cpu_times, solved, iterations)
 
 
 PEER_RUNNERS: dict[str, Callable[[RobotModel, Targets, IKOptions], dict]] = {
