@@ -12,8 +12,8 @@ Method:
    subtraction). The largest connected component is the part.
 2. **Back-project** every part pixel to a world point with its depth, and every such pixel of the
    empty scene to the support surface under it.
-3. **Top face.** The top height ``top_z`` is a high percentile of the part's world z; the top-face
-   pixels are those within ``top_band`` of it (side faces seen obliquely drop out).
+3. **Top face.** The top-face pixels are those within ``top_band`` below a high percentile of the
+   part's world z (side faces seen obliquely drop out); ``top_z`` is their median height.
 4. **In-plane pose.** ``cv2.minAreaRect`` of the top-face world points (x, y) in millimetres gives
    the centre, the side lengths and the angle. Point samples under-cover the face by one pixel
    footprint, which is added back.
@@ -155,9 +155,12 @@ def estimate_part_pose(
     points = _back_project(uf, vf, depth[v, u], K, T_world_camera)
     support = _back_project(uf, vf, empty[v, u], K, T_world_camera)
     support_z = float(np.median(support[:, 2]))
-    # A high percentile instead of the max: single noisy pixels must not set the top.
-    top_z = float(np.percentile(points[:, 2], 95))
-    top = points[points[:, 2] > top_z - top_band]
+    # The top face: the pixels within top_band below a high percentile (not the max: single
+    # noisy pixels must not set it). Its height is their median, which depth noise does not
+    # bias (the percentile itself sits about 1.6 noise sigmas above the face).
+    high = float(np.percentile(points[:, 2], 95))
+    top = points[points[:, 2] > high - top_band]
+    top_z = float(np.median(top[:, 2]))
     if len(top) < 3:
         raise NoPartFoundError("the part's top face covers fewer than 3 pixels")
     (cx_mm, cy_mm), (w_mm, h_mm), angle_deg = cv2.minAreaRect(

@@ -113,6 +113,8 @@ def test_noise_and_holes_are_tolerated():
     est = estimate_part_pose(_frame(depth, K, T), empty)
     np.testing.assert_allclose(est.extents_xyz, (0.05, 0.03, 0.04), atol=0.004)
     assert _yaw_error(est.yaw, 0.7) < math.radians(4.0)
+    # The top height is not biased by the noise (a high percentile would be, by ~1.6 sigma).
+    assert est.top_z == pytest.approx(0.06, abs=0.0005)
 
 
 def test_caller_mask_is_used():
