@@ -1,0 +1,77 @@
+"""Self-supervised rotation learning (seed 000, §II and §IV): memory, inference, window, prior.
+
+Data flow: camera 1's descriptor and box estimate -> :class:`RotationLearner` (match against
+:class:`RotationMemory`, else eq. 9 inference) -> a rotation for the cell -> camera 2's verdict
+-> :meth:`RotationLearner.feedback` (one memory transaction) -> :class:`WindowAccuracy` decides
+whether learning goes on.
+"""
+
+from learning.exceptions import RotationInputError
+from learning.rotation.baselines import BASELINE_NAMES, SemiSupervisedLearner, descriptor_features
+from learning.rotation.inference import (
+    Candidate,
+    RotationLearner,
+    TargetFace,
+    Tilt,
+    in_plane_yaws,
+    rot_x,
+    rot_y,
+    rot_z,
+    tilts,
+)
+from learning.rotation.memory import (
+    APPLICATION_ID,
+    SCHEMA_VERSION,
+    FaceRecord,
+    HypothesisRecord,
+    RotationMemory,
+    rotation_angle_deg,
+)
+from learning.rotation.prior import PriorFace, seed_memory_with_prior
+from learning.rotation.window import WindowAccuracy, WindowState
+
+LEARNER_NAMES = ("mln", *BASELINE_NAMES)
+
+
+def make_rotation_learner(name: str, describer, targets, memory, **kwargs) -> RotationLearner:
+    """The rotation learner called ``name`` (:data:`LEARNER_NAMES`).
+
+    Raises:
+        RotationInputError: Unknown name (the message lists the valid ones).
+    """
+    if name == "mln":
+        return RotationLearner(describer, targets, memory, **kwargs)
+    if name in BASELINE_NAMES:
+        return SemiSupervisedLearner(name, describer, targets, memory, **kwargs)
+    raise RotationInputError(
+        f"unknown rotation learner {name!r}; valid choices: {', '.join(LEARNER_NAMES)}"
+    )
+
+
+__all__ = [
+    "APPLICATION_ID",
+    "BASELINE_NAMES",
+    "Candidate",
+    "FaceRecord",
+    "HypothesisRecord",
+    "LEARNER_NAMES",
+    "PriorFace",
+    "RotationInputError",
+    "RotationLearner",
+    "RotationMemory",
+    "SCHEMA_VERSION",
+    "SemiSupervisedLearner",
+    "TargetFace",
+    "Tilt",
+    "WindowAccuracy",
+    "WindowState",
+    "descriptor_features",
+    "in_plane_yaws",
+    "make_rotation_learner",
+    "rot_x",
+    "rot_y",
+    "rot_z",
+    "rotation_angle_deg",
+    "seed_memory_with_prior",
+    "tilts",
+]

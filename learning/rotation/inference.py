@@ -1,0 +1,542 @@
+"""The decision for a new part: match against the memory, infer Θ for unknown faces (seed 000 §IV).
+
+Where it sits: :class:`RotationLearner` is the MLN learner behind the cell's learning service
+(:mod:`cell.services_mln`). For each part it gets camera 1's descriptor and the part's estimated
+box (a ``perception.pose.PartEstimate``: z up, x along the longer side of the top face, yaw
+folded into (-pi/2, pi/2]) and returns ranked rotations; camera 2's verdict comes back through
+:meth:`RotationLearner.feedback`. It uses perception only through the describer's public
+``match`` / ``shared`` atoms and :func:`perception.mln.relative_yaw`, never the simulator.
+
+A rotation is ``R_delta``: the world rotation to apply to the part as it lies (the cell turns it
+into a goal pose of its estimated frame: ``R_world_goal = R_delta @ R_world_part``).
+
+Decision, in order (eq. 8, 9, 11):
+
+1. **Camera 2's correction.** After a rejection in which camera 2 saw the target face up but
+   turned (``yaw_offset_deg``), the same rotation turned back comes first.
+2. **Known faces (D^C).** The query is matched against the stored descriptors (the describer's
+   ``match``). An identified face gives its Θ^C, carried into this sighting by the in-plane yaw
+   ψ measured from the image: R_delta = R_delta_stored Rz(ψ), ψ from the shared key atoms
+   (:func:`perception.mln.relative_yaw`; the footprint's long axis, ambiguous by a half turn,
+   when fewer than two atoms are shared). Hypotheses of one face rank by their success rate
+   (eq. 10): (s + 1) / (s + f + 2).
+3. **Unknown faces: inference.** The hypothesis space is discrete: part type P (whose target
+   image is the only label) x the rotations that bring a face of the estimated box up (quarter
+   turns about its x and y axes, plus sixth turns for prism sides), with the in-plane yaw chosen
+   so that the new top face's long side lies along the target's (two yaws, four for a square
+   target). Each costs:
+
+   * size: the new top face against the target face's size at the new height (target image
+     size / focal length x camera distance), and, once P has a known face, the whole box;
+   * colour: chromaticity-histogram distance to the target image;
+   * eq. 9 evidence: key atoms shared with the target descriptor, highest weight first, as
+     displacement vectors V_c = V_c^T - V_c^in. An atom on the top face (genuine frame) votes for
+     "the target face is up" and its displacements give the yaw (the same Procrustes angle); an
+     atom that the oblique arrival frames show beyond the top face, on the side facing direction
+     -V^in, votes for the tilt that brings that side up.
+
+   The argmax of eq. 11 is the cheapest hypothesis left after removing every one that camera 2
+   rejected for this face (in this cycle, or stored with the face's D^U record).
+
+Learning on/off (seed §V) is :class:`learning.rotation.window.WindowAccuracy` over camera 2's
+verdicts: when off, decisions still use memory and inference and retries still skip rejected
+hypotheses within the cycle, but nothing is written.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from learning.exceptions import RotationInputError
+from learning.rotation.memory import RotationMemory, rotation_angle_deg
+from learning.rotation.window import WindowAccuracy
+
+__all__ = [
+    "Candidate",
+    "RotationLearner",
+    "TargetFace",
+    "Tilt",
+    "in_plane_yaws",
+    "rot_x",
+    "rot_y",
+    "rot_z",
+    "tilts",
+]
+
+HINT_BASE = 2_000_000
+MEMORY_BASE = 1_000_000
+
+
+def rot_x(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def rot_y(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def rot_z(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+class Tilt(NamedTuple):
+    """A rotation of the estimated part frame that brings one of its faces up.
+
+    Attributes:
+        name: e.g. "x+90" (about the estimated x axis by +90 deg).
+        R: (3, 3) rotation in the estimated frame.
+        up_axis: Index of the estimated axis that ends up vertical (2 when the height is kept:
+            identity, half turns and the sixth turns of a prism).
+        prior_cost: Extra cost; the sixth turns only fit prisms.
+    """
+
+    name: str
+    R: np.ndarray
+    up_axis: int
+    prior_cost: float
+
+
+def tilts() -> list[Tilt]:
+    """The tilts of the hypothesis space, identity first."""
+    out = [Tilt("id", np.eye(3), 2, 0.0)]
+    for axis, rot in (("x", rot_x), ("y", rot_y)):
+        for deg in (90, -90, 180, 60, -60, 120, -120):
+            if axis == "y" and deg == 180:
+                continue  # same up face as x+180, differs only by yaw
+            R = rot(math.radians(deg))
+            up = int(np.argmax(np.abs(R.T @ np.array([0.0, 0.0, 1.0]))))
+            prior = 0.35 if abs(deg) in (60, 120) else 0.0
+            out.append(Tilt(f"{axis}{deg:+d}", R, up if abs(deg) == 90 else 2, prior))
+    return out
+
+
+_TILTS = tilts()
+
+
+def in_plane_yaws(square: bool) -> list[float]:
+    """Yaw variants of a face: a half turn apart, or quarter turns for a square face [rad]."""
+    return [k * math.pi / 2 for k in range(4)] if square else [0.0, math.pi]
+
+
+class TargetFace(NamedTuple):
+    """What the learner knows of one part type: its target image (the only label).
+
+    Attributes:
+        part_type: The part type's name.
+        size_norm: (long, short) side of the target face / camera 2's focal length.
+        yaw_rad: Direction of the target face's long side from world +x [rad].
+        square: The two sides are within 12 % of each other.
+        appearance: Chromaticity histogram of the target face.
+        camera_height: Camera 2's eye above the place station's top [m].
+        descriptor: The describer's descriptor of the target image (``None`` when unavailable).
+    """
+
+    part_type: str
+    size_norm: tuple[float, float]
+    yaw_rad: float
+    square: bool
+    appearance: np.ndarray
+    camera_height: float
+    descriptor: Any = None
+
+    def size_at(self, part_height: float) -> tuple[float, float]:
+        d = self.camera_height - part_height
+        return (self.size_norm[0] * d, self.size_norm[1] * d)
+
+
+class Candidate(NamedTuple):
+    """One ranked rotation for a part.
+
+    Attributes:
+        hypothesis: Stable id within this part's cycle.
+        part_type: Part type it is judged against.
+        R_delta: (3, 3) world rotation to apply to the part as it lies.
+        source: "hint" (camera 2's correction), "memory" (a known face) or "infer".
+        cost: Lower is better (within a source).
+        face_id: Memory face it came from (-1 for inference).
+        psi: In-plane yaw ψ used to carry a stored Θ into this sighting [rad].
+        evidence: Displacement vectors (eq. 9) that voted for it, for the logs.
+    """
+
+    hypothesis: int
+    part_type: str
+    R_delta: np.ndarray
+    source: str
+    cost: float
+    face_id: int = -1
+    psi: float = 0.0
+    evidence: tuple = ()
+
+
+class _Cycle:
+    """What one part's cycle has learned so far (kept even when learning is off)."""
+
+    def __init__(self, key: int) -> None:
+        self.key = key
+        self.failed: list[tuple[str, np.ndarray]] = []
+        self.hints: list[Candidate] = []
+        self.success = False
+        self.match: tuple | None = None
+
+
+def _descriptor_yaw(describer, query, stored) -> tuple[float, bool]:
+    """In-plane yaw taking ``query``'s view onto ``stored``'s, and whether it is ambiguous."""
+    try:
+        from perception.mln import MLNDescriptor, relative_yaw
+
+        if isinstance(query, MLNDescriptor) and isinstance(stored, MLNDescriptor):
+            est = relative_yaw(query, stored)
+            return float(est.yaw_rad), bool(est.ambiguous)
+    except ImportError:  # pragma: no cover - perception is a dependency
+        pass
+    yaw = float(stored.geometry.yaw_rad - query.geometry.yaw_rad)
+    return (yaw + math.pi / 2) % math.pi - math.pi / 2, True
+
+
+class RotationLearner:
+    """The MLN learner: memory, inference, feedback (see the module docstring).
+
+    Args:
+        describer: A ``perception.base.FaceDescriber`` (its ``match`` and descriptor types).
+        targets: One :class:`TargetFace` per part type.
+        memory: The SQLite memory.
+        window: The learning switch (default: 100 parts, stop at 95 %).
+        size_sigma: Relative size error that costs 1.
+        dims_sigma_m: Whole-box size error that costs 1 once a part type has a known face [m].
+        colour_weight: Weight of the colour distance.
+        evidence_weight: Weight of the eq. 9 votes.
+        reject_deg: A hypothesis within this angle of a rejected one is rejected too [deg].
+
+    Raises:
+        RotationInputError: No targets or bad weights.
+    """
+
+    name = "mln"
+
+    def __init__(
+        self,
+        describer,
+        targets: Sequence[TargetFace],
+        memory: RotationMemory,
+        window: WindowAccuracy | None = None,
+        size_sigma: float = 0.08,
+        dims_sigma_m: float = 0.002,
+        colour_weight: float = 1.5,
+        evidence_weight: float = 2.0,
+        reject_deg: float = 20.0,
+    ) -> None:
+        self.describer = describer
+        self.targets = list(targets)
+        if not self.targets:
+            raise RotationInputError("the rotation learner needs at least one target face")
+        for name, v in (("size_sigma", size_sigma), ("dims_sigma_m", dims_sigma_m)):
+            if not float(v) > 0:
+                raise RotationInputError(f"{name} must be > 0, got {v!r}")
+        for name, v in (("colour_weight", colour_weight), ("evidence_weight", evidence_weight)):
+            if not float(v) >= 0:
+                raise RotationInputError(f"{name} must be >= 0, got {v!r}")
+        if not 0 < float(reject_deg) < 90:
+            raise RotationInputError(f"reject_deg must be in (0, 90), got {reject_deg!r}")
+        self.memory = memory
+        self.window = (
+            window if window is not None else WindowAccuracy(history=memory.state("window", []))
+        )
+        self.size_sigma = float(size_sigma)
+        self.dims_sigma_m = float(dims_sigma_m)
+        self.colour_weight = float(colour_weight)
+        self.evidence_weight = float(evidence_weight)
+        self.reject_deg = float(reject_deg)
+        self._cycle: _Cycle | None = None
+        self._faces_cache: tuple | None = None
+
+    # ------------------------------------------------------------------ cycles
+
+    def _cycle_for(self, descriptor) -> _Cycle:
+        key = id(descriptor)
+        if self._cycle is None or self._cycle.key != key:
+            if self._cycle is not None and not self._cycle.success:
+                self._close_part(False)
+            self._cycle = _Cycle(key)
+        return self._cycle
+
+    def _close_part(self, success: bool) -> None:
+        self.window.add(success)
+        # Bookkeeping, written whether learning is on or off: the switch must survive a restart.
+        with self.memory.transaction():
+            self.memory.set_state("window", self.window.history())
+
+    @property
+    def learning(self) -> bool:
+        return self.window.learning
+
+    # ------------------------------------------------------------------ memory matching
+
+    def _stored(self):
+        faces = self.memory.faces(self.describer.name)
+        ids = tuple(f.id for f in faces)
+        if self._faces_cache is None or self._faces_cache[0] != ids:
+            descs = [self.describer.descriptor_from_dict(f.descriptor) for f in faces]
+            self._faces_cache = (ids, faces, descs)
+        return self._faces_cache[1], self._faces_cache[2]
+
+    def match_memory(self, descriptor, top: int = 3) -> list[tuple]:
+        """Identified-or-not stored faces that match ``descriptor``: (face, stored, score)."""
+        faces, descs = self._stored()
+        if not faces:
+            return []
+        out = []
+        for m in self.describer.match(descriptor, descs)[:top]:
+            if m.identified:
+                out.append((faces[m.index], descs[m.index], float(m.score)))
+        return out
+
+    # ------------------------------------------------------------------ ranking
+
+    def _rejected(self, cycle: _Cycle, part_type: str, R: np.ndarray, extra) -> bool:
+        for p, Rf in (*cycle.failed, *extra):
+            if p == part_type and rotation_angle_deg(Rf, R) < self.reject_deg:
+                return True
+        return False
+
+    def _known_dims(self) -> dict[str, np.ndarray]:
+        """Sorted box sizes of part types with a known face (from their stored geometry)."""
+        faces, descs = self._stored()
+        out: dict[str, list] = {}
+        for f, d in zip(faces, descs, strict=True):
+            if f.part_type is None:
+                continue
+            g = d.geometry
+            if math.isfinite(getattr(g, "height_m", float("nan"))):
+                out.setdefault(f.part_type, []).append(sorted([*g.size_m, g.height_m]))
+        return {p: np.median(np.array(v), axis=0) for p, v in out.items()}
+
+    def candidates(self, observation, exclude: Sequence[int] = ()) -> list[Candidate]:
+        """Every hypothesis for this part, best first, rejected ones removed (eq. 11)."""
+        descriptor = observation.descriptor
+        cycle = self._cycle_for(descriptor)
+        if cycle.match is None:
+            cycle.match = tuple(self.match_memory(descriptor))
+        stored_failures: list[tuple[str, np.ndarray]] = []
+        memory_cands: list[Candidate] = []
+        for face, stored, score in cycle.match:
+            psi, ambiguous = _descriptor_yaw(self.describer, descriptor, stored)
+            variants = [psi, psi + math.pi] if ambiguous else [psi]
+            for h in self.memory.hypotheses(face.id):
+                for v, yaw in enumerate(variants):
+                    R = h.R_delta @ rot_z(yaw)
+                    if h.failures > 0 and h.successes == 0:
+                        stored_failures.append((h.part_type, R))
+                        continue
+                    rate = (h.successes + 1) / (h.successes + h.failures + 2)
+                    cost = -rate * score - (0.01 if v == 0 else 0.0)
+                    memory_cands.append(
+                        Candidate(
+                            MEMORY_BASE + 4 * h.id + v, h.part_type, R, "memory", cost, face.id, yaw
+                        )  # fmt: skip
+                    )
+        memory_cands.sort(key=lambda c: c.cost)
+        inferred = self.infer(observation)
+        out, seen = [], set(int(e) for e in exclude)
+        for c in [*cycle.hints, *memory_cands, *inferred]:
+            if c.hypothesis in seen or self._rejected(cycle, c.part_type, c.R_delta,
+                                                      stored_failures):  # fmt: skip
+                continue
+            seen.add(c.hypothesis)
+            out.append(c)
+        return out
+
+    def infer(self, observation) -> list[Candidate]:
+        """Inference for an unknown face: every (part type, tilt, yaw) ranked by cost."""
+        descriptor = observation.descriptor
+        estimate = observation.estimate
+        R_pick = np.asarray(estimate.T_world_part)[:3, :3]
+        extents = np.asarray(estimate.extents_xyz, float)
+        dims = np.sort(extents)
+        known = self._known_dims()
+        out = []
+        for p_index, target in enumerate(self.targets):
+            colour = 0.0
+            appearance = getattr(observation, "appearance", None)
+            if appearance is not None and target.appearance is not None:
+                colour = 1.0 - float(np.minimum(appearance, target.appearance).sum())
+            type_cost = self.colour_weight * colour
+            if target.part_type in known:
+                err = np.abs(dims - known[target.part_type]).max() / self.dims_sigma_m
+                type_cost += min(err, 6.0) ** 2 / 2
+            votes = self._votes(descriptor, target, R_pick, extents)
+            for t_index, tilt in enumerate(_TILTS):
+                up = tilt.up_axis
+                sides = [i for i in range(3) if i != up]
+                a, b = extents[sides[0]], extents[sides[1]]
+                height = extents[up]
+                want = target.size_at(float(height))
+                size_err = max(
+                    abs(max(a, b) - want[0]) / want[0], abs(min(a, b) - want[1]) / want[1]
+                )
+                cost = type_cost + (size_err / self.size_sigma) ** 2 / 2 + tilt.prior_cost
+                cost -= self.evidence_weight * votes["tilt"].get(tilt.name, 0.0)
+                long_axis = sides[0] if a >= b else sides[1]
+                d = tilt.R @ np.eye(3)[long_axis]
+                alpha0 = target.yaw_rad - math.atan2(d[1], d[0])
+                yaws = in_plane_yaws(target.square)
+                if tilt.name == "id" and votes["psi"] is not None:
+                    # The target face is up: the shared atoms' Procrustes angle is the yaw.
+                    R_delta = rot_z(votes["psi"])
+                    out.append(
+                        Candidate(p_index * 10000 + t_index * 10 + 9, target.part_type, R_delta,
+                                  "infer", cost - 0.5, -1, votes["psi"], votes["vectors"])
+                    )  # fmt: skip
+                for k, yaw in enumerate(yaws):
+                    R_world_goal = rot_z(alpha0 + yaw) @ tilt.R
+                    R_delta = R_world_goal @ R_pick.T
+                    out.append(
+                        Candidate(p_index * 10000 + t_index * 10 + k, target.part_type, R_delta,
+                                  "infer", cost + 0.001 * k)
+                    )  # fmt: skip
+        out.sort(key=lambda c: c.cost)
+        return out
+
+    def _votes(self, descriptor, target: TargetFace, R_pick: np.ndarray, extents) -> dict:
+        """Eq. 9 votes of the key atoms shared with the target descriptor.
+
+        Returns ``{"tilt": {tilt name: vote}, "psi": yaw or None, "vectors": (...)}``.
+        """
+        votes: dict[str, float] = {}
+        out = {"tilt": votes, "psi": None, "vectors": ()}
+        T = target.descriptor
+        frames = getattr(descriptor, "frames", None)
+        if T is None or frames is None or type(T) is not type(descriptor):
+            return out
+        target_labels = {f.label: f for f in T.formulas}
+        if not target_labels:
+            return out
+        try:
+            mapping = self.describer.align(descriptor, T)
+        except AttributeError:
+            mapping = {}
+        genuine = descriptor.genuine
+        half = extents[:2] / 2
+        top_area = 0.0
+        shared_area = 0.0
+        vectors = []
+        t_area = sum(f.atom.area_px for f in T.formulas) or 1.0
+        for k, atoms in enumerate(frames):
+            for a in sorted(atoms, key=lambda a: -a.area_px):
+                label = mapping.get(a.label, a.label)
+                uv = R_pick[:2, :2].T @ np.asarray(a.centroid_m)  # estimated-frame (x, y)
+                beyond = np.abs(uv) / np.maximum(half, 1e-3)
+                on_side = bool(beyond.max() > 0.8) and k != genuine
+                if k == genuine:
+                    top_area += a.area_px
+                    if label in target_labels:
+                        f = target_labels[label]
+                        shared_area += min(a.area_px, f.atom.area_px * 1.0)
+                        V = np.asarray(f.atom.centroid_m) - np.asarray(a.centroid_m)  # eq. 9
+                        vectors.append((label, float(f.weight), tuple(np.round(V, 4))))
+                elif (
+                    on_side
+                    and label in target_labels
+                    and label not in {mapping.get(b.label, b.label) for b in frames[genuine]}
+                ):
+                    # A side face shows a target colour the top face lacks: the side facing
+                    # -V^in (away from the centre) is a candidate target face.
+                    axis = int(np.argmax(beyond))
+                    sign = 1 if uv[axis] > 0 else -1
+                    name = _tilt_bringing_up(axis, sign)
+                    w = a.area_px / t_area
+                    votes[name] = votes.get(name, 0.0) + min(w * 4, 1.0)
+                    f = target_labels[label]
+                    V = np.asarray(f.atom.centroid_m) - np.asarray(a.centroid_m)
+                    vectors.append((label, float(f.weight), tuple(np.round(V, 4))))
+        if top_area > 0:
+            top_share = min(shared_area / max(top_area, 1.0), shared_area / t_area)
+            votes["id"] = votes.get("id", 0.0) + top_share
+            if top_share > 0.5:
+                psi, ambiguous = _descriptor_yaw(self.describer, descriptor, T)
+                if not ambiguous:
+                    out["psi"] = psi
+        vectors.sort(key=lambda v: -v[1])
+        out["vectors"] = tuple(vectors[:6])
+        return out
+
+    def decide(self, observation, exclude: Sequence[int] = ()) -> Candidate | None:
+        """The next rotation to try for this part, or ``None`` when none is left."""
+        ranked = self.candidates(observation, exclude)
+        return ranked[0] if ranked else None
+
+    # ------------------------------------------------------------------ feedback
+
+    def feedback(self, observation, candidate: Candidate, success: bool, verdict=None) -> None:
+        """Camera 2's verdict on ``candidate`` for this part (one transaction when learning)."""
+        descriptor = observation.descriptor
+        cycle = self._cycle_for(descriptor)
+        if not success:
+            cycle.failed.append((candidate.part_type, np.asarray(candidate.R_delta)))
+            offset = getattr(verdict, "yaw_offset_deg", 0.0) if verdict is not None else 0.0
+            turned = verdict is not None and verdict.best_any_yaw >= verdict.threshold
+            if turned and offset:
+                # Camera 2 saw the target face up, turned by the offset: turn it back.
+                R = rot_z(-math.radians(offset)) @ np.asarray(candidate.R_delta)
+                cycle.hints.insert(
+                    0,
+                    Candidate(
+                        HINT_BASE + len(cycle.failed), candidate.part_type, R, "hint", -10.0
+                    ),  # fmt: skip
+                )
+        if self.learning:
+            with self.memory.transaction():
+                self._learn(cycle, descriptor, candidate, success)
+            self._faces_cache = None
+        if success:
+            cycle.success = True
+            self._close_part(True)
+
+    def _learn(self, cycle: _Cycle, descriptor, candidate: Candidate, success: bool) -> None:
+        memory = self.memory
+        if candidate.source == "memory" and candidate.face_id >= 0:
+            face_id, psi = candidate.face_id, candidate.psi
+        else:
+            matches = self.match_memory(descriptor, top=1)
+            if matches:
+                face, stored, _ = matches[0]
+                face_id = face.id
+                psi, _ = _descriptor_yaw(self.describer, descriptor, stored)
+            else:
+                face_id = memory.add_face(self.describer.name, descriptor.to_dict())
+                psi = 0.0
+            # Later attempts of this cycle see the face they are adding evidence to.
+            cycle.match = None
+        memory.touch(face_id)
+        R_stored = np.asarray(candidate.R_delta) @ rot_z(-psi)
+        memory.record(face_id, candidate.part_type, _orthonormal(R_stored), success)
+
+    def close(self) -> None:
+        if self._cycle is not None and not self._cycle.success:
+            self._close_part(False)
+            self._cycle = None
+        self.memory.close()
+
+
+def _tilt_bringing_up(axis: int, sign: int) -> str:
+    """Name of the quarter-turn tilt that brings estimated axis ``sign * e_axis`` up."""
+    # rot_y(-90) takes +x to +z; rot_y(+90) takes -x up; rot_x(+90) takes +y up... check:
+    # rot_x(a) e_y = (0, cos a, sin a): a = +90 puts +y on +z.
+    if axis == 0:
+        return "y-90" if sign > 0 else "y+90"
+    return "x+90" if sign > 0 else "x-90"
+
+
+def _orthonormal(R: np.ndarray) -> np.ndarray:
+    U, _, Vt = np.linalg.svd(R)
+    R = U @ Vt
+    if np.linalg.det(R) < 0:
+        U[:, -1] *= -1
+        R = U @ Vt
+    return R

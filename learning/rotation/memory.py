@@ -1,0 +1,398 @@
+"""The rotation learner's memory: one SQLite file (WAL), one transaction per cycle, no pickle.
+
+Where it sits: the MLN learner (:mod:`learning.rotation.inference`, wrapped for the cell by
+:mod:`cell.services_mln`) reads it to decide the rotation Θ for a new part and writes camera 2's
+verdict into it. It holds seed 000's two parallel layers (§II, Fig. 3):
+
+* **O^C, identified objects** (``objects``): one row per part type that has a known face.
+* **D^C, identified face descriptors** (``faces`` rows with an ``object_id``): each with its
+  rotations Θ^C to the target pose (``hypotheses`` rows with ``successes > 0``) and its evidence
+  count (camera 2 successes).
+* **D^U, unidentified descriptors** (``faces`` rows without ``object_id``): each with the
+  hypotheses tried and the ones camera 2 rejected (``hypotheses`` rows with ``failures > 0``).
+
+A success moves a descriptor from D^U to D^C (the latent edge to its object becomes visible).
+
+Θ is stored as ``R_delta``: the world rotation that took the part, as it lay in the stored
+descriptor's arrival series, to the target pose (row-major 3x3 JSON). Descriptors are stored as
+JSON through their ``to_dict``; nothing is pickled, so a file never runs code when read.
+
+Schema identification: ``PRAGMA application_id`` = :data:`APPLICATION_ID` and
+``PRAGMA user_version`` = :data:`SCHEMA_VERSION`. A file that is not SQLite, another program's
+database, or a newer schema raises a :class:`learning.exceptions.MemoryFileError` subclass that
+names the file; it is never silently reused or overwritten.
+
+Durability: WAL journal with ``synchronous=FULL``; a cycle's writes are one ``BEGIN IMMEDIATE``
+... ``COMMIT``, so a crash (even ``kill -9``) in the middle of a cycle loses that cycle only.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import math
+import sqlite3
+from collections.abc import Iterator
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+
+from learning.exceptions import (
+    CorruptMemoryError,
+    ForeignMemoryError,
+    MemoryFileError,
+    MemoryVersionError,
+    RotationInputError,
+)
+
+__all__ = [
+    "APPLICATION_ID",
+    "SCHEMA_VERSION",
+    "FaceRecord",
+    "HypothesisRecord",
+    "RotationMemory",
+    "rotation_angle_deg",
+]
+
+APPLICATION_ID = 0x52435254  # "RCRT": robot-cell rotation memory
+SCHEMA_VERSION = 1
+_SQLITE_MAGIC = b"SQLite format 3\x00"
+_TABLES = {"objects", "faces", "hypotheses", "state"}
+
+_SCHEMA = """
+CREATE TABLE objects (
+    id INTEGER PRIMARY KEY,
+    part_type TEXT NOT NULL UNIQUE
+);
+CREATE TABLE faces (
+    id INTEGER PRIMARY KEY,
+    describer TEXT NOT NULL,
+    descriptor TEXT NOT NULL,
+    object_id INTEGER REFERENCES objects(id),
+    evidence INTEGER NOT NULL DEFAULT 0,
+    seen INTEGER NOT NULL DEFAULT 0
+);
+CREATE TABLE hypotheses (
+    id INTEGER PRIMARY KEY,
+    face_id INTEGER NOT NULL REFERENCES faces(id),
+    part_type TEXT NOT NULL,
+    R_delta TEXT NOT NULL,
+    successes INTEGER NOT NULL DEFAULT 0,
+    failures INTEGER NOT NULL DEFAULT 0
+);
+CREATE INDEX hypotheses_face ON hypotheses(face_id);
+CREATE TABLE state (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+"""
+
+
+class FaceRecord(NamedTuple):
+    """One stored face descriptor.
+
+    Attributes:
+        id: Row id.
+        describer: Name of the describer that made it.
+        descriptor: Its ``to_dict`` form.
+        part_type: The object O^C it belongs to, or ``None`` while unidentified (D^U).
+        evidence: Camera 2 successes on this face.
+        seen: Cycles that matched this face.
+    """
+
+    id: int
+    describer: str
+    descriptor: dict
+    part_type: str | None
+    evidence: int
+    seen: int
+
+
+class HypothesisRecord(NamedTuple):
+    """One rotation hypothesis of a face, with camera 2's record.
+
+    Attributes:
+        id: Row id.
+        face_id: The face it belongs to.
+        part_type: The part type (target image) it was judged against.
+        R_delta: (3, 3) world rotation from the face's stored arrival pose to the target pose.
+        successes: Camera 2 successes.
+        failures: Camera 2 rejections.
+    """
+
+    id: int
+    face_id: int
+    part_type: str
+    R_delta: np.ndarray
+    successes: int
+    failures: int
+
+
+def rotation_angle_deg(R_a: np.ndarray, R_b: np.ndarray) -> float:
+    """Angle of the rotation ``R_a^T R_b`` [deg] (0 when they are equal)."""
+    c = (float(np.trace(np.asarray(R_a).T @ np.asarray(R_b))) - 1.0) / 2.0
+    return math.degrees(math.acos(max(-1.0, min(1.0, c))))
+
+
+def _check_rotation(R: np.ndarray) -> np.ndarray:
+    R = np.asarray(R, dtype=float)
+    if R.shape != (3, 3) or not np.all(np.isfinite(R)):
+        raise RotationInputError(f"R_delta must be a finite 3x3 matrix, got shape {R.shape}")
+    if np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or np.linalg.det(R) < 0:
+        raise RotationInputError("R_delta must be a proper rotation (orthonormal, det +1)")
+    return R
+
+
+class RotationMemory:
+    """The SQLite memory of the rotation learner (see the module docstring).
+
+    Args:
+        path: The file; created (with its folder) when missing or empty.
+        merge_deg: Two hypotheses of one face and part type closer than this are one [deg].
+
+    Raises:
+        CorruptMemoryError: The file is not an SQLite database.
+        ForeignMemoryError: An SQLite database of another program.
+        MemoryVersionError: A rotation memory of another schema version.
+        MemoryFileError: The file cannot be created or opened.
+    """
+
+    def __init__(self, path: str | Path, merge_deg: float = 20.0) -> None:
+        if not 0.0 < float(merge_deg) < 90.0:
+            raise RotationInputError(f"merge_deg must be in (0, 90) deg, got {merge_deg!r}")
+        self.merge_deg = float(merge_deg)
+        self.path = Path(path)
+        self._in_transaction = False
+        fresh = not self.path.exists() or self.path.stat().st_size == 0
+        if not fresh:
+            self._check_magic()
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as error:
+            raise MemoryFileError(f"cannot create the folder ({error.strerror})", path) from None
+        try:
+            self.db = sqlite3.connect(str(self.path), isolation_level=None)
+        except sqlite3.Error as error:
+            raise MemoryFileError(f"cannot open the memory ({error})", path) from None
+        try:
+            self._open(fresh)
+        except sqlite3.DatabaseError as error:
+            self.db.close()
+            raise CorruptMemoryError(f"not a usable SQLite memory ({error})", path) from None
+        except MemoryFileError:
+            self.db.close()
+            raise
+
+    # ------------------------------------------------------------------ opening
+
+    def _check_magic(self) -> None:
+        try:
+            with self.path.open("rb") as f:
+                head = f.read(len(_SQLITE_MAGIC))
+        except OSError as error:
+            raise MemoryFileError(f"cannot read the memory ({error.strerror})", self.path) from None
+        if head != _SQLITE_MAGIC:
+            raise CorruptMemoryError(
+                "not an SQLite database (bad header); move it away or pass another --memory",
+                self.path,
+            )
+
+    def _open(self, fresh: bool) -> None:
+        db = self.db
+        app_id = int(db.execute("PRAGMA application_id").fetchone()[0])
+        version = int(db.execute("PRAGMA user_version").fetchone()[0])
+        tables = {r[0] for r in db.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+        if app_id == 0 and not tables:
+            fresh = True
+        elif app_id != APPLICATION_ID:
+            raise ForeignMemoryError(
+                f"an SQLite database of another program (application_id {app_id:#x}, tables "
+                f"{', '.join(sorted(tables)) or 'none'}), not a rotation memory "
+                f"(application_id {APPLICATION_ID:#x})",
+                self.path,
+            )
+        elif version != SCHEMA_VERSION:
+            raise MemoryVersionError(
+                f"rotation memory schema version {version}; this code reads version "
+                f"{SCHEMA_VERSION} only",
+                self.path,
+                version,
+                SCHEMA_VERSION,
+            )
+        elif not tables >= _TABLES:
+            raise CorruptMemoryError(
+                f"rotation memory lacks tables {', '.join(sorted(_TABLES - tables))}", self.path
+            )
+        db.execute("PRAGMA journal_mode=WAL")
+        db.execute("PRAGMA synchronous=FULL")
+        db.execute("PRAGMA foreign_keys=ON")
+        if fresh:
+            db.execute("BEGIN IMMEDIATE")
+            for statement in _SCHEMA.split(";"):
+                if statement.strip():
+                    db.execute(statement)
+            db.execute(f"PRAGMA application_id={APPLICATION_ID}")
+            db.execute(f"PRAGMA user_version={SCHEMA_VERSION}")
+            db.execute("COMMIT")
+        # A damaged page shows up here rather than in the middle of a cycle.
+        check = db.execute("PRAGMA quick_check").fetchone()[0]
+        if check != "ok":
+            raise CorruptMemoryError(f"integrity check failed ({check})", self.path)
+
+    # ------------------------------------------------------------------ transactions
+
+    @contextlib.contextmanager
+    def transaction(self) -> Iterator[RotationMemory]:
+        """One cycle's writes: all of them are committed, or none (exception or crash)."""
+        if self._in_transaction:
+            raise MemoryFileError("nested transaction", self.path)
+        self.db.execute("BEGIN IMMEDIATE")
+        self._in_transaction = True
+        try:
+            yield self
+        except BaseException:
+            self.db.execute("ROLLBACK")
+            raise
+        else:
+            self.db.execute("COMMIT")
+        finally:
+            self._in_transaction = False
+
+    def _require_transaction(self) -> None:
+        if not self._in_transaction:
+            raise MemoryFileError("writes need a transaction (use `with memory.transaction()`)",
+                                  self.path)  # fmt: skip
+
+    # ------------------------------------------------------------------ reading
+
+    def faces(self, describer: str | None = None) -> list[FaceRecord]:
+        """Every stored face (of one describer when given), in insertion order."""
+        sql = (
+            "SELECT f.id, f.describer, f.descriptor, o.part_type, f.evidence, f.seen FROM faces f "
+            "LEFT JOIN objects o ON o.id = f.object_id"
+        )
+        args: tuple = ()
+        if describer is not None:
+            sql += " WHERE f.describer = ?"
+            args = (describer,)
+        rows = self.db.execute(sql + " ORDER BY f.id", args).fetchall()
+        return [FaceRecord(r[0], r[1], json.loads(r[2]), r[3], r[4], r[5]) for r in rows]
+
+    def face(self, face_id: int) -> FaceRecord:
+        for f in self.faces():
+            if f.id == face_id:
+                return f
+        raise RotationInputError(f"no face {face_id} in {self.path}")
+
+    def hypotheses(self, face_id: int) -> list[HypothesisRecord]:
+        """The hypotheses of one face, most successful first."""
+        rows = self.db.execute(
+            "SELECT id, face_id, part_type, R_delta, successes, failures FROM hypotheses "
+            "WHERE face_id = ? ORDER BY successes - failures DESC, id",
+            (face_id,),
+        ).fetchall()
+        return [
+            HypothesisRecord(
+                r[0], r[1], r[2], np.array(json.loads(r[3]), float).reshape(3, 3), r[4], r[5]
+            )  # fmt: skip
+            for r in rows
+        ]
+
+    def objects(self) -> dict[str, list[int]]:
+        """O^C: every identified part type with the ids of its known faces."""
+        out: dict[str, list[int]] = {}
+        for f in self.faces():
+            if f.part_type is not None:
+                out.setdefault(f.part_type, []).append(f.id)
+        return out
+
+    def state(self, key: str, default=None):
+        row = self.db.execute("SELECT value FROM state WHERE key = ?", (key,)).fetchone()
+        return json.loads(row[0]) if row is not None else default
+
+    def counts(self) -> dict[str, int]:
+        """Sizes of the layers: objects, identified and unidentified faces, hypotheses."""
+        faces = self.db.execute("SELECT COUNT(*), COUNT(object_id) FROM faces").fetchone()
+        n_obj = self.db.execute("SELECT COUNT(*) FROM objects").fetchone()[0]
+        n_hyp = self.db.execute("SELECT COUNT(*) FROM hypotheses").fetchone()[0]
+        return {
+            "objects": int(n_obj),
+            "identified_faces": int(faces[1]),
+            "unidentified_faces": int(faces[0] - faces[1]),
+            "hypotheses": int(n_hyp),
+        }
+
+    def digest(self, include_state: bool = True) -> str:
+        """SHA-256 over every row of every table (equal digests: nothing was learned).
+
+        ``include_state=False`` leaves out the bookkeeping (the accuracy window)."""
+        h = hashlib.sha256()
+        tables = ("objects", "faces", "hypotheses") + (("state",) if include_state else ())
+        for table in tables:
+            for row in self.db.execute(f"SELECT * FROM {table} ORDER BY rowid"):  # noqa: S608
+                h.update(repr(row).encode())
+        return h.hexdigest()
+
+    # ------------------------------------------------------------------ writing
+
+    def add_face(self, describer: str, descriptor: dict) -> int:
+        """A new unidentified descriptor (D^U); returns its id."""
+        self._require_transaction()
+        text = json.dumps(descriptor, allow_nan=False)
+        cur = self.db.execute(
+            "INSERT INTO faces (describer, descriptor) VALUES (?, ?)", (describer, text)
+        )
+        return int(cur.lastrowid)
+
+    def touch(self, face_id: int) -> None:
+        """Count one more sighting of a face."""
+        self._require_transaction()
+        self.db.execute("UPDATE faces SET seen = seen + 1 WHERE id = ?", (face_id,))
+
+    def record(self, face_id: int, part_type: str, R_delta: np.ndarray, success: bool) -> int:
+        """Camera 2's verdict on a hypothesis of a face; returns the hypothesis id.
+
+        A hypothesis of the same part type within ``merge_deg`` of an existing one counts as
+        that one. A success identifies the face as belonging to ``part_type`` (D^U -> D^C);
+        a failure of its only successful hypothesis makes it unidentified again.
+        """
+        self._require_transaction()
+        R_delta = _check_rotation(R_delta)
+        row_id = None
+        for h in self.hypotheses(face_id):
+            if h.part_type == part_type and rotation_angle_deg(h.R_delta, R_delta) < self.merge_deg:
+                row_id = h.id
+                break
+        if row_id is None:
+            cur = self.db.execute(
+                "INSERT INTO hypotheses (face_id, part_type, R_delta) VALUES (?, ?, ?)",
+                (face_id, part_type, json.dumps(R_delta.ravel().tolist())),
+            )
+            row_id = int(cur.lastrowid)
+        column = "successes" if success else "failures"
+        self.db.execute(f"UPDATE hypotheses SET {column} = {column} + 1 WHERE id = ?", (row_id,))  # noqa: S608
+        if success:
+            self.db.execute("INSERT OR IGNORE INTO objects (part_type) VALUES (?)", (part_type,))
+            (object_id,) = self.db.execute(
+                "SELECT id FROM objects WHERE part_type = ?", (part_type,)
+            ).fetchone()
+            self.db.execute(
+                "UPDATE faces SET object_id = ?, evidence = evidence + 1 WHERE id = ?",
+                (object_id, face_id),
+            )
+        else:
+            good = [h for h in self.hypotheses(face_id) if h.successes > h.failures]
+            if not good:
+                self.db.execute("UPDATE faces SET object_id = NULL WHERE id = ?", (face_id,))
+        return row_id
+
+    def set_state(self, key: str, value) -> None:
+        self._require_transaction()
+        self.db.execute(
+            "INSERT INTO state (key, value) VALUES (?, ?) "
+            "ON CONFLICT(key) DO UPDATE SET value = excluded.value",
+            (key, json.dumps(value, allow_nan=False)),
+        )
+
+    def close(self) -> None:
+        with contextlib.suppress(sqlite3.Error):
+            self.db.close()
