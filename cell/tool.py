@@ -194,8 +194,9 @@ class SuctionCup(Tool):
             return result
         c = self.world.client
         # Fix the part where it is now, relative to the cup (no pull, no jump).
+        # Constraint frames are relative to the link's centre of mass, not its URDF frame.
         state = p.getLinkState(self.body, self.link, physicsClientId=c)
-        cup_xyz, cup_quat = state[4], state[5]
+        cup_xyz, cup_quat = state[0], state[1]
         part_xyz, part_quat = p.getBasePositionAndOrientation(result.body, physicsClientId=c)
         inv_xyz, inv_quat = p.invertTransform(cup_xyz, cup_quat)
         rel_xyz, rel_quat = p.multiplyTransforms(inv_xyz, inv_quat, part_xyz, part_quat)
