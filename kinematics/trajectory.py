@@ -424,32 +424,31 @@ _EPS_V = 1e-12  # [rad/s] velocity residue treated as zero by the extrema fast p
 _EPS_A = 1e-9  # [rad/s^2] acceleration residue treated as zero by the extrema fast path
 
 
-def _monotone_range(p: list[float], v: list[float], a: list[float]) -> tuple[float, float] | None:
-    """``(min p, max p)`` when the boundary states prove the motion monotone, else ``None``.
+def _is_monotone(v: list[float], a: list[float]) -> bool:
+    """Whether the boundary states prove the motion monotone (extremes at its two ends).
 
     If no boundary velocity is negative, a dip below zero needs an interior velocity minimum,
     i.e. an acceleration crossing from - to + inside a phase (it is linear there); without one
-    the motion is monotone and its extremes are boundary positions. Likewise mirrored. Ruckig
-    leaves ~1e-15 residues at the ends (v = -3e-16, a = 1e-17 at rest), so signs are judged with
-    the tolerances EPS_V, EPS_A; what they can hide is a motion below
-    EPS_V * duration + EPS_A^2 / (2 j), far below RTOL. This is the common case and needs no
-    phase durations.
+    the motion is monotone. Likewise mirrored. Ruckig leaves ~1e-15 residues at the ends
+    (v = -3e-16, a = 1e-17 at rest), so signs are judged with the tolerances EPS_V, EPS_A; what
+    they can hide is a motion below EPS_V * duration + EPS_A^2 / (2 j), far below RTOL. This is
+    the common case, and it needs neither positions nor phase durations.
     """
     if min(v) >= -_EPS_V:
         previous = a[0]
         for current in a:
             if previous < -_EPS_A and current > _EPS_A:
-                return None
+                return False
             previous = current
-        return min(p), max(p)
+        return True
     if max(v) <= _EPS_V:
         previous = a[0]
         for current in a:
             if previous > _EPS_A and current < -_EPS_A:
-                return None
+                return False
             previous = current
-        return min(p), max(p)
-    return None
+        return True
+    return False
 
 
 class _JointPhases(NamedTuple):
@@ -491,8 +490,9 @@ class _JointPhases(NamedTuple):
         has the other sign. (Ruckig 0.19.4's own ``position_extrema`` misses extremes inside
         constant-acceleration phases, so it is not used.)
         """
-        monotone = _monotone_range(self.p, self.v, self.a)
-        return monotone if monotone is not None else self._phase_range()
+        if _is_monotone(self.v, self.a):
+            return min(self.p), max(self.p)
+        return self._phase_range()
 
     def _phase_range(self) -> tuple[float, float]:
         p, v, a, j, t = self.p, self.v, self.a, self.j, self.t
@@ -886,10 +886,12 @@ def compute_segment(
             low, high = _JointPhases.from_profile(profile, True).position_range()
         else:
             p, v, a = profile.p, profile.v, profile.a
-            span = _monotone_range(p, v, a)
-            if span is None:
-                span = _JointPhases(profile.t, profile.j, p, v, a)._phase_range()
-            low, high = span
+            if _is_monotone(v, a):
+                # Extremes at the ends; Ruckig's end point (not q_goal: it can differ by ~1e-8
+                # when arriving with a velocity) is what the samples will show.
+                low, high = (p[0], p[-1]) if p[0] <= p[-1] else (p[-1], p[0])
+            else:
+                low, high = _JointPhases(profile.t, profile.j, p, v, a)._phase_range()
         if low < q_low[i] or high > q_high[i]:
             culprit = "v_start" if v_start_[i] != 0.0 else "v_goal"
             raise TrajectoryError(
