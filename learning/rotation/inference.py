@@ -112,7 +112,7 @@ def tilts() -> list[Tilt]:
                 continue  # same up face as x+180, differs only by yaw
             R = rot(math.radians(deg))
             up = int(np.argmax(np.abs(R.T @ np.array([0.0, 0.0, 1.0]))))
-            prior = 0.35 if abs(deg) in (60, 120) else 0.0
+            prior = 1.0 if abs(deg) in (60, 120) else 0.0
             out.append(Tilt(f"{axis}{deg:+d}", R, up if abs(deg) == 90 else 2, prior))
     return out
 
@@ -226,9 +226,9 @@ class RotationLearner:
         targets: Sequence[TargetFace],
         memory: RotationMemory,
         window: WindowAccuracy | None = None,
-        size_sigma: float = 0.08,
+        size_sigma: float = 0.05,
         dims_sigma_m: float = 0.002,
-        colour_weight: float = 1.5,
+        colour_weight: float = 0.5,
         evidence_weight: float = 2.0,
         reject_deg: float = 20.0,
     ) -> None:
@@ -253,6 +253,9 @@ class RotationLearner:
         self.colour_weight = float(colour_weight)
         self.evidence_weight = float(evidence_weight)
         self.reject_deg = float(reject_deg)
+        # Camera 2 tells "right face, turned" apart from "wrong face", so the other yaws of a
+        # tilt come after every tilt's first yaw.
+        self.yaw_cost = 3.0
         self._cycle: _Cycle | None = None
         self._faces_cache: tuple | None = None
 
@@ -332,7 +335,10 @@ class RotationLearner:
                 for v, yaw in enumerate(variants):
                     R = h.R_delta @ rot_z(yaw)
                     if h.failures > 0 and h.successes == 0:
-                        stored_failures.append((h.part_type, R))
+                        if v == 0:
+                            # Only the measured yaw: the half-turn variant of a rejected
+                            # rotation is exactly camera 2's "turned" correction.
+                            stored_failures.append((h.part_type, R))
                         continue
                     rate = (h.successes + 1) / (h.successes + h.failures + 2)
                     cost = -rate * score - (0.01 if v == 0 else 0.0)
@@ -398,7 +404,7 @@ class RotationLearner:
                     R_delta = R_world_goal @ R_pick.T
                     out.append(
                         Candidate(p_index * 10000 + t_index * 10 + k, target.part_type, R_delta,
-                                  "infer", cost + 0.001 * k)
+                                  "infer", cost + self.yaw_cost * k)
                     )  # fmt: skip
         out.sort(key=lambda c: c.cost)
         return out
