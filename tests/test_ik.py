@@ -200,6 +200,32 @@ def test_no_restarts_means_one_descent(backend, models, solvers):
     assert result.iterations <= 7
 
 
+def test_holding_pinned_joints_gives_the_qp_solver_steps(models):
+    # The shortcut for joints held on a limit is certified by the KKT conditions, so a descent
+    # takes exactly the steps it takes when every bounded step goes to the QP solver.
+    model = models["panda"]
+    fast, reference = QPIK(model), QPIK(model)
+    reference._hold_pinned = False
+    calls = {"fast": 0, "reference": 0}
+    for name, solver in (("fast", fast), ("reference", reference)):
+        original = solver._bounded_step
+
+        def counted(*args, name=name, original=original):
+            calls[name] += 1
+            return original(*args)
+
+        solver._bounded_step = counted
+    options = IKOptions(time_budget=10.0, max_restarts=3)
+    rng = np.random.default_rng(5)
+    for _ in range(40):
+        T = model.fk(model.random_q(rng))
+        a = fast.solve(T, model.mid_q(), options)
+        b = reference.solve(T, model.mid_q(), options)
+        assert a.iterations == b.iterations and a.success == b.success
+        np.testing.assert_allclose(a.q, b.q, atol=1e-9)
+    assert calls["fast"] < 0.8 * calls["reference"]
+
+
 def test_osqp_solver_gives_the_same_solutions(models):
     model = models["panda"]
     daqp_solver, osqp_solver = QPIK(model), QPIK(model)
@@ -247,10 +273,22 @@ def test_mink_step_is_mink_solve_ik(models):
     rng = np.random.default_rng(1)
     options = IKOptions(damping=1e-6)
     bound_seen = False
-    for i in range(30):
+    held = {"accepted": 0}
+    original = solver._held_step
+
+    def counted(*args):
+        step = original(*args)
+        held["accepted"] += step is not None
+        return step
+
+    solver._held_step = counted
+    for i in range(60):
         q = model.random_q(rng)
         if i % 3 == 0:
             q[i % 7] = model.q_max[i % 7] - 1e-3  # near a limit: the constraint may bind
+        elif i % 3 == 1:
+            q[i % 7] = model.q_min[i % 7]  # on a limit: the held-joint shortcut may apply
+            q[(i + 3) % 7] = model.q_max[(i + 3) % 7]
         T = model.fk(model.random_q(rng))
         solver._task.set_target(mink.SE3.from_matrix(T))
         solver.configuration.update(solver._to_mujoco(q))
@@ -267,6 +305,7 @@ def test_mink_step_is_mink_solve_ik(models):
         inequality = solver._limits[0].compute_qp_inequalities(solver.configuration, 1.0)
         bound_seen |= bool(np.isclose(inequality.G @ ours, inequality.h, atol=1e-9).any())
     assert bound_seen
+    assert held["accepted"] > 0
 
 
 def test_mink_model_matches_pinocchio_with_a_moved_base():

@@ -34,7 +34,7 @@ from scipy.linalg.lapack import dposv
 from kinematics.arm_config import urdf_with_absolute_meshes
 from kinematics.exceptions import ConfigError
 from kinematics.ik.base import IKOptions, IKResult, IKSolver, clock
-from kinematics.ik.qp import _RESTART_SCALES, _within
+from kinematics.ik.qp import _ON_LIMIT, _RESTART_SCALES, _within
 from kinematics.model import TOOL_FRAME, RobotModel
 
 _STALL_WINDOW = 4  # iterations over which the error must halve, or the descent restarts
@@ -283,7 +283,12 @@ class MinkIK(IKSolver):
                 break
             # Hinge and slide joints only (checked at construction): integration is addition.
             # The QP keeps q inside its limits; the clamp removes the last rounding error.
-            configuration.update(np.minimum(np.maximum(q + dq, q_min), q_max))
+            q_next = np.minimum(np.maximum(q + dq, q_min), q_max)
+            # A bounded step ends on its limits up to rounding: put it exactly on them, so the
+            # next step can hold those joints (MinkIK._held_step).
+            q_next[q_next <= q_min + _ON_LIMIT] = q_min[q_next <= q_min + _ON_LIMIT]
+            q_next[q_next >= q_max - _ON_LIMIT] = q_max[q_next >= q_max - _ON_LIMIT]
+            configuration.update(q_next)
         return best_q, False, used, best_sq
 
     def step(
@@ -333,15 +338,47 @@ class MinkIK(IKSolver):
                 ).all():
                     return dq
         if self._every_dof_limited_at_full_gain:
-            # Then G = [I; -I] and h = [q_max - q; q - q_min]: the same QP with box bounds,
-            # which the QP solvers handle natively.
             q = configuration.data.qpos
+            if info == 0:
+                held_step = self._held_step(q, W, w, mu)
+                if held_step is not None:
+                    return held_step
+            # G = [I; -I] and h = [q_max - q; q - q_min]: the same QP with box bounds, which
+            # the QP solvers handle natively.
             problem = qpsolvers.Problem(H, c, lb=self._limit_lower - q, ub=self._limit_upper - q)
         else:
             inequality = self._limits[0].compute_qp_inequalities(configuration, 1.0)
             problem = qpsolvers.Problem(H, c, inequality.G, inequality.h)
         solution = qpsolvers.solve_problem(problem, solver=options.qp_solver)
         return solution.x if solution.found else None
+
+    def _held_step(
+        self, q: np.ndarray, W: np.ndarray, w: np.ndarray, mu: float
+    ) -> np.ndarray | None:
+        """The QP solution with the joints on a limit held there, if the KKT conditions hold.
+
+        Zeroed Jacobian columns give ``dq_j = 0`` for the held joints and the reduced
+        least-squares step for the others; it is the QP's solution when the others stay within
+        their bounds and each held joint's multiplier ``r_j = W_j^T (w - W dq)`` pushes it
+        outwards. ``None`` when no joint is on a limit or the conditions fail.
+        """
+        at_lower = q <= self._limit_lower
+        at_upper = q >= self._limit_upper
+        held = np.flatnonzero(at_lower | at_upper)
+        if held.size == 0:
+            return None
+        W_reduced = W.copy()
+        W_reduced[:, held] = 0.0
+        H = W_reduced.T @ W_reduced
+        H.flat[:: H.shape[0] + 1] += mu
+        _, dq, info = dposv(H, w @ W_reduced)
+        if info != 0:
+            return None
+        if not _within((q + dq).tolist(), self._limit_lower_list, self._limit_upper_list):
+            return None
+        multipliers = W[:, held].T @ (w - W @ dq)
+        sides = np.where(at_upper[held], 1.0, -1.0)
+        return dq if (sides * multipliers >= 0.0).all() else None
 
 
 def _lock_joint(joint: ET.Element, value: float) -> None:

@@ -16,10 +16,16 @@ gradient-like step far from it, ``lambda`` the constant damping (``IKOptions.dam
 the 7-DoF normal matrix definite) and ``w_p`` the optional posture weight.
 
 The joint limits are constraints of the QP, never a clip of the result. The QP is solved in the
-cheapest exact way: the unconstrained minimiser (one Cholesky solve, LAPACK ``dposv``) is the QP
-solution whenever it satisfies the bounds, which is most steps; only when a bound would be crossed
-is the bounded QP handed to the QP solver (qpsolvers' daqp by default; OSQP, set up once per
-solver and then only ``update()``-d, when ``IKOptions.qp_solver == "osqp"``).
+cheapest exact way, and every shortcut is certified by the QP's optimality (KKT) conditions:
+
+* the unconstrained minimiser (one Cholesky solve, LAPACK ``dposv``) is the QP solution whenever
+  it satisfies the bounds, which is most steps;
+* joints that the last bounded step left on a limit are held there (their Jacobian columns are
+  zeroed, so the rest solve the reduced system); the result is the QP solution when the other
+  joints stay within their bounds and the held joints' multipliers
+  ``r_j = J_j^T (e - J dq)`` still push outwards (sign checked);
+* otherwise the bounded QP goes to the QP solver: qpsolvers' daqp by default; OSQP, set up once
+  per solver and then only ``update()``-d, when ``IKOptions.qp_solver == "osqp"``.
 
 A descent that has not converged within ``max_iterations`` or stalls (its squared error has not
 halved over 4 iterations) restarts from a random configuration, until the time budget is spent:
@@ -42,6 +48,7 @@ from kinematics.ik.base import IKOptions, IKResult, IKSolver, clock
 from kinematics.model import RobotModel
 
 _LWA = pin.LOCAL_WORLD_ALIGNED
+_ON_LIMIT = 1e-12  # [rad] a bounded step ending this close to a limit ends on it
 _STALL_WINDOW = 4  # iterations over which the error must shrink by _STALL_RATIO, or restart
 _STALL_RATIO = 0.5
 # Restart configurations are uniform in the joint box shrunk about its middle by these factors,
@@ -91,6 +98,7 @@ class QPIK(IKSolver):
         self._problem = qpsolvers.Problem(np.eye(n), np.zeros(n), lb=np.zeros(n), ub=np.zeros(n))
         self._default_options = IKOptions()
         self._osqp = None
+        self._hold_pinned = True  # the KKT-certified shortcut for joints held on a limit
 
     def solve(
         self,
@@ -173,11 +181,20 @@ class QPIK(IKSolver):
         best_sq, best_q = math.inf, q
         window_sq = math.inf
         used = options.max_iterations
+        # Joints that the last bounded step left on a limit, and on which side (+1 upper,
+        # -1 lower). See the module docstring: while their KKT multipliers keep pushing them
+        # outwards, the QP solution is the reduced Newton step with them held, no solver call.
+        pinned: list[int] = []
+        sides: list[float] = []
+        use_pinned = self._hold_pinned and posture_weight == 0.0
         for iteration in range(options.max_iterations):
             B[:, :n] = pin.computeFrameJacobian(model, data, q, frame_id, _LWA)
             X = pin.updateFramePlacement(model, data, frame_id)
             np.subtract(p_target, X.translation, out=e_position)
             e[3:] = pin.log3(R_target.dot(X.rotation.T))
+            if pinned:
+                J_pinned = B[:, pinned]  # fancy indexing: a copy
+                B[:, pinned] = 0.0  # then dq[pinned] = 0 and the rest solve the reduced QP
             np.dot(B.T, B, out=BtB)
             error_sq = BtB[n, n]
             if error_sq < best_sq:
@@ -196,24 +213,45 @@ class QPIK(IKSolver):
             if clock() >= deadline:
                 used = iteration + 1
                 break
+            mu = error_damping * error_sq + damping
             if posture_weight > 0.0:
                 w = posture_weight * error_sq
-                np.add(H_diagonal, error_damping * error_sq + damping + w, out=H_diagonal)
+                np.add(H_diagonal, mu + w, out=H_diagonal)
                 g += w * (q_posture - q)
             else:
-                np.add(H_diagonal, error_damping * error_sq + damping, out=H_diagonal)
+                np.add(H_diagonal, mu, out=H_diagonal)
             _, dq, info = dposv(H, g)
             if info != 0:
                 used = iteration + 1
                 break
             q_next = q + dq
-            if not _within(q_next.tolist(), q_min_list, q_max_list):
+            feasible = _within(q_next.tolist(), q_min_list, q_max_list)
+            if pinned:
+                if feasible:
+                    # Multipliers r_j = J_j^T (e - J dq) of the held joints must point out.
+                    multipliers = (J_pinned.T @ (e - B[:, :n] @ dq)).tolist()
+                    for side, multiplier in zip(sides, multipliers, strict=True):
+                        if side * multiplier < 0.0:
+                            feasible = False
+                            break
+                if not feasible:  # the guess was wrong: rebuild the full QP
+                    B[:, pinned] = J_pinned
+                    np.dot(B.T, B, out=BtB)
+                    np.add(H_diagonal, mu, out=H_diagonal)
+            if not feasible:
                 dq = self._bounded_step(q, options.qp_solver)
                 if dq is None:
                     used = iteration + 1
                     break
-                # The QP meets its bounds to solver precision; keep q exactly inside.
-                q_next = np.minimum(np.maximum(q + dq, q_min), q_max)
+                # The QP meets its bounds to solver precision; put bound joints exactly on them.
+                q_next = q + dq
+                at_lower = q_next <= q_min + _ON_LIMIT
+                at_upper = q_next >= q_max - _ON_LIMIT
+                q_next[at_lower] = q_min[at_lower]
+                q_next[at_upper] = q_max[at_upper]
+                if use_pinned:
+                    pinned = np.flatnonzero(at_lower | at_upper).tolist()
+                    sides = [1.0 if at_upper[j] else -1.0 for j in pinned]
             q = q_next
         return best_q, False, used, best_sq
 
