@@ -422,7 +422,7 @@ class CellRun:
                 yaw=part.estimate.yaw,
             )
             return "perceived"
-        if part.where == "placed":
+        if part.where == "placed" and part.on_station:
             # After a failed verdict: camera 2's frame (the part has not moved since) gives the
             # position; dead reckoning keeps camera 1's part frame, so Θ stays meaningful: the
             # orientation is the commanded goal's.
@@ -651,6 +651,7 @@ class CellRun:
         part.last_frame2 = frame
         part.strip.append(frame.rgb)
         verdict = self.validator.judge(part.decision.part_type, frame)
+        part.on_station = self._on_station(frame)
         part.attempts += 1
         part.verdicts.append(verdict.success)
         part.self_success = verdict.success
@@ -692,8 +693,29 @@ class CellRun:
         part.verdict = verdict
         return "judged"
 
+    def _on_station(self, frame) -> bool:
+        """Camera 2: does the part rest on the pedestal (not beside it, not fallen off)?"""
+        from perception.exceptions import PerceptionError
+
+        try:
+            measured = self.perception.locate("camera2", frame)
+        except PerceptionError:
+            return False
+        xy = measured.T_world_part[:2, 3] - np.asarray(self.config.place.xy)
+        half = 0.5 * np.asarray(self.config.place.pedestal_size_xyz[:2])
+        return bool(
+            abs(measured.support_z - self.config.place.top_z) < 0.01 and np.all(np.abs(xy) < half)
+        )
+
     def on_learn(self) -> str:
         part = self.part
+        if not part.on_station and not part.verdict.success:
+            # The part did not stay on the pedestal: the hypothesis was never shown to camera
+            # 2, so there is nothing to learn, and camera 1's part frame is lost.
+            self._event("learned", success=False, skipped="the part is not on the place station")
+            part.where = "lost"
+            part.grip_retries = 0
+            return "failed"
         self.learner.feedback(part.observation, part.decision, part.verdict.success, part.verdict)
         self._event("learned", success=part.verdict.success)
         if part.verdict.success:
