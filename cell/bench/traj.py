@@ -8,9 +8,13 @@ Timed quantities:
 
 * ``median_us`` / ``p95_us``: one state-to-state segment *calculation*, i.e.
   :func:`~kinematics.trajectory.compute_segment`: our input validation, Ruckig's offline
-  ``calculate``, reading the profiles back and the exact position-extrema check. Sampling at the
-  control period is not included (it scales with the motion's duration); ``plan_median_us``
-  times the whole :func:`~kinematics.trajectory.plan_segment` including it.
+  ``calculate``, reading the profiles back and the exact position-extrema check. Each problem
+  is solved once untimed (to sort out the infeasible ones), then timed :data:`REPEATS` times,
+  and its fastest time counts (the machine is shared; scheduler preemption would otherwise
+  dominate); ``single_shot_median_us`` is the first of those timings alone.
+  Half the problems start at rest (``rest_start_median_us``), half in motion
+  (``moving_start_median_us``). Sampling at the control period is not included (it scales with
+  the motion's duration); ``plan_median_us`` times a whole calculation plus sampling.
 * ``ruckig_median_us``: Ruckig's ``calculate`` alone on the same problems, for reference.
 * ``chain_median_ms`` / ``chain_p95_ms``: a whole 5-waypoint :func:`plan_chain` with the default
   ``mean_velocity`` pass-through, sampling included.
@@ -38,6 +42,7 @@ from kinematics.trajectory import (
 )
 
 CHAIN_WAYPOINTS = 5
+REPEATS = 5  # timings per state-to-state problem; the fastest counts
 
 
 def _random_moving_start(rng: np.random.Generator, limits: JointLimits):
@@ -95,22 +100,33 @@ def run_traj_benchmark(arm: str, n: int, seed: int = 0, dt: float = DEFAULT_DT) 
     for q_start, q_goal, _, _ in problems[:20]:  # warm-up: imports, caches
         compute_segment(q_start, q_goal, limits, dt)
 
-    calc_us, plan_us, worst, n_violations, infeasible = [], [], 0.0, 0, 0
+    calc_us, single_us, plan_us, worst, n_violations, infeasible = [], [], [], 0.0, 0, 0
     rest_us, moving_us = [], []
     end_error = 0.0
     for k, (q_start, q_goal, v_start, a_start) in enumerate(problems):
         moving = bool(k % 2)
-        start = time.perf_counter()
+        args = (
+            (q_start, q_goal, limits, dt, v_start, a_start)
+            if moving
+            else (q_start, q_goal, limits, dt)
+        )
         try:
-            if moving:
-                segment = compute_segment(q_start, q_goal, limits, dt, v_start, a_start)
-            else:
-                segment = compute_segment(q_start, q_goal, limits, dt)
+            compute_segment(*args)
         except TrajectoryError:
             infeasible += 1  # a start velocity that must carry a joint past its limit
             continue
-        calc_us.append((time.perf_counter() - start) * 1e6)
+        # The fastest of REPEATS timings of the same problem: on a shared machine, scheduler
+        # preemption otherwise dominates a tens-of-microseconds measurement.
+        times = []
+        for _ in range(REPEATS):
+            start = time.perf_counter()
+            segment = compute_segment(*args)
+            times.append((time.perf_counter() - start) * 1e6)
+        single_us.append(times[0])
+        calc_us.append(min(times))
         (moving_us if moving else rest_us).append(calc_us[-1])
+        start = time.perf_counter()
+        segment = compute_segment(*args)
         trajectory = Trajectory.from_evaluator(segment.table, segment.duration, dt)
         plan_us.append((time.perf_counter() - start) * 1e6)
         violations = check_limits(trajectory, limits)
@@ -159,6 +175,7 @@ def run_traj_benchmark(arm: str, n: int, seed: int = 0, dt: float = DEFAULT_DT) 
         "median_us": float(np.median(calc_us)),
         "p95_us": float(np.percentile(calc_us, 95)),
         "mean_us": float(np.mean(calc_us)),
+        "single_shot_median_us": float(np.median(single_us)),
         "rest_start_median_us": float(np.median(rest_us)),
         "moving_start_median_us": float(np.median(moving_us)),
         "plan_median_us": float(np.median(plan_us)),
