@@ -453,3 +453,16 @@ def test_limits_from_the_panda_model_plan_within_limits():
     assert check_limits(plan_chain(waypoints, slow), slow) == []
     segment = compute_segment(model.q_home, waypoints[1], limits)
     assert segment.duration > 0.0 and math.isfinite(segment.duration)
+
+
+def test_bench_traj_command_prints_json_with_no_violations(capsys):
+    import json
+
+    from cell.cli import main
+
+    assert main(["bench", "traj", "--arm", "panda", "--n", "4", "--json"]) == 0
+    figures = json.loads(capsys.readouterr().out)
+    for key in ("median_us", "p95_us", "max_violation", "chain_median_ms"):
+        assert figures[key] >= 0.0
+    assert figures["max_violation"] == 0.0 and figures["violations"] == 0
+    assert figures["max_waypoint_error"] < 1e-6
