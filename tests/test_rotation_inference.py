@@ -1,0 +1,220 @@
+"""The MLN learner's decision (eq. 8-11) on real MLN descriptors of synthetic arrival series."""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import _synthetic_faces as synth
+import numpy as np
+import pytest
+
+from learning.exceptions import RotationInputError
+from learning.rotation import (
+    RotationLearner,
+    RotationMemory,
+    TargetFace,
+    WindowAccuracy,
+    rot_z,
+    rotation_angle_deg,
+    tilts,
+)
+from learning.rotation.inference import _tilt_bringing_up
+from perception.base import make_describer
+from perception.pose import PartEstimate
+from perception.segmentation import Background
+
+SIZE = (0.04, 0.03)  # [m] top face
+TOP_Z, BELT_Z = 0.055, 0.02
+EXTENTS = np.array([0.04, 0.03, TOP_Z - BELT_Z])
+CAMERA2_HEIGHT = 0.28
+RED, BLUE, GREEN, YELLOW = (190, 40, 40), (40, 60, 190), (40, 170, 60), (200, 190, 40)
+TARGET_PAINT = synth.quadrants(RED, BLUE, GREEN, YELLOW)
+
+
+class Obs(NamedTuple):
+    descriptor: object
+    estimate: PartEstimate
+    genuine: int = 0
+    appearance: object = None
+
+
+class Verdict(NamedTuple):
+    success: bool
+    threshold: float
+    score: float
+    best_any_yaw: float
+    yaw_offset_deg: float
+    reason: str = ""
+
+
+@pytest.fixture(scope="module")
+def describer():
+    return make_describer("mln")
+
+
+@pytest.fixture(scope="module")
+def background():
+    return Background.fit(synth.empty_frames())
+
+
+def _observe(describer, background, paint, yaw, size=SIZE):
+    frames = synth.arrival_series(paint, size, yaw=yaw, top_z=TOP_Z, belt_z=BELT_Z)
+    d = describer.describe(frames, background)
+    folded = (yaw + math.pi / 2) % math.pi - math.pi / 2
+    T = np.eye(4)
+    T[:3, :3] = rot_z(folded)
+    T[:3, 3] = (0.45, -0.30, (TOP_Z + BELT_Z) / 2)
+    extents = np.array([size[0], size[1], TOP_Z - BELT_Z])
+    return Obs(d, PartEstimate(T, extents, TOP_Z, (80.0, 80.0)))
+
+
+def _target(describer, background, name, paint, size=SIZE, descriptor=True):
+    frame = synth.arrival_series(paint, size, n=1, yaw=0.0, top_z=TOP_Z, belt_z=BELT_Z)
+    d = describer.describe(frame, background) if descriptor else None
+    norm = (size[0] / (CAMERA2_HEIGHT - EXTENTS[2]), size[1] / (CAMERA2_HEIGHT - EXTENTS[2]))
+    return TargetFace(name, norm, 0.0, abs(size[0] - size[1]) < 0.12 * size[0], None,
+                      CAMERA2_HEIGHT, d)  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def targets(describer, background):
+    return [
+        _target(describer, background, "A", TARGET_PAINT),
+        _target(describer, background, "B", synth.corner_mark(GREEN, RED), size=(0.05, 0.05)),
+    ]
+
+
+def _learner(tmp_path, describer, targets, **kw):
+    return RotationLearner(describer, targets, RotationMemory(tmp_path / "m.sqlite"), **kw)
+
+
+def _goal_body(R_delta, yaw):
+    """Where a part lying at ``yaw`` ends up; at the target its body axes are the world's."""
+    return np.asarray(R_delta) @ rot_z(yaw)
+
+
+def test_tilts_are_rotations_and_bring_the_named_axis_up():
+    names = set()
+    for t in tilts():
+        assert np.allclose(t.R.T @ t.R, np.eye(3)) and np.isclose(np.linalg.det(t.R), 1.0)
+        names.add(t.name)
+        if t.name in ("x+90", "x-90", "y+90", "y-90"):
+            up = t.R.T @ np.array([0.0, 0.0, 1.0])
+            assert abs(up[t.up_axis]) == pytest.approx(1.0)
+    for axis in (0, 1):
+        for sign in (1, -1):
+            tilt = next(t for t in tilts() if t.name == _tilt_bringing_up(axis, sign))
+            e = np.zeros(3)
+            e[axis] = sign
+            assert np.allclose(tilt.R @ e, [0.0, 0.0, 1.0])
+    assert len(names) == len(tilts())
+
+
+def test_target_face_up_is_turned_to_the_target_yaw_by_shared_atoms(
+    tmp_path, describer, background, targets
+):
+    learner = _learner(tmp_path, describer, targets)
+    yaw = 2.3  # the long axis folds to -0.84: only the key atoms tell the half turn
+    c = learner.decide(_observe(describer, background, TARGET_PAINT, yaw))
+    assert c.part_type == "A" and c.source == "infer"
+    assert rotation_angle_deg(_goal_body(c.R_delta, yaw), np.eye(3)) < 8.0
+    assert c.evidence  # eq. 9 displacement vectors that voted
+
+
+def test_success_makes_a_known_face_that_later_sightings_reuse(
+    tmp_path, describer, background, targets
+):
+    learner = _learner(tmp_path, describer, targets)
+    first = _observe(describer, background, TARGET_PAINT, 0.4)
+    c = learner.decide(first)
+    learner.feedback(first, c, True)
+    counts = learner.memory.counts()
+    assert counts["identified_faces"] == 1 and counts["objects"] == 1
+    again = _observe(describer, background, TARGET_PAINT, -1.9)
+    m = learner.decide(again)
+    assert m.source == "memory" and m.part_type == "A"
+    assert rotation_angle_deg(_goal_body(m.R_delta, -1.9), np.eye(3)) < 8.0
+
+
+def test_rejection_is_not_retried_and_camera2_correction_comes_first(
+    tmp_path, describer, background, targets
+):
+    learner = _learner(tmp_path, describer, targets)
+    obs = _observe(describer, background, synth.two_tone(BLUE, YELLOW, 0.3), 0.2)
+    c1 = learner.decide(obs)
+    learner.feedback(obs, c1, False, Verdict(False, 0.5, 0.2, 0.8, 90.0))
+    c2 = learner.decide(obs)
+    assert c2.source == "hint"
+    assert rotation_angle_deg(c2.R_delta, rot_z(-math.pi / 2) @ c1.R_delta) < 1e-6
+    learner.feedback(obs, c2, False, Verdict(False, 0.5, 0.1, 0.1, 0.0))
+    c3 = learner.decide(obs)
+    for c in (c1, c2):
+        assert c3.part_type != c.part_type or rotation_angle_deg(c3.R_delta, c.R_delta) > 20
+    ranked = learner.candidates(obs)
+    assert all(
+        r.part_type != c.part_type or rotation_angle_deg(r.R_delta, c.R_delta) > 20
+        for r in ranked
+        for c in (c1, c2)
+    )
+
+
+def test_rejections_are_remembered_for_the_next_part_with_that_face(
+    tmp_path, describer, background, targets
+):
+    paint = synth.corner_mark(BLUE, YELLOW, where=1)
+    learner = _learner(tmp_path, describer, targets)
+    obs = _observe(describer, background, paint, 0.3)
+    failed = []
+    for _ in range(2):
+        c = learner.decide(obs)
+        learner.feedback(obs, c, False, Verdict(False, 0.5, 0.1, 0.1, 0.0))
+        failed.append((c.part_type, _goal_body(c.R_delta, 0.3)))
+    assert learner.memory.counts()["unidentified_faces"] == 1
+    learner.close()
+    later = _learner(tmp_path, describer, targets)  # a later part, same memory file
+    yaw = 0.3 + math.pi / 3
+    c = later.decide(_observe(describer, background, paint, yaw))
+    for part_type, goal in failed:
+        assert c.part_type != part_type or rotation_angle_deg(_goal_body(c.R_delta, yaw), goal) > 20
+
+
+def test_target_size_picks_the_side_that_must_come_up(tmp_path, describer, background):
+    # The target face is 4.0 x 3.5 cm: the box's x-z side, so +-y must come up.
+    side = _target(describer, background, "S", synth.plain(GREEN), size=(0.04, 0.035),
+                   descriptor=False)  # fmt: skip
+    learner = _learner(tmp_path, describer, [side])
+    obs = _observe(describer, background, synth.plain(RED), 0.0)
+    c = learner.decide(obs)
+    R_world_goal = c.R_delta @ obs.estimate.T_world_part[:3, :3]
+    up_in_part = R_world_goal.T @ np.array([0.0, 0.0, 1.0])
+    assert abs(up_in_part[1]) == pytest.approx(1.0, abs=1e-6)
+
+
+def test_no_writes_while_learning_is_off(tmp_path, describer, background, targets):
+    memory = RotationMemory(tmp_path / "m.sqlite")
+    window = WindowAccuracy(size=2, stop_at=0.5, history=[True, True])
+    learner = RotationLearner(describer, targets, memory, window=window)
+    assert not learner.learning
+    before = memory.digest(include_state=False)
+    obs = _observe(describer, background, TARGET_PAINT, 0.1)
+    c1 = learner.decide(obs)
+    learner.feedback(obs, c1, False, Verdict(False, 0.5, 0.1, 0.1, 0.0))
+    assert memory.digest(include_state=False) == before
+    c2 = learner.decide(obs)  # the cycle still skips what camera 2 rejected
+    assert rotation_angle_deg(c1.R_delta, c2.R_delta) > 20 or c1.part_type != c2.part_type
+
+
+@pytest.mark.parametrize(
+    "kw",
+    [{"size_sigma": 0.0}, {"dims_sigma_m": -1.0}, {"colour_weight": -0.1},
+     {"evidence_weight": -1.0}, {"reject_deg": 0.0}, {"reject_deg": 95.0}],
+)  # fmt: skip
+def test_bad_arguments(tmp_path, describer, targets, kw):
+    with pytest.raises(RotationInputError):
+        _learner(tmp_path, describer, targets, **kw)
+
+
+def test_needs_targets(tmp_path, describer):
+    with pytest.raises(RotationInputError):
+        _learner(tmp_path, describer, [])
