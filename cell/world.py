@@ -250,6 +250,9 @@ class CellWorld:
             )
         self.T_link_tool = np.asarray(arm.T_flange_tool, dtype=float)
         self.cup_link = links.get(CUP_LINK, -1)
+        self._arm_colours = {
+            d[1]: tuple(d[7]) for d in p.getVisualShapeData(self.robot_id, physicsClientId=c)
+        }
         # Initial state of the arm (before any physics): home, locked joints at their values.
         for j, q in zip(self.joint_ids, arm.q_home, strict=True):
             p.resetJointState(self.robot_id, j, float(q), physicsClientId=c)
@@ -456,8 +459,49 @@ class CellWorld:
     # ------------------------------------------------------------------ cameras
 
     def render(self, spec: CameraSpec) -> Frame:
-        """One RGB-D frame of ``spec`` under the layout's lighting (about 37 ms)."""
-        return render(self.client, spec, self.config.lighting, self.rng)
+        """One RGB-D frame of ``spec`` under the layout's lighting (about 37 ms).
+
+        TinyRenderer rasterises every visual mesh, in view or not, and the arm's meshes cost
+        more than the rest of the scene together. So the arm is culled: when no link's bounding
+        box reaches into the camera's view frustum, its visuals are switched off for this frame
+        (the image is the same pixel for pixel: shadows are off) and restored right after.
+        """
+        if self._arm_in_view(spec):
+            return render(self.client, spec, self.config.lighting, self.rng)
+        c = self.client
+        for link, rgba in self._arm_colours.items():
+            p.changeVisualShape(self.robot_id, link, rgbaColor=[*rgba[:3], 0.0], physicsClientId=c)
+        try:
+            return render(self.client, spec, self.config.lighting, self.rng)
+        finally:
+            for link, rgba in self._arm_colours.items():
+                p.changeVisualShape(self.robot_id, link, rgbaColor=list(rgba), physicsClientId=c)
+
+    def _arm_in_view(self, spec: CameraSpec) -> bool:
+        """Conservative frustum test of the arm links' axis-aligned bounding boxes."""
+        T = spec.T_world_camera
+        K = spec.K
+        signs = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], float)
+        for link in self._arm_colours:
+            lo, hi = (np.asarray(v) for v in p.getAABB(self.robot_id, link, self.client))
+            corners = lo + signs * (hi - lo)
+            cam = (corners - T[:3, 3]) @ T[:3, :3]
+            x, y, z = cam[:, 0], cam[:, 1], cam[:, 2]
+            fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+            # The frustum as half-spaces through the eye (u, v within the image, one pixel of
+            # margin) plus the near and far planes; a box outside any one of them is unseen.
+            inside = (
+                fx * x + (cx + 1.0) * z,
+                (spec.width - cx) * z - fx * x,
+                fy * y + (cy + 1.0) * z,
+                (spec.height - cy) * z - fy * y,
+                z - spec.near,
+                spec.far - z,
+            )
+            if any(np.all(h < 0.0) for h in inside):
+                continue
+            return True
+        return False
 
     def close(self) -> None:
         if self.client is not None and p.isConnected(self.client):

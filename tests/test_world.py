@@ -95,3 +95,25 @@ def test_arm_that_pybullet_cannot_load_gives_config_error(tmp_path):
         CellWorld(load_cell_config(), bad)
     assert isinstance(info.value, CellConfigError)
     assert "broken.urdf" in str(info.value)
+
+
+def test_arm_culling_leaves_images_unchanged(cell):
+    from cell.camera import CameraSpec, Lighting, render
+
+    config, arm, world = cell
+    saved = world.config
+    world.config = config.with_lighting("controlled")  # no noise: images are comparable
+    try:
+        side = CameraSpec(
+            "side", (1.2, 0.0, 0.8), (0.2, 0.0, 0.3), (0, 0, 1), 50.0, 96, 96, 0.05, 3.0
+        )
+        assert world._arm_in_view(side)
+        assert not world._arm_in_view(config.camera1)
+        assert not world._arm_in_view(config.camera2)
+        for spec in (config.camera1, config.camera2, side):
+            culled = world.render(spec)
+            full = render(world.client, spec, Lighting("controlled"))
+            np.testing.assert_array_equal(culled.rgb, full.rgb)
+            np.testing.assert_array_equal(culled.depth_m, full.depth_m)
+    finally:
+        world.config = saved
