@@ -177,12 +177,10 @@ class JointLimits:
         return self.j_max.tolist()
 
     @functools.cached_property
-    def _a_max_list(self) -> list[float]:
-        return self.a_max.tolist()
-
-    @functools.cached_property
-    def _v_max_list(self) -> list[float]:
-        return self.v_max.tolist()
+    def _brake_free_lists(self) -> tuple[list[float], list[float]]:
+        """Speeds and accelerations below which Ruckig never brakes (see ``_may_brake``)."""
+        keep = 1.0 - _BRAKE_MARGIN
+        return (self.v_max * keep).tolist(), (self.a_max * keep).tolist()
 
     @functools.cached_property
     def _position_bounds(self) -> tuple[list[float], list[float]]:
@@ -495,17 +493,15 @@ class _JointPhases(NamedTuple):
         return self._phase_range()
 
     def _phase_range(self) -> tuple[float, float]:
-        p, v, a, j, t = self.p, self.v, self.a, self.j, self.t
+        p, v, a = self.p, self.v, self.a
         low, high = min(p), max(p)
         v0, a0 = v[0], a[0]
-        for k in range(len(t)):
-            v1, a1 = v[k + 1], a[k + 1]
+        # zip: phase k's duration, jerk, start position and end velocity/acceleration.
+        for d, jk, pk, v1, a1 in zip(self.t, self.j, p, v[1:], a[1:]):  # noqa: B905
             crossing = (v0 < 0.0) != (v1 < 0.0)
-            if not crossing and (a0 < 0.0) != (a1 < 0.0) and j[k] != 0.0:
-                v_extreme = v0 - a0 * a0 / (2.0 * j[k])
-                crossing = (v_extreme < 0.0) != (v0 + v1 < 0.0)
+            if not crossing and (a0 < 0.0) != (a1 < 0.0) and jk != 0.0:
+                crossing = (v0 - a0 * a0 / (2.0 * jk) < 0.0) != (v0 + v1 < 0.0)
             if crossing:
-                jk, d = j[k], t[k]
                 if jk == 0.0:
                     roots = (-v0 / a0,) if a0 != 0.0 else ()
                 else:
@@ -514,7 +510,7 @@ class _JointPhases(NamedTuple):
                     roots = ((-a0 + root) / jk, (-a0 - root) / jk)
                 for tau in roots:
                     if 0.0 < tau < d:
-                        x = p[k] + tau * (v0 + tau * (a0 / 2.0 + tau * jk / 6.0))
+                        x = pk + tau * (v0 + tau * (a0 / 2.0 + tau * jk / 6.0))
                         low, high = min(low, x), max(high, x)
             v0, a0 = v1, a1
         return low, high
@@ -670,11 +666,13 @@ def _validate_segment_fast(
             return None
         rows.append(row)
     if a_start is not None:
-        j_max = limits._j_max_list
-        v_high = upper[2]
-        for v, a, j, vh in zip(rows[2], rows[3], j_max, v_high):  # noqa: B905 - same nq
-            if abs(v + a * abs(a) / (2.0 * j)) > vh:
-                return None
+        # |v + a|a| / (2 j)|: the speed reached while the jerk brings the acceleration to 0.
+        reach = [
+            abs(v + a * abs(a) / (2.0 * j))
+            for v, a, j in zip(rows[2], rows[3], limits._j_max_list)  # noqa: B905 - same nq
+        ]
+        if not all(map(operator.le, reach, upper[2])):
+            return None
     return rows
 
 
@@ -722,13 +720,18 @@ def _may_brake(v_start: list[float], a_start: list[float], limits: JointLimits) 
     Validation allows these up to a relative 1e-9 (rounding), so only a start within
     ``_BRAKE_MARGIN`` of a threshold can be braked; only then are the brake profiles read.
     """
-    keep = 1.0 - _BRAKE_MARGIN
-    for v, a, vm, am, jm in zip(  # noqa: B905 - same nq
-        v_start, a_start, limits._v_max_list, limits._a_max_list, limits._j_max_list
-    ):
-        if abs(a) > keep * am or abs(v) > keep * vm or abs(v + a * abs(a) / (2 * jm)) > keep * vm:
-            return True
-    return False
+    v_keep, a_keep = limits._brake_free_lists
+    if any(map(operator.gt, map(abs, v_start), v_keep)):
+        return True
+    if not any(a_start):
+        return False
+    if any(map(operator.gt, map(abs, a_start), a_keep)):
+        return True
+    reach = [
+        abs(v + a * abs(a) / (2.0 * j))
+        for v, a, j in zip(v_start, a_start, limits._j_max_list)  # noqa: B905 - same nq
+    ]
+    return any(map(operator.gt, reach, v_keep))
 
 
 def _validate_segment(
