@@ -593,7 +593,11 @@ class _ChainEvaluator:
 
 
 class _Solver:
-    """One Ruckig instance per (joint count, dt), reused: construction costs more than a solve."""
+    """One Ruckig instance per (joint count, dt), reused: construction costs more than a solve.
+
+    Shared per process, so planning is not thread-safe (the cell plans from one thread; process
+    pools get their own copies).
+    """
 
     _cache: dict[tuple[int, float], _Solver] = {}
 
