@@ -1,0 +1,32 @@
+"""Point-cloud perception: PCD files in, fixed-length object descriptors out.
+
+Data flow: :func:`read_pcd` (or a depth view from the cell) -> :class:`PointCloud` ->
+:class:`CloudDescriber` (``good``, ``esf``, ``good-rgb``, ``esf-rgb``, ``deep``) -> 1-D histogram
+for the learning package's k-NN memory. Build describers by name with
+:func:`make_cloud_describer`.
+"""
+
+from perception.pointcloud.base import (
+    DEFAULT_CLOUD_DESCRIBER,
+    CloudDescriber,
+    PointCloud,
+    check_cloud,
+    cloud_describer_names,
+    make_cloud_describer,
+    register_cloud_describer,
+)
+from perception.pointcloud.good import GOODDescriber
+from perception.pointcloud.pcd import read_pcd, write_pcd
+
+__all__ = [
+    "DEFAULT_CLOUD_DESCRIBER",
+    "CloudDescriber",
+    "GOODDescriber",
+    "PointCloud",
+    "check_cloud",
+    "cloud_describer_names",
+    "make_cloud_describer",
+    "read_pcd",
+    "register_cloud_describer",
+    "write_pcd",
+]
