@@ -12,7 +12,10 @@ Protocol (Beeson & Ames, TRAC-IK, 2015), the same for every solver in one run:
 Peers, measured in the same process on the same targets: PyBullet's
 ``calculateInverseKinematics`` (always), TRAC-IK (``pytracik``) and Robotics Toolbox's C++
 ``ik_LM`` (``roboticstoolbox-python``), the last two when the ``[bench]`` extra installed them.
-Times are wall-clock around each call, including each wrapper's Python overhead.
+The solvers take turns target by target (in a rotating order), so a change in the machine's load
+during the run weighs on all of them alike. Times are wall-clock around each call, including
+each wrapper's Python overhead, with the process CPU time next to them (on a busy machine a
+wall-clock budget buys less CPU).
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ import tempfile
 import time
 import warnings
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -39,7 +42,7 @@ from kinematics.model import RobotModel
 PEERS = ("pybullet", "tracik", "rtb_lm")
 LIMIT_TOLERANCE = 1e-9  # [rad] a solution on a joint limit, up to rounding, is within it
 WARM_UP = 10  # untimed solves before each solver's timed run (lazy imports, caches)
-PYBULLET_MAX_ITERATIONS = 1000  # calculateInverseKinematics has no time budget; see run_pybullet
+PYBULLET_MAX_ITERATIONS = 1000  # calculateInverseKinematics has no time budget; see PyBullet
 
 
 @dataclass(frozen=True)
@@ -116,29 +119,48 @@ def skipped(note: str) -> dict:
 
 
 # ---------------------------------------------------------------------------------- solvers
-def run_ours(model: RobotModel, backend: str, targets: Targets, options: IKOptions) -> dict:
+class PeerUnavailableError(Exception):
+    """A peer that cannot run here; the message says why."""
+
+
+@dataclass
+class Contender:
+    """One solver in the run: ``solve(T_world_tool) -> (q or None, iterations or None,
+    claimed success)``, and the figures collected so far."""
+
+    name: str
+    solve: Callable[[np.ndarray], tuple[np.ndarray | None, int | None, bool]]
+    extra: dict = field(default_factory=dict)
+    times: list = field(default_factory=list)
+    cpu_times: list = field(default_factory=list)
+    solved: list = field(default_factory=list)
+    iterations: list = field(default_factory=list)
+    claimed_unverified: int = 0
+
+    def figures(self) -> dict:
+        figures = summarise(
+            self.times,
+            self.cpu_times,
+            self.solved,
+            self.iterations if all(i is not None for i in self.iterations) else None,
+        )
+        figures.update(self.extra)
+        return figures
+
+
+def ours(model: RobotModel, backend: str, options: IKOptions) -> Contender:
     """Our backend under the protocol."""
     solver = make_ik(model, backend)
     q_seed = model.mid_q()
-    for T in _warm_up_targets(model):  # first calls pay for lazy imports and caches
-        solver.solve(T, q_seed, options)
-    times, cpu_times, solved, iterations = [], [], [], []
-    claimed_unverified = 0
-    for T in targets.T_world_tool:
-        start, cpu_start = time.perf_counter(), time.process_time()
+
+    def solve(T: np.ndarray):
         result = solver.solve(T, q_seed, options)
-        times.append(time.perf_counter() - start)
-        cpu_times.append(time.process_time() - cpu_start)
-        ok = verify(model, result.q, T, max(options.position_tolerance, options.rotation_tolerance))
-        claimed_unverified += bool(result.success and not ok)
-        solved.append(ok)
-        iterations.append(result.iterations)
-    figures = summarise(times, cpu_times, solved, iterations)
-    figures["claimed_but_unverified"] = claimed_unverified
-    return figures
+        return result.q, result.iterations, result.success
+
+    return Contender(backend, solve)
 
 
-def run_pybullet(model: RobotModel, targets: Targets, options: IKOptions) -> dict:
+def pybullet_peer(model: RobotModel, options: IKOptions, stack: contextlib.ExitStack) -> Contender:
     """PyBullet ``calculateInverseKinematics`` (its default damped-least-squares form).
 
     Seeded by ``resetJointState`` (passing ``currentPositions`` restarts every internal
@@ -152,59 +174,53 @@ def run_pybullet(model: RobotModel, targets: Targets, options: IKOptions) -> dic
     from cell._pybullet import p
 
     client = p.connect(p.DIRECT)
-    try:
-        T_world_base = model.T_world_base
-        body = p.loadURDF(
-            str(model.config.urdf_path),
-            basePosition=T_world_base[:3, 3].tolist(),
-            baseOrientation=pin.Quaternion(T_world_base[:3, :3]).coeffs().tolist(),
-            useFixedBase=True,
-            flags=p.URDF_IGNORE_VISUAL_SHAPES,
+    stack.callback(p.disconnect, client)
+    T_world_base = model.T_world_base
+    body = p.loadURDF(
+        str(model.config.urdf_path),
+        basePosition=T_world_base[:3, 3].tolist(),
+        baseOrientation=pin.Quaternion(T_world_base[:3, :3]).coeffs().tolist(),
+        useFixedBase=True,
+        flags=p.URDF_IGNORE_VISUAL_SHAPES,
+        physicsClientId=client,
+    )
+    movable, tool_link = [], None
+    for index in range(p.getNumJoints(body, physicsClientId=client)):
+        info = p.getJointInfo(body, index, physicsClientId=client)
+        if info[2] != p.JOINT_FIXED:
+            movable.append((index, info[1].decode()))
+        if info[12].decode() == model.tool_frame:
+            tool_link = index
+    if tool_link is None:
+        raise PeerUnavailableError(f"tool frame {model.tool_frame!r} is not a PyBullet link")
+    q_mid = dict(zip(model.joint_names, model.mid_q(), strict=True))
+    seed = [
+        (index, q_mid.get(name, model.config.locked_joints.get(name, 0.0)))
+        for index, name in movable
+    ]
+    names = [name for _, name in movable]
+    model_index = [names.index(joint) for joint in model.joint_names]
+    T_tool_flange = np.linalg.inv(model.config.T_flange_tool)
+
+    def solve(T: np.ndarray):
+        T_flange = T @ T_tool_flange
+        for index, value in seed:
+            p.resetJointState(body, index, value, physicsClientId=client)
+        solution = p.calculateInverseKinematics(
+            body,
+            tool_link,
+            T_flange[:3, 3].tolist(),
+            pin.Quaternion(T_flange[:3, :3]).coeffs().tolist(),  # x, y, z, w
+            maxNumIterations=PYBULLET_MAX_ITERATIONS,
+            residualThreshold=options.position_tolerance,
             physicsClientId=client,
         )
-        movable, tool_link = [], None
-        for index in range(p.getNumJoints(body, physicsClientId=client)):
-            info = p.getJointInfo(body, index, physicsClientId=client)
-            if info[2] != p.JOINT_FIXED:
-                movable.append((index, info[1].decode()))
-            if info[12].decode() == model.tool_frame:
-                tool_link = index
-        if tool_link is None:
-            return skipped(f"tool frame {model.tool_frame!r} is not a PyBullet link")
-        q_mid = dict(zip(model.joint_names, model.mid_q(), strict=True))
-        seed = [q_mid.get(name, model.config.locked_joints.get(name, 0.0)) for _, name in movable]
-        model_index = [[name for _, name in movable].index(joint) for joint in model.joint_names]
-        T_tool_flange = np.linalg.inv(model.config.T_flange_tool)
-        times, cpu_times, solved = [], [], []
-        warm_up = len(targets.T_world_tool[:WARM_UP])
-        for T in [*targets.T_world_tool[:WARM_UP], *targets.T_world_tool]:
-            T_flange = T @ T_tool_flange
-            position = T_flange[:3, 3].tolist()
-            orientation = pin.Quaternion(T_flange[:3, :3]).coeffs().tolist()  # x, y, z, w
-            start, cpu_start = time.perf_counter(), time.process_time()
-            for (index, _), value in zip(movable, seed, strict=True):
-                p.resetJointState(body, index, value, physicsClientId=client)
-            solution = p.calculateInverseKinematics(
-                body,
-                tool_link,
-                position,
-                orientation,
-                maxNumIterations=PYBULLET_MAX_ITERATIONS,
-                residualThreshold=options.position_tolerance,
-                physicsClientId=client,
-            )
-            times.append(time.perf_counter() - start)
-            cpu_times.append(time.process_time() - cpu_start)
-            q = np.array(solution)[model_index]
-            solved.append(verify(model, q, T, options.position_tolerance))
-        figures = summarise(times[warm_up:], cpu_times[warm_up:], solved[warm_up:], None)
-        figures["max_iterations"] = PYBULLET_MAX_ITERATIONS
-        return figures
-    finally:
-        p.disconnect(client)
+        return np.array(solution)[model_index], None, True
+
+    return Contender("pybullet", solve, {"max_iterations": PYBULLET_MAX_ITERATIONS})
 
 
-def run_tracik(model: RobotModel, targets: Targets, options: IKOptions) -> dict:
+def tracik_peer(model: RobotModel, options: IKOptions, stack: contextlib.ExitStack) -> Contender:
     """TRAC-IK (``pytracik``, solve type Speed) with its time budget = ours.
 
     pytracik reads ``<safety_controller>`` soft limits as 0, so the limits are set explicitly;
@@ -213,7 +229,9 @@ def run_tracik(model: RobotModel, targets: Targets, options: IKOptions) -> dict:
     try:
         import pytracik
     except ImportError:
-        return skipped("pytracik is not installed (pip install 'robot-cell[bench]')")
+        raise PeerUnavailableError(
+            "pytracik is not installed (pip install 'robot-cell[bench]')"
+        ) from None
     tolerance = min(options.position_tolerance, options.rotation_tolerance)
     with _quiet():  # KDL prints warnings about the root link's inertia
         solver = pytracik.TRAC_IK(
@@ -225,33 +243,27 @@ def run_tracik(model: RobotModel, targets: Targets, options: IKOptions) -> dict:
             pytracik.SolveType.Speed,
         )
     if pytracik.get_num_joints(solver) != model.nq:
-        return skipped(
+        raise PeerUnavailableError(
             f"TRAC-IK chain has {pytracik.get_num_joints(solver)} joints, the model {model.nq}"
         )
     pytracik.set_joint_limits(solver, list(model.q_min), list(model.q_max))
     T_base_world = np.linalg.inv(model.T_world_base)
     T_tool_flange = np.linalg.inv(model.config.T_flange_tool)
     q_seed = model.mid_q()
-    times, cpu_times, solved = [], [], []
-    for T in _warm_up_targets(model):
-        T_base_flange = T_base_world @ T @ T_tool_flange
-        quaternion = pin.Quaternion(T_base_flange[:3, :3])
-        pytracik.ik(solver, q_seed, *T_base_flange[:3, 3], *quaternion.coeffs())
-    for T in targets.T_world_tool:
+
+    def solve(T: np.ndarray):
         T_base_flange = T_base_world @ T @ T_tool_flange
         x, y, z = T_base_flange[:3, 3]
         quaternion = pin.Quaternion(T_base_flange[:3, :3])
-        start, cpu_start = time.perf_counter(), time.process_time()
         result = pytracik.ik(
             solver, q_seed, x, y, z, quaternion.x, quaternion.y, quaternion.z, quaternion.w
         )
-        times.append(time.perf_counter() - start)
-        cpu_times.append(time.process_time() - cpu_start)
-        solved.append(result[0] >= 0 and verify(model, result[1:], T, tolerance))
-    return summarise(times, cpu_times, solved, None)
+        return (result[1:] if result[0] >= 0 else None), None, bool(result[0] >= 0)
+
+    return Contender("tracik", solve)
 
 
-def run_rtb_lm(model: RobotModel, targets: Targets, options: IKOptions) -> dict:
+def rtb_lm_peer(model: RobotModel, options: IKOptions, stack: contextlib.ExitStack) -> Contender:
     """Robotics Toolbox's C++ ``ik_LM`` (Chan damping, default 30 iterations x 100 searches).
 
     It loads the URDF with absolute mesh paths; its ``tol`` bounds ``E = |e|^2 / 2``, so
@@ -262,7 +274,9 @@ def run_rtb_lm(model: RobotModel, targets: Targets, options: IKOptions) -> dict:
         with _quiet():
             import roboticstoolbox as rtb
     except ImportError:
-        return skipped("roboticstoolbox-python is not installed (pip install 'robot-cell[bench]')")
+        raise PeerUnavailableError(
+            "roboticstoolbox-python is not installed (pip install 'robot-cell[bench]')"
+        ) from None
     tolerance = min(options.position_tolerance, options.rotation_tolerance)
     with tempfile.TemporaryDirectory() as directory:
         urdf = Path(directory) / f"{model.name}.urdf"
@@ -270,32 +284,25 @@ def run_rtb_lm(model: RobotModel, targets: Targets, options: IKOptions) -> dict:
         with _quiet(), warnings.catch_warnings():
             warnings.simplefilter("ignore", DeprecationWarning)  # Robot.URDF still works
             robot = rtb.Robot.URDF(str(urdf))
-    start_link, end_link = urdf_root_link(model.config), model.tool_frame
+    chain = robot.ets(start=urdf_root_link(model.config), end=model.tool_frame)
+    if chain.n != model.nq:
+        raise PeerUnavailableError(
+            f"Robotics Toolbox chain has {chain.n} joints, the model {model.nq}"
+        )
     T_base_world = np.linalg.inv(model.T_world_base)
     T_tool_flange = np.linalg.inv(model.config.T_flange_tool)
     q_seed = model.mid_q()
-    chain = robot.ets(start=start_link, end=end_link)
-    if chain.n != model.nq:
-        return skipped(f"Robotics Toolbox chain has {chain.n} joints, the model {model.nq}")
-    for T in _warm_up_targets(model):
-        chain.ik_LM(T_base_world @ T @ T_tool_flange, q0=q_seed, tol=0.5 * tolerance**2)
-    times, cpu_times, solved, iterations = [], [], [], []
-    for T in targets.T_world_tool:
-        T_base_flange = T_base_world @ T @ T_tool_flange
-        start, cpu_start = time.perf_counter(), time.process_time()
-        result = chain.ik_LM(T_base_flange, q0=q_seed, tol=0.5 * tolerance**2, joint_limits=True)
-        times.append(time.perf_counter() - start)
-        cpu_times.append(time.process_time() - cpu_start)
-        solved.append(bool(result.success) and verify(model, result.q, T, tolerance))
-        iterations.append(int(result.iterations))
-    return summarise(times, cpu_times, solved, iterations)
+
+    def solve(T: np.ndarray):
+        result = chain.ik_LM(
+            T_base_world @ T @ T_tool_flange, q0=q_seed, tol=0.5 * tolerance**2, joint_limits=True
+        )
+        return result.q, int(result.iterations), bool(result.success)
+
+    return Contender("rtb_lm", solve)
 
 
-PEER_RUNNERS: dict[str, Callable[[RobotModel, Targets, IKOptions], dict]] = {
-    "pybullet": run_pybullet,
-    "tracik": run_tracik,
-    "rtb_lm": run_rtb_lm,
-}
+PEER_FACTORIES = {"pybullet": pybullet_peer, "tracik": tracik_peer, "rtb_lm": rtb_lm_peer}
 
 
 def benchmark_ik(
@@ -311,7 +318,7 @@ def benchmark_ik(
     options = options or IKOptions()
     log = log or (lambda message: None)
     targets = make_targets(model, n, seed)
-    log(f"{model.name}: {n} targets, backend {backend}")
+    tolerance = max(options.position_tolerance, options.rotation_tolerance)
     report = {
         "arm": model.name,
         "backend": backend,
@@ -322,21 +329,38 @@ def benchmark_ik(
         "time_budget_ms": options.time_budget * 1e3,
         "qp_solver": options.qp_solver,
         # Wall-clock figures depend on what else runs: the 1-minute load average and the
-        # number of CPUs, at the start, say how busy the machine was.
+        # number of CPUs say how busy the machine was.
         "load_average_start": round(os.getloadavg()[0], 2),
         "cpu_count": os.cpu_count(),
     }
-    report.update(run_ours(model, backend, targets, options))
-    report["peers"] = {}
-    for name in peers:
-        log(f"{model.name}: peer {name}")
-        try:
-            report["peers"][name] = PEER_RUNNERS[name](model, targets, options)
-        except Exception as exc:  # a peer library's own failure must not hide our figures
-            report["peers"][name] = skipped(f"{type(exc).__name__}: {exc}")
-        note = report["peers"][name].get("note")
-        if note:
-            log(f"{model.name}: peer {name} skipped: {note}")
+    with contextlib.ExitStack() as stack:
+        contenders = [ours(model, backend, options)]
+        skipped_peers = {}
+        for name in peers:
+            try:
+                contenders.append(PEER_FACTORIES[name](model, options, stack))
+            except PeerUnavailableError as exc:
+                skipped_peers[name] = skipped(str(exc))
+                log(f"{model.name}: peer {name} skipped: {exc}")
+        for contender in contenders:  # first calls pay for lazy imports and caches
+            for T in _warm_up_targets(model):
+                contender.solve(T)
+        log(f"{model.name}: {n} targets, {', '.join(c.name for c in contenders)}")
+        for i, T in enumerate(targets.T_world_tool):
+            for k in range(len(contenders)):
+                contender = contenders[(i + k) % len(contenders)]
+                start, cpu_start = time.perf_counter(), time.process_time()
+                q, iterations, claimed = contender.solve(T)
+                contender.times.append(time.perf_counter() - start)
+                contender.cpu_times.append(time.process_time() - cpu_start)
+                ok = verify(model, q, T, tolerance)
+                contender.solved.append(ok)
+                contender.iterations.append(iterations)
+                contender.claimed_unverified += bool(claimed and q is not None and not ok)
+    report.update(contenders[0].figures())
+    report["claimed_but_unverified"] = contenders[0].claimed_unverified
+    report["peers"] = {c.name: c.figures() for c in contenders[1:]}
+    report["peers"].update(skipped_peers)
     report["load_average_end"] = round(os.getloadavg()[0], 2)
     return report
 
