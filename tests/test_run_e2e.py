@@ -132,9 +132,15 @@ def test_part_out_of_reach_is_rejected_and_memory_unchanged(tmp_path):
         assert db.execute("SELECT COUNT(*) FROM faces").fetchone()[0] == 0
 
 
-def test_bad_arm_and_config_give_config_errors(tmp_path):
+def test_bad_arm_and_config_give_config_errors(tmp_path, monkeypatch, capsys):
     from cell.cli import main
     from kinematics.exceptions import ConfigError
+
+    assert main(["run", "--parts", "0", "--out", str(tmp_path)]) == 2
+    assert main(["run", "--perception", "nope", "--out", str(tmp_path)]) == 2
+    assert "histogram" in capsys.readouterr().err
+    monkeypatch.delenv("DISPLAY", raising=False)
+    assert main(["run", "--gui", "--parts", "1", "--out", str(tmp_path)]) == 2
 
     assert main(["run", "--arm", str(tmp_path / "nope.toml"), "--out", str(tmp_path)]) == 2
     assert main(["run", "--arm", "no_such_arm", "--out", str(tmp_path)]) == 2

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import sys
 from pathlib import Path
 
 HELP = "run the cell: parts arrive, are reoriented face-up, and the cell learns from camera 2"
@@ -59,6 +61,9 @@ def _check(args: argparse.Namespace) -> None:
 
     if args.parts < 1:
         raise CellConfigError("must be at least 1", field="--parts", value=args.parts)
+    if args.gui and sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
+        # PyBullet's GUI would exit the process from C without a display; say so first.
+        raise CellConfigError("needs a display (DISPLAY is not set); run without it", field="--gui")
     is_path = args.arm is not None and (args.arm.endswith(".toml") or "/" in args.arm)
     if is_path and not Path(args.arm).is_file():
         raise CellConfigError("arm config file does not exist", field="--arm", value=args.arm)
