@@ -41,6 +41,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="first seed")
     parser.add_argument("--motion", default="placed", choices=["full", "placed"])
     parser.add_argument("--workers", type=int, default=1, help="processes in the pool")
+    parser.add_argument("--validation-threshold", type=float, default=0.65,
+                        help="camera 2's success score (the layout's is 0.52)")  # fmt: skip
     parser.add_argument("--table", choices=["III", "IV"], default=None,
                         help="run a whole table's conditions")  # fmt: skip
     parser.add_argument("--out", default="runs/converge", help="output folder")
@@ -65,6 +67,7 @@ def main(args: argparse.Namespace) -> int:
         classes=args.classes, lighting=args.lighting, descriptor=args.descriptor,
         prior=args.prior, learner=args.learner, parts=args.parts, repeats=args.repeats,
         motion=args.motion, seed=args.seed, workers=args.workers, out=Path(args.out),
+        validation_threshold=args.validation_threshold,
     )  # fmt: skip
     if args.table is None:
         result = run_converge(base, plot=args.plot)

@@ -30,7 +30,7 @@ import math
 import os
 import time
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -64,6 +64,9 @@ class ConvergeOptions:
         motion: "full" or "placed".
         seed: First seed.
         workers: Processes in the pool.
+        validation_threshold: Camera 2's success score. The layout's 0.52 lets WP2 look-alikes
+            through (their scores reach 0.63, true placements score 0.58-0.90); the experiments
+            use 0.65.
         out: Output folder.
     """
 
@@ -77,6 +80,7 @@ class ConvergeOptions:
     motion: str = "placed"
     seed: int = 0
     workers: int = 1
+    validation_threshold: float = 0.65
     out: Path = Path("runs/converge")
 
     def __post_init__(self) -> None:
@@ -96,6 +100,10 @@ class ConvergeOptions:
                             ("--workers", self.workers)):  # fmt: skip
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise CellConfigError("must be an integer >= 1", field=name, value=value)
+        if not 0.0 < float(self.validation_threshold) < 1.0:
+            raise CellConfigError(
+                "must be in (0, 1)", field="--validation-threshold", value=self.validation_threshold
+            )
         self.out = Path(self.out)
 
     @property
@@ -285,7 +293,11 @@ def _run_repeat(args: tuple[dict, int]) -> dict:
     )  # fmt: skip
     cls = CellRun if o.motion == "full" else _placed_run_class()
     t0 = time.perf_counter()
-    run = cls(load_cell_config(), run_options)
+    config = load_cell_config()
+    config = replace(
+        config, cycle=replace(config.cycle, validation_threshold=o.validation_threshold)
+    )
+    run = cls(config, run_options)
     try:
         if o.prior == "with":
             from learning.rotation import seed_memory_with_prior

@@ -92,28 +92,47 @@ class Tilt(NamedTuple):
     Attributes:
         name: e.g. "x+90" (about the estimated x axis by +90 deg).
         R: (3, 3) rotation in the estimated frame.
-        up_axis: Index of the estimated axis that ends up vertical (2 when the height is kept:
-            identity, half turns and the sixth turns of a prism).
-        prior_cost: Extra cost; the sixth turns only fit prisms.
+        up_axis: Index of the estimated axis whose extent is the new height (2 when the height
+            is kept: identity, half turns and the sixth turns of a prism).
+        kind: "box" (fits every part), "prism-side" (a prism lying on a side) or "prism-cap"
+            (a prism standing on a cap); the prism kinds cost extra unless the image says prism.
     """
 
     name: str
     R: np.ndarray
     up_axis: int
-    prior_cost: float
+    kind: str
+
+
+def _about(axis_xy: tuple[float, float], a: float) -> np.ndarray:
+    """Rotation by ``a`` about the horizontal axis (x, y, 0) (Rodrigues)."""
+    k = np.array([axis_xy[0], axis_xy[1], 0.0])
+    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + math.sin(a) * K + (1 - math.cos(a)) * K @ K
 
 
 def tilts() -> list[Tilt]:
-    """The tilts of the hypothesis space, identity first."""
-    out = [Tilt("id", np.eye(3), 2, 0.0)]
+    """The tilts of the hypothesis space, identity first.
+
+    Quarter and half turns about the estimated x and y axes bring a box's faces up; sixth and
+    third turns about them bring up the sides of a prism lying on a side; quarter turns about
+    the in-plane axes at 60 and 120 degrees bring up the sides of a prism standing on a cap
+    (hexagon or triangle), whose side normals are 30 degrees off the box axes.
+    """
+    out = [Tilt("id", np.eye(3), 2, "box")]
     for axis, rot in (("x", rot_x), ("y", rot_y)):
         for deg in (90, -90, 180, 60, -60, 120, -120):
             if axis == "y" and deg == 180:
                 continue  # same up face as x+180, differs only by yaw
             R = rot(math.radians(deg))
             up = int(np.argmax(np.abs(R.T @ np.array([0.0, 0.0, 1.0]))))
-            prior = 1.0 if abs(deg) in (60, 120) else 0.0
-            out.append(Tilt(f"{axis}{deg:+d}", R, up if abs(deg) == 90 else 2, prior))
+            kind = "prism-side" if abs(deg) in (60, 120) else "box"
+            out.append(Tilt(f"{axis}{deg:+d}", R, up if abs(deg) == 90 else 2, kind))
+    for phi in (60, 120):
+        axis_xy = (math.cos(math.radians(phi)), math.sin(math.radians(phi)))
+        for deg in (90, -90):
+            # The size check is the y side's: a prism's silhouette is the same for every side.
+            out.append(Tilt(f"a{phi}{deg:+d}", _about(axis_xy, math.radians(deg)), 1, "prism-cap"))
     return out
 
 
@@ -213,6 +232,8 @@ class RotationLearner:
         colour_weight: Weight of the colour distance.
         evidence_weight: Weight of the eq. 9 votes.
         reject_deg: A hypothesis within this angle of a rejected one is rejected too [deg].
+        min_success_score: A success whose camera 2 score is below this is not learned (it is
+            too close to the look-alikes camera 2 also accepts); the part still counts as done.
 
     Raises:
         RotationInputError: No targets or bad weights.
@@ -231,6 +252,7 @@ class RotationLearner:
         colour_weight: float = 0.5,
         evidence_weight: float = 2.0,
         reject_deg: float = 20.0,
+        min_success_score: float = 0.65,
     ) -> None:
         self.describer = describer
         self.targets = list(targets)
@@ -253,6 +275,11 @@ class RotationLearner:
         self.colour_weight = float(colour_weight)
         self.evidence_weight = float(evidence_weight)
         self.reject_deg = float(reject_deg)
+        if not 0.0 <= float(min_success_score) <= 1.0:
+            raise RotationInputError(
+                f"min_success_score must be in [0, 1], got {min_success_score!r}"
+            )
+        self.min_success_score = float(min_success_score)
         # Camera 2 tells "right face, turned" apart from "wrong face", so the other yaws of a
         # tilt come after every tilt's first yaw.
         self.yaw_cost = 3.0
@@ -340,6 +367,8 @@ class RotationLearner:
                             # rotation is exactly camera 2's "turned" correction.
                             stored_failures.append((h.part_type, R))
                         continue
+                    if h.successes <= h.failures:
+                        continue  # no longer trusted; inference ranks it among the others
                     rate = (h.successes + 1) / (h.successes + h.failures + 2)
                     cost = -rate * score - (0.01 if v == 0 else 0.0)
                     memory_cands.append(
@@ -363,7 +392,10 @@ class RotationLearner:
         descriptor = observation.descriptor
         estimate = observation.estimate
         R_pick = np.asarray(estimate.T_world_part)[:3, :3]
-        extents = np.asarray(estimate.extents_xyz, float)
+        top = np.asarray(estimate.extents_xyz, float)
+        extents, prism_side, prism_cap = _box_from_views(top, R_pick, descriptor)
+        tilt_cost = {"box": 0.0, "prism-side": 0.0 if prism_side else 3.0,
+                     "prism-cap": 0.5 if prism_cap else 3.5}  # fmt: skip
         dims = np.sort(extents)
         known = self._known_dims()
         out = []
@@ -386,7 +418,7 @@ class RotationLearner:
                 size_err = max(
                     abs(max(a, b) - want[0]) / want[0], abs(min(a, b) - want[1]) / want[1]
                 )
-                cost = type_cost + (size_err / self.size_sigma) ** 2 / 2 + tilt.prior_cost
+                cost = type_cost + (size_err / self.size_sigma) ** 2 / 2 + tilt_cost[tilt.kind]
                 cost -= self.evidence_weight * votes["tilt"].get(tilt.name, 0.0)
                 long_axis = sides[0] if a >= b else sides[1]
                 d = tilt.R @ np.eye(3)[long_axis]
@@ -496,7 +528,8 @@ class RotationLearner:
                         HINT_BASE + len(cycle.failed), candidate.part_type, R, "hint", -10.0
                     ),  # fmt: skip
                 )
-        if self.learning:
+        weak = success and verdict is not None and verdict.score < self.min_success_score
+        if self.learning and not weak:
             with self.memory.transaction():
                 self._learn(cycle, descriptor, candidate, success)
             self._faces_cache = None
@@ -528,6 +561,32 @@ class RotationLearner:
             self._close_part(False)
             self._cycle = None
         self.memory.close()
+
+
+def _box_from_views(top: np.ndarray, R_pick: np.ndarray, descriptor) -> tuple:
+    """The part's box in the estimated frame, and whether it looks like a prism.
+
+    The estimate measures the top face; the descriptor's footprint (every part pixel on the
+    table plane) is wider when slanted sides show (a prism lying on a side: its top is a ridge
+    or a narrow flat). A footprint that fills its rectangle poorly (hexagon 0.75, triangle 0.5)
+    is a prism standing on a cap.
+
+    Returns:
+        (extents, prism_side, prism_cap).
+    """
+    extents = np.array(top, float)
+    g = getattr(descriptor, "geometry", None)
+    if g is None:
+        return extents, False, False
+    length, width = float(g.size_m[0]), float(g.size_m[1])
+    est_yaw = math.atan2(R_pick[1, 0], R_pick[0, 0])
+    along = abs(math.cos(float(g.yaw_rad) - est_yaw)) >= math.sqrt(0.5)
+    fx, fy = (length, width) if along else (width, length)
+    extents[0], extents[1] = max(extents[0], fx), max(extents[1], fy)
+    prism_side = top[0] * top[1] < 0.75 * extents[0] * extents[1]
+    fill = float(getattr(g, "area_m2", length * width)) / max(length * width, 1e-12)
+    prism_cap = not prism_side and fill < 0.85
+    return extents, bool(prism_side), bool(prism_cap)
 
 
 def _tilt_bringing_up(axis: int, sign: int) -> str:
