@@ -80,6 +80,7 @@ __all__ += [
 ]
 
 # Inverse kinematics (appended separately to keep edits apart).
+from kinematics.exceptions import InvalidOptionError  # noqa: E402
 from kinematics.ik import (  # noqa: E402
     IKOptions,
     IKResult,
@@ -90,6 +91,7 @@ from kinematics.ik import (  # noqa: E402
 )
 
 __all__ += [
+    "InvalidOptionError",
     "IKOptions",
     "IKResult",
     "IKSolver",

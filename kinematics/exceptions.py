@@ -137,3 +137,7 @@ class NoFeasiblePlanError(KinematicsError):
             )
             lines.append(f"{key}: {shown}")
         super().__init__(" | ".join(lines))
+
+
+class InvalidOptionError(KinematicsError, ValueError):
+    """A solver option (``IKOptions`` field, posture of the wrong size) is out of range."""

@@ -15,7 +15,9 @@ import pytest
 from kinematics.arm_config import available_arms, load_arm_config
 from kinematics.exceptions import (
     InvalidConfigurationError,
+    InvalidOptionError,
     InvalidTargetError,
+    KinematicsError,
     UnknownNameError,
 )
 from kinematics.ik import (
@@ -342,15 +344,16 @@ def test_mink_model_matches_pinocchio_with_a_moved_base():
     ],
 )
 def test_options_validate(field, value, match):
-    with pytest.raises(ValueError, match=match):
+    with pytest.raises(InvalidOptionError, match=match) as info:
         IKOptions(**{field: value})
+    assert isinstance(info.value, KinematicsError)
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_posture_of_wrong_size_raises(backend, models, solvers):
     model = models["ur5"]
     options = IKOptions(posture_weight=0.1, q_posture=(0.0, 0.0))
-    with pytest.raises(ValueError, match="q_posture"):
+    with pytest.raises(InvalidOptionError, match="q_posture"):
         solvers[("ur5", backend)].solve(model.fk(model.q_home), model.q_home, options)
 
 

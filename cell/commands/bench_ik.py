@@ -46,15 +46,12 @@ def main(args: argparse.Namespace) -> int:
     unknown = [p for p in peers if p not in PEERS]
     if unknown:
         raise CellError(f"unknown peer(s) {unknown}; valid choices: {', '.join(PEERS)}, none")
-    try:
-        options = IKOptions(
-            position_tolerance=args.tol,
-            rotation_tolerance=args.tol,
-            time_budget=args.time_budget,
-            qp_solver=args.qp_solver,
-        )
-    except ValueError as exc:
-        raise CellError(str(exc)) from None
+    options = IKOptions(  # bad values raise InvalidOptionError, a one-line CLI error
+        position_tolerance=args.tol,
+        rotation_tolerance=args.tol,
+        time_budget=args.time_budget,
+        qp_solver=args.qp_solver,
+    )
     model = RobotModel.load(args.arm)
     report = benchmark_ik(
         model,

@@ -23,7 +23,11 @@ from typing import NamedTuple
 import numpy as np
 import pinocchio as pin
 
-from kinematics.exceptions import InvalidConfigurationError, InvalidTargetError
+from kinematics.exceptions import (
+    InvalidConfigurationError,
+    InvalidOptionError,
+    InvalidTargetError,
+)
 from kinematics.model import RobotModel
 
 QP_SOLVERS = ("daqp", "osqp")
@@ -66,29 +70,35 @@ class IKOptions:
         for name in ("position_tolerance", "rotation_tolerance", "time_budget"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-                raise ValueError(f"IKOptions.{name} must be a finite number > 0, got {value!r}")
+                raise InvalidOptionError(
+                    f"IKOptions.{name} must be a finite number > 0, got {value!r}"
+                )
         for name in ("damping", "posture_weight"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
-                raise ValueError(f"IKOptions.{name} must be a finite number >= 0, got {value!r}")
+                raise InvalidOptionError(
+                    f"IKOptions.{name} must be a finite number >= 0, got {value!r}"
+                )
         if not isinstance(self.max_iterations, int) or self.max_iterations < 1:
-            raise ValueError(
+            raise InvalidOptionError(
                 f"IKOptions.max_iterations must be an int >= 1, got {self.max_iterations!r}"
             )
         if self.max_restarts is not None and (
             not isinstance(self.max_restarts, int) or self.max_restarts < 0
         ):
-            raise ValueError(
+            raise InvalidOptionError(
                 f"IKOptions.max_restarts must be None or an int >= 0, got {self.max_restarts!r}"
             )
         if self.qp_solver not in QP_SOLVERS:
-            raise ValueError(
+            raise InvalidOptionError(
                 f"IKOptions.qp_solver must be one of {list(QP_SOLVERS)}, got {self.qp_solver!r}"
             )
         if self.q_posture is not None:
             q_posture = tuple(float(v) for v in self.q_posture)
             if not all(math.isfinite(v) for v in q_posture):
-                raise ValueError(f"IKOptions.q_posture must be finite, got {self.q_posture!r}")
+                raise InvalidOptionError(
+                    f"IKOptions.q_posture must be finite, got {self.q_posture!r}"
+                )
             object.__setattr__(self, "q_posture", q_posture)
 
 
@@ -147,6 +157,7 @@ class IKSolver(ABC):
         Raises:
             InvalidTargetError: The target is not a finite 4x4 rigid transform.
             InvalidConfigurationError: The seed has the wrong size or NaN/Inf entries.
+            InvalidOptionError: ``options.q_posture`` does not fit the arm.
         """
 
     # ------------------------------------------------------------------ shared helpers
@@ -176,6 +187,18 @@ class IKSolver(ABC):
         if not np.isfinite(q).all():
             raise InvalidConfigurationError(f"IK seed has NaN/Inf entries: {q.tolist()}")
         return np.clip(q, model.q_min, model.q_max)
+
+    def posture(self, options: IKOptions) -> np.ndarray:
+        """The posture target of ``options`` (the home configuration by default)."""
+        if options.q_posture is None:
+            return np.array(self.model.q_home)
+        q_posture = np.array(options.q_posture)
+        if q_posture.shape != (self.model.nq,):
+            raise InvalidOptionError(
+                f"IKOptions.q_posture must have {self.model.nq} entries for {self.model.name} "
+                f"(joints {list(self.model.joint_names)}), got {len(q_posture)}"
+            )
+        return q_posture
 
     def pose_errors(self, q: np.ndarray, T_world_target: np.ndarray) -> tuple[float, float]:
         """Position [m] and rotation [rad] errors of the tool point at ``q``, by FK."""

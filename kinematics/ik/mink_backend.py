@@ -189,15 +189,7 @@ class MinkIK(IKSolver):
         tasks = [self._task]
         if options.posture_weight > 0.0:
             posture = mink.PostureTask(self.mj_model, cost=options.posture_weight)
-            q_posture = (
-                np.array(options.q_posture)
-                if options.q_posture is not None
-                else np.array(self.model.q_home)
-            )
-            if q_posture.shape != (self.model.nq,):
-                raise ValueError(
-                    f"IKOptions.q_posture must have {self.model.nq} entries for {self.model.name}"
-                )
+            q_posture = self.posture(options)
             posture.set_target(self._to_mujoco(q_posture))
             tasks.append(posture)
 

@@ -113,11 +113,7 @@ class QPIK(IKSolver):
         deadline = t_start + options.time_budget
         p_target = np.ascontiguousarray(T[:3, 3])
         R_target = np.ascontiguousarray(T[:3, :3])
-        q_posture = np.array(options.q_posture) if options.q_posture is not None else self._q_home
-        if q_posture.shape != (self._nq,):
-            raise ValueError(
-                f"IKOptions.q_posture must have {self._nq} entries for {self.model.name}"
-            )
+        q_posture = self.posture(options)
 
         best = (math.inf, q)
         iterations = 0
