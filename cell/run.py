@@ -41,6 +41,7 @@ __all__ = ["CellRun", "RunOptions", "run_cell"]
 WINDOW = 100  # parts in the sliding accuracy window (seed 000, §V)
 EMPTY_FRAMES = 4  # empty-scene frames per camera for the backgrounds
 STRIP_PARTS = 4
+GRIPPER_DEPTH = 0.015  # [m] how far the parallel gripper's fingertips reach down a part's sides
 
 
 class PartDroppedError(CellError):
@@ -156,9 +157,15 @@ class CellRun:
         self.arm = arm
         s = config.suction
         spec = SuctionSpec(s.length, s.radius, s.attach_distance, s.attach_angle_deg, s.max_force)
-        # The kinematic tool point is the cup's lip.
+        # The kinematic tool point is the cup's lip; for the fingers it sits GRIPPER_DEPTH behind
+        # the fingertips, so a "grasp on a face" puts the fingertips that far down its sides.
+        if config.arm.tool == "suction":
+            T_tool_point = tool_point_offset(spec)
+        else:
+            T_tool_point = np.eye(4)
+            T_tool_point[2, 3] = -GRIPPER_DEPTH
         arm_tool = dataclasses.replace(
-            arm, T_flange_tool=np.asarray(arm.T_flange_tool) @ tool_point_offset(spec)
+            arm, T_flange_tool=np.asarray(arm.T_flange_tool) @ T_tool_point
         )
         self.model = RobotModel.from_config(arm_tool)
         self.limits = JointLimits.from_model(self.model)

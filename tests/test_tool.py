@@ -99,3 +99,44 @@ def test_tilted_cup_does_not_seal(cell):
     assert not result.success
     _move(cell, T_down(xyz[0], xyz[1], top_z + 0.08))
     world.remove_part(body)
+
+
+def test_parallel_gripper_holds_by_friction_only():
+    from cell.controller import JointController
+    from cell.layout import load_cell_config
+    from cell.tool import ParallelGripper
+    from cell.world import CellWorld
+    from kinematics.arm_config import load_arm_config
+    from kinematics.ik.qp import QPIK
+    from kinematics.model import RobotModel
+
+    config = load_cell_config()
+    arm = load_arm_config("panda")
+    world = CellWorld(config, arm)
+    try:
+        model = RobotModel.from_config(arm)  # the tool point is the TCP between the fingertips
+        ik, limits = QPIK(model), JointLimits.from_model(model)
+        controller = JointController(world, model.q_min, model.q_max)
+        gripper = ParallelGripper(world)
+        body, top_z = _part_on_pedestal(world, config, "WP1.2")
+        xyz, _ = world.part_pose(body)
+
+        def move(T):
+            q0 = np.clip(world.joint_state().q, model.q_min, model.q_max)
+            result = ik.solve(T, q0, IKOptions(time_budget=0.5))
+            assert result.success
+            controller.execute(plan_segment(q0, result.q, limits))
+
+        assert not gripper.grip([body]).success  # closing on air at home
+        move(T_down(xyz[0], xyz[1], top_z + 0.05))
+        move(T_down(xyz[0], xyz[1], top_z - 0.015))  # fingertips 1.5 cm down the sides
+        result = gripper.grip([body])
+        assert result.success and gripper.holding
+        move(T_down(xyz[0], xyz[1], top_z + 0.08))
+        lifted, _ = world.part_pose(body)
+        assert lifted[2] > xyz[2] + 0.06  # carried by finger friction alone
+        gripper.release()
+        world.wait(1.0)
+        assert world.part_pose(body)[0][2] < lifted[2] - 0.03
+    finally:
+        world.close()
