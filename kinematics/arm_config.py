@@ -113,6 +113,14 @@ class ArmConfig:
         _check_rigid(T, self.file, "base")
         return replace(self, T_world_base=_frozen(T))
 
+    def with_tool_offset(self, T_flange_tool: np.ndarray) -> ArmConfig:
+        """A copy with another fixed tool offset (a different tool on the same flange)."""
+        T = np.array(T_flange_tool, dtype=float)
+        if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+            raise ConfigError("T_flange_tool must be a finite 4x4 matrix", value=T.shape)
+        _check_rigid(T, self.file, "tool")
+        return replace(self, T_flange_tool=_frozen(T))
+
 
 def available_arms() -> list[str]:
     """Names of the arm configs shipped in ``urdf/arms/``."""

@@ -267,3 +267,17 @@ def test_with_base_pose_validates():
         config.with_base_pose(np.diag([2.0, 1.0, 1.0, 1.0]))
     with pytest.raises(ConfigError, match="4x4"):
         config.with_base_pose(np.eye(3))
+
+
+def test_with_tool_offset_validates():
+    config = load_arm_config("panda")
+    T = np.eye(4)
+    T[2, 3] = 0.05
+    tooled = config.with_tool_offset(T)
+    np.testing.assert_allclose(tooled.T_flange_tool, T)
+    assert not tooled.T_flange_tool.flags.writeable
+    np.testing.assert_allclose(config.T_flange_tool, np.eye(4))
+    with pytest.raises(ConfigError, match="rigid"):
+        config.with_tool_offset(np.diag([1.0, 1.0, -1.0, 1.0]))
+    with pytest.raises(ConfigError, match="finite"):
+        config.with_tool_offset(np.full((4, 4), np.nan))
