@@ -246,9 +246,10 @@ def test_osqp_solver_gives_the_same_solutions(models):
     assert daqp_solver._osqp is None
 
 
-def test_posture_task_keeps_convergence_and_pulls_redundancy(models):
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_posture_task_keeps_convergence_and_pulls_redundancy(backend, models, solvers):
     model = models["panda"]
-    solver = QPIK(model)
+    solver = solvers[("panda", backend)]
     q_posture = model.q_home
     plain = IKOptions(time_budget=0.25, max_restarts=0)
     posture = IKOptions(

@@ -188,7 +188,7 @@ class MinkIK(IKSolver):
         self._task.set_target(mink.SE3.from_matrix(T))
         tasks = [self._task]
         if options.posture_weight > 0.0:
-            posture = mink.PostureTask(self.mj_model, cost=options.posture_weight)
+            posture = mink.PostureTask(self.mj_model, cost=0.0)  # cost set per iteration
             q_posture = self.posture(options)
             posture.set_target(self._to_mujoco(q_posture))
             tasks.append(posture)
@@ -247,6 +247,8 @@ class MinkIK(IKSolver):
         window_sq = math.inf
         used = options.max_iterations
         frame_task = tasks[0]
+        posture_task = tasks[1] if len(tasks) > 1 else None
+        posture_scale = 0.5 * options.posture_weight
         for iteration in range(options.max_iterations):
             q = configuration.q  # a copy of data.qpos
             # mink's frame residual is -log6(T_target^-1 T): its norm is the rotation angle and,
@@ -254,6 +256,10 @@ class MinkIK(IKSolver):
             # stall detection; success is decided on the exact errors.
             residual = frame_task.compute_qp_residual(configuration)
             error_sq = residual[1].dot(residual[1])
+            if posture_task is not None:
+                # Scaled by the error, as in the qp backend: it picks the branch far from the
+                # target and fades out near it, so the tolerance is still reached.
+                posture_task.set_cost(math.sqrt(posture_scale * error_sq))
             if error_sq < best_sq:
                 best_sq, best_q = error_sq, q
             if error_sq <= check_sq:
