@@ -97,7 +97,8 @@ class _Part:
     grip_retries: int = 0
     recoveries: int = 0
     regrasps: int = 0
-    planning_ms: list[float] = field(default_factory=list)
+    planning_ms: list[float] = field(default_factory=list)  # wall clock, every plan call
+    planning_cpu_ms: list[float] = field(default_factory=list)  # CPU time, reorientation plans
     planned_s: float = 0.0
     t_arrived: float = 0.0
     self_success: bool = False
@@ -223,6 +224,7 @@ class CellRun:
         self.exec_over_planned: list[float] = []
         self.attempt_cycles: list[dict] = []
         self.planning_ms: list[float] = []
+        self.planning_cpu_ms: list[float] = []
         self.part: _Part | None = None
         self.parts_done = 0
         self.window: list[bool] = []
@@ -493,10 +495,11 @@ class CellRun:
         part = self.part
         R_pick = part.estimate.T_world_part[:3, :3]
         R_delta = part.decision.R_world_goal @ R_pick.T
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         try:
             plan = self.planner.plan(part.estimate, [R_delta], self._q())
         except KinematicsError as error:
+            part.planning_cpu_ms.append(1000 * (time.thread_time() - c0))
             # NoFeasiblePlanError, or a part pose the planner cannot use (e.g. not resting on
             # anything it knows): either way, this hypothesis cannot be tried from here.
             part.planning_ms.append(1000 * (time.perf_counter() - t0))
@@ -505,6 +508,7 @@ class CellRun:
             self._event("infeasible", hypothesis=part.decision.hypothesis, reasons=reasons)
             return "infeasible"
         part.planning_ms.append(1000 * plan.planning_time)
+        part.planning_cpu_ms.append(1000 * (time.thread_time() - c0))
         part.plan = plan
         part.planned_s += plan.duration
         part.attempt_planned_s += plan.duration
@@ -818,6 +822,7 @@ class CellRun:
             "truth": part.truth,
         }
         self.planning_ms.extend(part.planning_ms)
+        self.planning_cpu_ms.extend(part.planning_cpu_ms)
         self.records.append(record)
         self.window.append(true_success)
         recent = self.window[-WINDOW:]
@@ -846,6 +851,7 @@ class CellRun:
     def run(self) -> dict:
         """Process every part; returns the summary (also written to ``summary.json``)."""
         self.t0 = time.perf_counter()
+        self.cpu0 = time.process_time()
         self.bar = None
         if self.options.progress:
             from tqdm import tqdm
@@ -885,6 +891,7 @@ class CellRun:
 
     def summary(self) -> dict:
         wall = time.perf_counter() - self.t0
+        cpu = time.process_time() - self.cpu0
         sim = self.world.sim_time
 
         def median(values):
@@ -915,6 +922,10 @@ class CellRun:
             "sim_time_s": sim,
             "wall_time_s": wall,
             "real_time_factor": sim / wall if wall > 0 else None,
+            # The same on CPU time: what the figures would be on an otherwise idle machine.
+            "cpu_time_s": cpu,
+            "real_time_factor_cpu": sim / cpu if cpu > 0 else None,
+            "planning_cpu_ms_median": median(self.planning_cpu_ms),
             "memory": str(self.memory_path),
             "fault": self.fault,
         }

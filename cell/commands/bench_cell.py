@@ -1,10 +1,12 @@
 """``cell bench cell``: speed and motion figures of the whole cell, as JSON.
 
-Runs the cell headless (cameras included) on a fresh memory and reports the real-time factor,
-the median cycle time in simulated seconds by reorientation kind (0, 90 and 180 degrees of
-face change, from ground truth), the median planning time per cycle, the limit violations of
-every commanded joint sample, and the executed cycle time over the planned trajectory time.
-A cycle is one attempt: perceive, plan, pick, transfer, place and camera 2's verdict.
+Runs the cell headless (cameras included) on a fresh memory and reports the real-time factor
+(wall clock; ``real_time_factor_cpu`` is the same on the process's CPU time, which a loaded
+machine does not distort), the median cycle time in simulated seconds by reorientation kind (0,
+90 and 180 degrees of face change, from ground truth), the median planning time of a plan call
+(wall clock, and ``planning_cpu_ms_median`` on CPU time), the limit violations of every
+commanded joint sample, and the executed cycle time over the planned trajectory time. A cycle
+is one attempt: perceive, plan, pick, transfer, place and camera 2's verdict.
 """
 
 from __future__ import annotations
@@ -49,6 +51,8 @@ def main(args: argparse.Namespace) -> int:
         },
         "median_cycle_s": summary["median_cycle_s"],
         "planning_ms_median": summary["planning_ms_median"],
+        "real_time_factor_cpu": summary["real_time_factor_cpu"],
+        "planning_cpu_ms_median": summary["planning_cpu_ms_median"],
         "limit_violations": summary["limit_violations"],
         "executed_over_planned": summary["executed_over_planned"],
         "parts": summary["parts"],
