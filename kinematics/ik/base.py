@@ -51,8 +51,8 @@ class IKOptions:
             so it biases the branch reached without spoiling convergence to the tolerance.
         q_posture: Posture target (``None``: the model's home configuration).
         qp_solver: "daqp" (default) or "osqp" for the limit-constrained steps.
-        seed: Seed of the random restarts (each solve starts its own generator from it, so a
-            solve is deterministic).
+        seed: Seed of the random restarts (each solve starts its own generator from it, so the
+            sequence of restarts is reproducible; how many fit the budget depends on speed).
     """
 
     position_tolerance: float = 1e-5  # [m]
