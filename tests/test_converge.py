@@ -1,0 +1,105 @@
+"""`cell experiment converge`: window maths, options, outputs, and a tiny real placed run."""
+
+from __future__ import annotations
+
+import csv
+import json
+import sqlite3
+import subprocess
+import sys
+
+import pytest
+
+from cell.exceptions import CellConfigError
+from cell.experiments.converge import (
+    WINDOW,
+    ConvergeOptions,
+    _window,
+    parts_to_threshold,
+    run_converge,
+    summarise,
+)
+
+
+def test_window_accuracy_and_parts_to_95():
+    outcomes = [False] * 10 + [True] * 200
+    w = _window(outcomes)
+    assert w[0] == 0.0 and w[9] == 0.0
+    assert w[109] == pytest.approx(1.0)
+    # The window first holds at most 5 failures at part 105 (parts 6..105).
+    assert parts_to_threshold(w) == 105
+    assert parts_to_threshold(_window([True] * 99)) is None  # never a full window
+    assert parts_to_threshold(_window([True, False] * 150)) is None
+
+
+def _fake(seed, outcomes, self_outcomes=None):
+    return {
+        "seed": seed, "true": outcomes, "self": self_outcomes or outcomes,
+        "first_true": outcomes, "attempts": [1] * len(outcomes), "wall_s": 1.0, "sim_s": 1.0,
+        "fault": None, "memory": {},
+    }  # fmt: skip
+
+
+def test_summary_keys_and_after_convergence_accuracy():
+    o = ConvergeOptions(parts=220, out="unused")
+    good = [False] * 5 + [True] * 200 + [False] + [True] * 14
+    s = summarise(o, [_fake(0, good, [True] * 220), _fake(1, [False] * 220)]).summary
+    for key in ("parts_to_95", "accuracy_after", "self_judged_accuracy_after", "curve", "motion"):
+        assert key in s
+    assert s["motion"] == "placed"
+    assert s["parts_to_95_per_repeat"][0] == WINDOW and s["parts_to_95_per_repeat"][1] is None
+    assert s["accuracy_after"] == pytest.approx(good[100:].count(True) / 120)
+    assert s["self_judged_accuracy_after"] == 1.0
+    assert len(s["curve"]) == 220
+    assert s["curve"][0] == 0.0 and s["curve"][-1] == pytest.approx((0.99 + 0.0) / 2)
+
+
+@pytest.mark.parametrize(
+    "kw, field",
+    [({"classes": "WP4"}, "--classes"), ({"motion": "teleport"}, "--motion"),
+     ({"descriptor": "surf"}, "--descriptor"), ({"prior": "maybe"}, "--prior"),
+     ({"parts": 0}, "--parts"), ({"repeats": -1}, "--repeats"), ({"workers": 1.5}, "--workers"),
+     ({"lighting": "dark"}, "--lighting"), ({"learner": "lwe"}, "--learner"),
+     ({"validation_threshold": 1.0}, "--validation-threshold")],
+)  # fmt: skip
+def test_bad_options_name_the_field(kw, field):
+    with pytest.raises(CellConfigError) as err:
+        ConvergeOptions(**kw)
+    assert field in str(err.value)
+
+
+def test_tiny_placed_run_writes_labelled_outputs(tmp_path):
+    o = ConvergeOptions(classes="WP3", parts=3, repeats=1, motion="placed", out=tmp_path / "c")
+    result = run_converge(o, plot=True)
+    s = json.loads((tmp_path / "c" / "converge.json").read_text())
+    assert s == json.loads(json.dumps(result.summary))
+    assert s["motion"] == "placed" and s["parts"] == 3 and len(s["curve"]) == 3
+    assert s["parts_to_95"] is None  # three parts never fill a window
+    assert all(0.0 <= a <= 1.0 for a in s["curve"])
+    rows = list(csv.DictReader((tmp_path / "c" / "curve.csv").open()))
+    assert len(rows) == 3 and {r["motion"] for r in rows} == {"placed"}
+    assert (tmp_path / "c" / "curve.png").stat().st_size > 1000
+    # The MLN learner's memory is a rotation memory with what camera 2 judged.
+    db = sqlite3.connect(tmp_path / "c" / "repeat_0" / "memory.sqlite")
+    faces = db.execute("SELECT COUNT(*) FROM faces").fetchone()[0]
+    hyps = db.execute("SELECT SUM(successes + failures) FROM hypotheses").fetchone()[0]
+    assert faces >= 1 and hyps >= 3
+    events = [json.loads(x) for x in (tmp_path / "c" / "repeat_0" / "events.jsonl").open()]
+    planned = [e for e in events if e["event"] == "planned"]
+    assert planned and all(e["data"]["motion"] == "placed" for e in planned)
+
+
+def test_cell_run_with_a_foreign_memory_fails_cleanly(tmp_path):
+    memory = tmp_path / "foreign.sqlite"
+    db = sqlite3.connect(memory)
+    db.execute("CREATE TABLE customers (id INTEGER)")
+    db.commit()
+    db.close()
+    code = "import sys, cell.services_mln; from cell.cli import main; sys.exit(main(sys.argv[1:]))"
+    proc = subprocess.run(
+        [sys.executable, "-c", code, "run", "--parts", "1", "--learning", "mln",
+         "--memory", str(memory), "--out", str(tmp_path / "run"), "--no-progress"],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    assert str(memory) in proc.stderr and "Traceback" not in proc.stderr
