@@ -150,19 +150,30 @@ def make_describer(descriptor: str, bins: int | None):
     return make_cloud_describer(descriptor)
 
 
-def _describer_fingerprint() -> str:
-    """A hash of perception's point-cloud code: cached descriptors of older code are stale."""
-    import perception.pointcloud as package
+def _describer_fingerprint(describer) -> str:
+    """A hash of the code behind ``describer``: its module, the modules of the
+    ``perception.pointcloud`` names it uses, and the describer base. Cached descriptors of
+    other code are stale."""
+    import inspect
+    import sys
 
-    digest = hashlib.sha1()
-    for path in sorted(Path(package.__file__).parent.glob("*.py")):
-        digest.update(path.name.encode())
-        digest.update(path.read_bytes())
+    module = sys.modules[type(describer).__module__]
+    names = {module.__name__, "perception.pointcloud.base"}
+    for value in vars(module).values():
+        name = value.__name__ if inspect.ismodule(value) else getattr(value, "__module__", None)
+        if isinstance(name, str) and name.startswith("perception."):
+            names.add(name)
+    digest = hashlib.sha1(repr(describer).encode())
+    for name in sorted(names):
+        file = getattr(sys.modules.get(name), "__file__", None)
+        if file:
+            digest.update(name.encode())
+            digest.update(Path(file).read_bytes())
     return digest.hexdigest()
 
 
-def _cache_key(views: Views, descriptor: str, bins: int | None) -> str:
-    digest = hashlib.sha1(f"{descriptor}|{bins}|{_describer_fingerprint()}".encode())
+def _cache_key(views: Views, descriptor: str, bins: int | None, describer) -> str:
+    digest = hashlib.sha1(f"{descriptor}|{bins}|{_describer_fingerprint(describer)}".encode())
     for cloud, label in zip(views.clouds, views.y, strict=True):
         digest.update(np.ascontiguousarray(cloud.xyz).tobytes())
         if cloud.rgb is not None:
@@ -182,13 +193,15 @@ def describe_views(
 
     With ``cache_dir``, descriptors are kept in ``<cache_dir>/<key>.npz`` with the timings
     measured when they were computed; the key hashes the views' points and colours, the
-    descriptor name and bins, and the source of ``perception/pointcloud``, so a cached entry is
-    reused only for the same clouds and the same describer code.
+    describer (name, bins, repr) and the source of its modules, so a cached entry is reused
+    only for the same clouds and the same describer code.
     """
     bins = bins if descriptor in BINNED_DESCRIPTORS else None
+    describer = make_describer(descriptor, bins)
     path = None
     if cache_dir is not None:
-        path = Path(cache_dir).expanduser() / f"{_cache_key(views, descriptor, bins)}.npz"
+        key = _cache_key(views, descriptor, bins, describer)
+        path = Path(cache_dir).expanduser() / f"{key}.npz"
         if path.is_file():
             with np.load(path) as stored:
                 return DescribedViews(
@@ -201,7 +214,6 @@ def describe_views(
                     float(stored["describe_seconds"]),
                     True,
                 )
-    describer = make_describer(descriptor, bins)
     rows = []
     elapsed = 0.0
     for cloud in views.clouds:
