@@ -91,9 +91,10 @@ def test_backend_solves_random_reachable_targets(arm, backend, models, solvers):
 @pytest.mark.parametrize("arm", ARMS)
 def test_qp_and_mink_reach_the_same_pose(arm, models, solvers):
     model = models[arm]
+    patient = IKOptions(time_budget=2.0)  # ten targets: never let machine load decide
     for T in _targets(model, 10, seed=99):
-        q_qp = solvers[(arm, "qp")].solve(T, model.mid_q(), RELAXED)
-        q_mink = solvers[(arm, "mink")].solve(T, model.mid_q(), RELAXED)
+        q_qp = solvers[(arm, "qp")].solve(T, model.mid_q(), patient)
+        q_mink = solvers[(arm, "mink")].solve(T, model.mid_q(), patient)
         assert q_qp.success and q_mink.success
         T_qp, T_mink = model.fk(q_qp.q), model.fk(q_mink.q)
         assert np.linalg.norm(T_qp[:3, 3] - T_mink[:3, 3]) <= 2 * TOLERANCE
