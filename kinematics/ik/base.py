@@ -136,6 +136,8 @@ class IKSolver(ABC):
         if not isinstance(model, RobotModel):
             raise TypeError(f"{type(self).__name__} needs a RobotModel, got {type(model).__name__}")
         self.model = model
+        self._q_min_list = list(map(float, model.q_min))
+        self._q_max_list = list(map(float, model.q_max))
 
     @abstractmethod
     def solve(
@@ -162,17 +164,32 @@ class IKSolver(ABC):
 
     # ------------------------------------------------------------------ shared helpers
     def check_target(self, T_world_target: np.ndarray) -> np.ndarray:
-        """The target as a float 4x4 array, or :class:`InvalidTargetError`."""
+        """The target as a float 4x4 array, or :class:`InvalidTargetError`.
+
+        The checks run on Python floats: for a 4x4 matrix that is several times cheaper than
+        numpy's per-call overhead, and every solve pays for them.
+        """
         T = np.asarray(T_world_target, dtype=float)
         if T.shape != (4, 4):
             raise InvalidTargetError(f"IK target must be a 4x4 transform, got shape {T.shape}")
-        if not np.isfinite(T).all():
-            raise InvalidTargetError(f"IK target has NaN/Inf entries: {T.tolist()}")
-        R = T[:3, :3]
-        if np.abs(R @ R.T - np.eye(3)).max() > 1e-6 or np.linalg.det(R) < 0:
-            raise InvalidTargetError(f"IK target rotation is not orthonormal: {R.tolist()}")
-        if np.abs(T[3] - (0.0, 0.0, 0.0, 1.0)).max() > 1e-12:
-            raise InvalidTargetError(f"IK target last row must be [0, 0, 0, 1], got {T[3]}")
+        rows = T.tolist()
+        if not all(math.isfinite(v) for row in rows for v in row):
+            raise InvalidTargetError(f"IK target has NaN/Inf entries: {rows}")
+        (a, b, c, _), (d, e, f, _), (g, h, i, _), last = rows
+        # R R^T = I (rows orthonormal) and det R = +1 (no reflection).
+        gram = (
+            a * a + b * b + c * c - 1.0,
+            d * d + e * e + f * f - 1.0,
+            g * g + h * h + i * i - 1.0,
+            a * d + b * e + c * f,
+            a * g + b * h + c * i,
+            d * g + e * h + f * i,
+        )
+        determinant = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+        if max(abs(v) for v in gram) > 1e-6 or determinant < 0.0:
+            raise InvalidTargetError(f"IK target rotation is not orthonormal: {rows[:3]}")
+        if last != [0.0, 0.0, 0.0, 1.0]:
+            raise InvalidTargetError(f"IK target last row must be [0, 0, 0, 1], got {last}")
         return T
 
     def check_seed(self, q_seed: np.ndarray) -> np.ndarray:
@@ -184,9 +201,15 @@ class IKSolver(ABC):
                 f"IK seed for {model.name} must have shape ({model.nq},) for joints "
                 f"{list(model.joint_names)}, got shape {q.shape}"
             )
-        if not np.isfinite(q).all():
-            raise InvalidConfigurationError(f"IK seed has NaN/Inf entries: {q.tolist()}")
-        return np.clip(q, model.q_min, model.q_max)
+        values = q.tolist()
+        if not all(math.isfinite(v) for v in values):
+            raise InvalidConfigurationError(f"IK seed has NaN/Inf entries: {values}")
+        if all(
+            low <= v <= high
+            for v, low, high in zip(values, self._q_min_list, self._q_max_list, strict=True)
+        ):
+            return q
+        return np.minimum(np.maximum(q, model.q_min), model.q_max)
 
     def posture(self, options: IKOptions) -> np.ndarray:
         """The posture target of ``options`` (the home configuration by default)."""

@@ -198,7 +198,7 @@ class MinkIK(IKSolver):
         restarts = 0
         rng = None
         while True:
-            q, success, used, error_sq = self._descend(q, T, tasks, options, deadline)
+            q, success, used, error_sq, _ = self._descend(q, T, tasks, options, deadline)
             iterations += used
             if error_sq < best[0]:
                 best = (error_sq, q)
@@ -212,6 +212,7 @@ class MinkIK(IKSolver):
             q = self._q_mid + scale * self._q_half * rng.uniform(-1.0, 1.0, self.model.nq)
             restarts += 1
         q = best[1]
+        # Measured by Pinocchio like every backend (MuJoCo's FK agrees to ~1e-15).
         position_error, rotation_error = self.pose_errors(q, T)
         return IKResult(
             q=q,
@@ -232,8 +233,8 @@ class MinkIK(IKSolver):
         tasks: list,
         options: IKOptions,
         deadline: float,
-    ) -> tuple[np.ndarray, bool, int, float]:
-        """One mink descent from ``q``: (best q, success, iterations, best squared error)."""
+    ) -> tuple[np.ndarray, bool, int, float, tuple[float, float] | None]:
+        """One mink descent from ``q``: as :meth:`kinematics.ik.qp.QPIK._descend`."""
         configuration = self.configuration
         data = configuration.data
         site_id = self._site_id
@@ -265,8 +266,9 @@ class MinkIK(IKSolver):
             if error_sq <= check_sq:
                 d = p_target - data.site_xpos[site_id]
                 w = pin.log3(R_target.dot(data.site_xmat[site_id].reshape(3, 3).T))
-                if d.dot(d) <= position_tolerance_sq and w.dot(w) <= rotation_tolerance_sq:
-                    return q, True, iteration + 1, error_sq
+                position_sq, rotation_sq = d.dot(d), w.dot(w)
+                if position_sq <= position_tolerance_sq and rotation_sq <= rotation_tolerance_sq:
+                    return q, True, iteration + 1, error_sq, (position_sq, rotation_sq)
             if iteration % _STALL_WINDOW == 0:
                 if iteration and error_sq > _STALL_RATIO * window_sq:
                     used = iteration + 1
@@ -287,7 +289,7 @@ class MinkIK(IKSolver):
             q_next[q_next <= q_min + _ON_LIMIT] = q_min[q_next <= q_min + _ON_LIMIT]
             q_next[q_next >= q_max - _ON_LIMIT] = q_max[q_next >= q_max - _ON_LIMIT]
             configuration.update(q_next)
-        return best_q, False, used, best_sq
+        return best_q, False, used, best_sq, None
 
     def step(
         self, tasks: list, options: IKOptions, first_residual: tuple | None = None

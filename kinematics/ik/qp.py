@@ -120,7 +120,7 @@ class QPIK(IKSolver):
         restarts = 0
         rng = None
         while True:
-            q, success, used, error_sq = self._descend(
+            q, success, used, error_sq, errors_sq = self._descend(
                 q, p_target, R_target, q_posture, options, deadline
             )
             iterations += used
@@ -138,7 +138,10 @@ class QPIK(IKSolver):
             q = self._q_mid + scale * self._q_half * rng.uniform(-1.0, 1.0, self._nq)
             restarts += 1
         q = best[1]
-        position_error, rotation_error = self.pose_errors(q, T)
+        if success:  # the descent measured them at q, exactly as pose_errors does
+            position_error, rotation_error = map(math.sqrt, errors_sq)
+        else:
+            position_error, rotation_error = self.pose_errors(q, T)
         return IKResult(
             q=q,
             success=(
@@ -159,8 +162,13 @@ class QPIK(IKSolver):
         q_posture: np.ndarray,
         options: IKOptions,
         deadline: float,
-    ) -> tuple[np.ndarray, bool, int, float]:
-        """One damped descent from ``q``: (best q, success, iterations, best squared error)."""
+    ) -> tuple[np.ndarray, bool, int, float, tuple[float, float] | None]:
+        """One damped descent from ``q``.
+
+        Returns:
+            (best q, success, iterations, best squared error, squared position and rotation
+            errors of q on success else None).
+        """
         model, data, frame_id = self._pin_model, self._pin_data, self._frame_id
         q_min, q_max, n = self._q_min, self._q_max, self._nq
         q_min_list, q_max_list = self._q_min_list, self._q_max_list
@@ -197,10 +205,9 @@ class QPIK(IKSolver):
                 best_sq, best_q = error_sq, q
             if error_sq <= tolerance_sq:
                 position_sq = e[0] * e[0] + e[1] * e[1] + e[2] * e[2]
-                if position_sq <= position_tolerance_sq and (
-                    error_sq - position_sq <= rotation_tolerance_sq
-                ):
-                    return q, True, iteration + 1, error_sq
+                rotation_sq = e[3] * e[3] + e[4] * e[4] + e[5] * e[5]
+                if position_sq <= position_tolerance_sq and rotation_sq <= rotation_tolerance_sq:
+                    return q, True, iteration + 1, error_sq, (position_sq, rotation_sq)
             if iteration % _STALL_WINDOW == 0:
                 if iteration and error_sq > _STALL_RATIO * window_sq:
                     used = iteration + 1
@@ -249,7 +256,7 @@ class QPIK(IKSolver):
                     pinned = np.flatnonzero(at_lower | at_upper).tolist()
                     sides = [1.0 if at_upper[j] else -1.0 for j in pinned]
             q = q_next
-        return best_q, False, used, best_sq
+        return best_q, False, used, best_sq, None
 
     def _bounded_step(self, q: np.ndarray, solver: str) -> np.ndarray | None:
         """``argmin 1/2 dq^T H dq - g^T dq`` subject to ``q_min - q <= dq <= q_max - q``."""
