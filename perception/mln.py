@@ -204,6 +204,11 @@ def _pair(a: int, b: int) -> tuple[int, int]:
     return (a, b) if a <= b else (b, a)
 
 
+def _aspect(geometry: ObjectGeometry) -> float:
+    """Length over width of a footprint (>= 1)."""
+    return geometry.size_m[0] / max(geometry.size_m[1], 1e-9)
+
+
 def _mapped_keys(descriptor, mapping: dict[int, int]) -> dict:
     """The descriptor's formulas keyed by relabelled (label, neighbours), heaviest kept."""
     out: dict = {}
@@ -390,11 +395,18 @@ class MLNDescriptor(FaceDescriptor):
         return {f.key: f for f in self.formulas}
 
     @cached_property
-    def label_stats(self) -> dict[int, tuple[float, float, float]]:
+    def label_stats(self) -> dict[int, tuple[float, ...]]:
         """Per label, averaged over frames: (area fraction, std along and across the object's
-        long axis [m]); the long axis is the genuine footprint's (``geometry.yaw_rad``)."""
+        long axis [m], orientation (e cos 2t, e sin 2t) of its key atoms).
+
+        The long axis is the genuine footprint's (``geometry.yaw_rad``). A key atom's
+        orientation is the angle t of its own principal axis from that long axis, with
+        elongation e = (l1 - l2) / (l1 + l2) of its covariance; doubling the angle makes it
+        indifferent to the long axis' half-turn ambiguity. Stripes along and across a face
+        differ here even when their neighbour relations are the same.
+        """
         c, s_ = math.cos(self.geometry.yaw_rad), math.sin(self.geometry.yaw_rad)
-        acc: dict[int, np.ndarray] = defaultdict(lambda: np.zeros(4))
+        acc: dict[int, np.ndarray] = defaultdict(lambda: np.zeros(6))
         n_frames = 0
         for atoms in self.frames:
             total = float(sum(a.area_px for a in atoms))
@@ -405,15 +417,29 @@ class MLNDescriptor(FaceDescriptor):
                 xx, xy, yy = a.moments_m2
                 along = c * c * xx + 2 * c * s_ * xy + s_ * s_ * yy
                 across = s_ * s_ * xx - 2 * c * s_ * xy + c * c * yy
+                # own covariance in the object frame (u along the long axis, v across)
+                mx, my = a.centroid_m
+                cu, cv = c * mx + s_ * my, -s_ * mx + c * my
+                cross = (c * c - s_ * s_) * xy + c * s_ * (yy - xx)
+                suu, svv, suv = along - cu * cu, across - cv * cv, cross - cu * cv
+                trace = suu + svv
+                if trace > 1e-12:
+                    # e cos 2t = (suu - svv) / trace, e sin 2t = 2 suv / trace
+                    o_cos, o_sin = (suu - svv) / trace, 2.0 * suv / trace
+                else:
+                    o_cos = o_sin = 0.0
+                w = a.area_px
                 acc[a.label] += np.array(
-                    [a.area_px / total, along * a.area_px, across * a.area_px, a.area_px]
+                    [w / total, along * w, across * w, o_cos * w, o_sin * w, w]
                 )
         out = {}
-        for label, (frac, along, across, area) in acc.items():
+        for label, (frac, along, across, o_cos, o_sin, area) in acc.items():
             out[label] = (
                 frac / max(n_frames, 1),
                 math.sqrt(max(along / area, 0.0)),
                 math.sqrt(max(across / area, 0.0)),
+                o_cos / area,
+                o_sin / area,
             )
         return out
 
@@ -629,6 +655,9 @@ class MLNDescriber(FaceDescriber):
             a different candidate label (:meth:`align`) [8-bit levels].
         merge_tolerance: Touching segments closer than this in mean colour are one segment
             (:func:`perception.quantize.merge_similar`) [8-bit levels].
+        orientation_sigma: Std-dev of the key atoms' orientation terms (e cos 2t, e sin 2t).
+        square_aspect: Footprints with length / width below this have no reliable long axis;
+            their layout terms are also compared a quarter turn apart.
         border_frames: Also learn from frames in which the object touches the image border.
     """
 
@@ -647,6 +676,8 @@ class MLNDescriber(FaceDescriber):
         attribute_weight: float = 1.0,
         colour_tolerance: float = 30.0,
         merge_tolerance: float = 20.0,
+        orientation_sigma: float = 0.25,
+        square_aspect: float = 1.08,
         border_frames: bool = False,
     ) -> None:
         super().__init__(threshold)
@@ -668,6 +699,10 @@ class MLNDescriber(FaceDescriber):
             raise InvalidInputError(f"geometry_weight must be >= 0, got {geometry_weight}")
         if not attribute_weight >= 0:
             raise InvalidInputError(f"attribute_weight must be >= 0, got {attribute_weight}")
+        if not square_aspect >= 1.0:
+            raise InvalidInputError(f"square_aspect must be >= 1, got {square_aspect}")
+        if not orientation_sigma > 0:
+            raise InvalidInputError(f"orientation_sigma must be > 0, got {orientation_sigma}")
         if not merge_tolerance >= 0:
             raise InvalidInputError(f"merge_tolerance must be >= 0, got {merge_tolerance}")
         if not colour_tolerance >= 0:
@@ -682,6 +717,8 @@ class MLNDescriber(FaceDescriber):
         self.attribute_weight = float(attribute_weight)
         self.colour_tolerance = float(colour_tolerance)
         self.merge_tolerance = float(merge_tolerance)
+        self.orientation_sigma = float(orientation_sigma)
+        self.square_aspect = float(square_aspect)
         self.border_frames = bool(border_frames)
 
     def describe(
@@ -835,32 +872,48 @@ class MLNDescriber(FaceDescriber):
     ) -> float:
         """Log-kernel on the key atoms' attributes, label by label (after :meth:`align`).
 
-        With f(l) a label's share of the object's area and (a(l), c(l)) the spread of its
-        pixels along and across the object's long axis:
-        ``-1/2 [(sum_l |f_q(l) - f_c(l)|) / 0.3]^2 - 1/2 sum_l f(l) |d spread(l)|^2 / s^2``
-        with s = 1.5 ``length_sigma_m``. Spreads tell a pattern's orientation on the face
-        (stripes along or across), which neighbour relations alone cannot.
+        With f(l) a label's share of the object's area, (a(l), c(l)) the spread of its
+        pixels along and across the object's long axis and o(l) its key atoms' orientation
+        (:attr:`MLNDescriptor.label_stats`):
+        ``-1/2 [(sum_l |f_q(l) - f_c(l)|) / 0.3]^2
+        - 1/2 sum_l min(f_q, f_c) (|d spread(l)|^2 / s^2 + |d o(l)|^2 / s_o^2)``
+        with s = 1.5 ``length_sigma_m`` and s_o = ``orientation_sigma``. Spreads and
+        orientations tell a pattern's layout on the face (stripes along or across), which
+        neighbour relations alone cannot.
         """
         mapping = mapping or {}
-        sq: dict[int, list] = {}
-        for label, (f, a, c) in query.label_stats.items():
+        sq: dict[int, np.ndarray] = {}
+        for label, stats in query.label_stats.items():
             m = mapping.get(label, label)
+            v = np.asarray(stats)
             if m in sq:  # two query labels on one candidate label: area-weighted merge
-                f0, a0, c0 = sq[m]
-                sq[m] = [f0 + f, (a0 * f0 + a * f) / (f0 + f), (c0 * f0 + c * f) / (f0 + f)]
+                f0, f = sq[m][0], v[0]
+                merged = (sq[m] * f0 + v * f) / max(f0 + f, 1e-12)
+                merged[0] = f0 + f
+                sq[m] = merged
             else:
-                sq[m] = [f, a, c]
-        sc = candidate.label_stats
+                sq[m] = v
+        sc = {k: np.asarray(v) for k, v in candidate.label_stats.items()}
         l1 = 0.0
-        spread = 0.0
         sigma = 1.5 * self.length_sigma_m
+        zero = np.zeros(5)
+        # A (nearly) square footprint has no long axis: its "along" may be the other's
+        # "across". Then the layout terms are also tried a quarter turn apart (spreads swap,
+        # doubled angles turn by pi) and the better fit counts.
+        turns = [False]
+        if min(_aspect(query.geometry), _aspect(candidate.geometry)) < self.square_aspect:
+            turns.append(True)
+        spread = [0.0] * len(turns)
         for label in set(sq) | set(sc):
-            fq, aq, cq = sq.get(label, (0.0, 0.0, 0.0))
-            fc, ac, cc = sc.get(label, (0.0, 0.0, 0.0))
-            l1 += abs(fq - fc)
+            q, c = sq.get(label, zero), sc.get(label, zero)
+            l1 += abs(q[0] - c[0])
             if label in sq and label in sc:
-                spread += min(fq, fc) * ((aq - ac) ** 2 + (cq - cc) ** 2) / sigma**2
-        return -0.5 * (l1 / 0.3) ** 2 - 0.5 * spread
+                w = min(q[0], c[0])
+                for t, turned in enumerate(turns):
+                    qa, qc, qo = (q[2], q[1], -q[3:5]) if turned else (q[1], q[2], q[3:5])
+                    spread[t] += w * ((qa - c[1]) ** 2 + (qc - c[2]) ** 2) / sigma**2
+                    spread[t] += w * float(np.sum((qo - c[3:5]) ** 2)) / self.orientation_sigma**2
+        return -0.5 * (l1 / 0.3) ** 2 - 0.5 * min(spread)
 
     def log_similarity(self, query: MLNDescriptor, candidate: MLNDescriptor) -> float:
         """PLL per atom + geometry + attributes (the log of :meth:`similarity`)."""

@@ -105,6 +105,7 @@ def test_zernike_is_rotation_invariant(background):
     ("cls", "kwargs"),
     [
         (SIFTDescriber, {"ratio": 0}),
+        (SIFTDescriber, {"reprojection_px": 0}),
         (BRISKDescriber, {"ratio": 1.5}),
         (ORBDescriber, {"side_px": 4}),
         (SIFTDescriber, {"threshold": -0.1}),

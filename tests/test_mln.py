@@ -239,6 +239,8 @@ def test_unidentified_below_threshold_and_co_clusters(backgrounds, gallery):
         {"attribute_weight": -1},
         {"colour_tolerance": -1},
         {"merge_tolerance": -1},
+        {"orientation_sigma": 0},
+        {"square_aspect": 0.5},
     ],
 )
 def test_constructor_validation(kwargs):

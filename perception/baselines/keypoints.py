@@ -2,9 +2,14 @@
 
 Where it sits: genuine-frame patch (:mod:`perception.baselines.crop`) -> OpenCV keypoints and
 descriptors -> a :class:`KeypointDescriptor` -> matching with Lowe's ratio test. The similarity
-of two descriptors is the Dice ratio of ratio-test survivors,
+of two descriptors is the Dice ratio of one-to-one ratio-test survivors,
 ``2 * good / (n_query + n_candidate)``, in [0, 1]; a face with fewer than two keypoints (a plain
-face) has similarity 0 to everything, which is exactly the weakness seed 000 points out.
+face) has similarity 0 to everything, which is exactly the weakness seed 000 points out. With
+``verify``, only survivors that agree on one similarity transform (RANSAC) count, the 2-D
+analogue of B-SIFT's registration step. It is off by default: on camera 1's 160 px images
+(faces of 30-70 px) it did not improve identification in the descriptor benchmark. Matches are
+one-to-one (a candidate keypoint counts once), so a face with few keypoints cannot "match"
+every query through many-to-one pairs.
 """
 
 from __future__ import annotations
@@ -73,13 +78,31 @@ class KeypointDescriber(FaceDescriber):
         threshold: Similarity below which a query is unidentified.
         ratio: Lowe's ratio-test threshold, in (0, 1].
         side_px: Length of the patch's longer side [px].
+        verify: Keep only ratio-test survivors consistent with one similarity transform
+            (rotation, scale, shift; RANSAC), as a registration-enhanced SIFT does.
+        reprojection_px: RANSAC inlier distance in the patch [px].
+        inset_px: Keypoints are detected this far inside the object's outline (negative:
+            outside it too) [patch px].
     """
 
     descriptor_type = KeypointDescriptor
     norm: int = cv2.NORM_L2
 
-    def __init__(self, threshold: float = 0.1, ratio: float = 0.8, side_px: int = 128) -> None:
+    def __init__(
+        self,
+        threshold: float = 0.1,
+        ratio: float = 0.8,
+        side_px: int = 128,
+        verify: bool = False,
+        reprojection_px: float = 4.0,
+        inset_px: int = 0,
+    ) -> None:
         super().__init__(threshold)
+        if not reprojection_px > 0:
+            raise InvalidInputError(f"reprojection_px must be > 0, got {reprojection_px}")
+        self.verify = bool(verify)
+        self.reprojection_px = float(reprojection_px)
+        self.inset_px = int(inset_px)
         if not 0.0 < ratio <= 1.0:
             raise InvalidInputError(f"ratio must be in (0, 1], got {ratio}")
         if int(side_px) < 16:
@@ -104,7 +127,11 @@ class KeypointDescriber(FaceDescriber):
     ) -> KeypointDescriptor:
         series = segment_series(frames, background)
         patch = object_patch(series.genuine_view, self.side_px)
-        mask = cv2.dilate(patch.mask.astype(np.uint8) * 255, np.ones((5, 5), np.uint8))
+        mask = patch.mask.astype(np.uint8) * 255
+        if self.inset_px > 0:  # keypoints on the face's own texture, not on its outline
+            mask = cv2.erode(mask, np.ones((2 * self.inset_px + 1,) * 2, np.uint8))
+        elif self.inset_px < 0:
+            mask = cv2.dilate(mask, np.ones((1 - 2 * self.inset_px,) * 2, np.uint8))
         keypoints, desc = self._detector().detectAndCompute(patch.grey, mask)
         dtype = np.uint8 if self.norm == cv2.NORM_HAMMING else np.float32
         if desc is None or len(keypoints) == 0:
@@ -123,8 +150,24 @@ class KeypointDescriber(FaceDescriber):
         nq, nc = len(query.descriptors), len(candidate.descriptors)
         if nq < 2 or nc < 2:
             return 0.0
-        good = 0
-        for pair in self._matcher.knnMatch(query.descriptors, candidate.descriptors, k=2):
-            if len(pair) == 2 and pair[0].distance < self.ratio * pair[1].distance:
-                good += 1
-        return 2.0 * good / (nq + nc)
+        good = [
+            pair[0]
+            for pair in self._matcher.knnMatch(query.descriptors, candidate.descriptors, k=2)
+            if len(pair) == 2 and pair[0].distance < self.ratio * pair[1].distance
+        ]
+        # one-to-one: a candidate keypoint counts once, with its best query match (else a
+        # face with two keypoints "matches" every query through many-to-one pairs)
+        best: dict[int, cv2.DMatch] = {}
+        for m in good:
+            if m.trainIdx not in best or m.distance < best[m.trainIdx].distance:
+                best[m.trainIdx] = m
+        good = list(best.values())
+        count = len(good)
+        if self.verify and count >= 3:
+            src = query.points_px[[m.queryIdx for m in good]].reshape(-1, 1, 2)
+            dst = candidate.points_px[[m.trainIdx for m in good]].reshape(-1, 1, 2)
+            _, inliers = cv2.estimateAffinePartial2D(
+                src, dst, method=cv2.RANSAC, ransacReprojThreshold=self.reprojection_px
+            )
+            count = int(inliers.sum()) if inliers is not None else 0
+        return 2.0 * count / (nq + nc)
