@@ -35,7 +35,10 @@ import numpy as np
 from perception.exceptions import InvalidInputError, NoObjectError
 from perception.frames import RGBDFrame
 
+FLAT_COLOUR_DELTA = 40  # [8-bit levels] colour rule of frames without depth relief
+
 __all__ = [
+    "FLAT_COLOUR_DELTA",
     "Background",
     "ObjectGeometry",
     "ObjectView",
@@ -215,10 +218,20 @@ class Background:
 
 
 def _fallback_foreground(frame: RGBDFrame, min_height_m: float) -> np.ndarray:
-    """Without a background: pixels clearly nearer than the image border's median depth."""
+    """Without a background: pixels clearly nearer than the image border's median depth.
+
+    A frame without relief (a prior image such as ``target.png`` given a flat depth map) falls
+    back to colour: pixels far from the border's median colour (more than ``FLAT_COLOUR_DELTA``
+    levels in some channel).
+    """
     d = frame.depth_m
     border = np.concatenate([d[0], d[-1], d[:, 0], d[:, -1]])
-    return (np.median(border) - d) > min_height_m
+    near = (np.median(border) - d) > min_height_m
+    if near.any():
+        return near
+    rgb = frame.rgb.astype(np.int16)
+    ring = np.concatenate([rgb[0], rgb[-1], rgb[:, 0], rgb[:, -1]])
+    return np.abs(rgb - np.median(ring, axis=0)).max(axis=2) > FLAT_COLOUR_DELTA
 
 
 class ObjectGeometry(NamedTuple):
@@ -372,7 +385,8 @@ def segment_series(
     Args:
         frames: The series (at least one frame), all of one camera.
         background: The camera's empty scene. Without one, foreground is whatever is clearly
-            nearer than the median depth of the image border, and colours are not corrected.
+            nearer than the median depth of the image border (or, in a frame without depth
+            relief, differs in colour from the border), and colours are not corrected.
         min_blob_px: Blobs smaller than this are dropped (default: the background's).
         fallback_min_height_m: Height threshold of the no-background rule [m].
 

@@ -256,3 +256,14 @@ def test_series_palette_describes_too(backgrounds):
         != MLNDescriber().describe(synth.arrival_series(paint, size), backgrounds[0.3]).palette
     )
     assert len(d.formulas) >= 4
+
+
+def test_yaw_against_a_prior_image_without_depth(describer, backgrounds):
+    """Camera 2's view against a target image (RGB only, given a flat depth map)."""
+    paint, size = FACES["quadrants"]
+    target = synth.render_face(paint, size, yaw=0.0)
+    target = target._replace(depth_m=np.full_like(target.depth_m, 0.245))
+    prior = describer.describe([target], None)
+    seen = describer.describe([synth.render_face(paint, size, yaw=0.7)], backgrounds[0.3])
+    est = relative_yaw(seen, prior)
+    assert abs(est.yaw_rad + 0.7) < 0.05

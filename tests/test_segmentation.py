@@ -65,6 +65,14 @@ def test_without_background_uses_depth(background):
     assert math.isnan(series.geometry.height_m)
 
 
+def test_flat_depth_falls_back_to_colour():
+    """A prior image (RGB only) given a flat depth map is still segmented."""
+    frame = synth.render_face(synth.plain(BLUE), (0.04, 0.03), yaw=0.3)
+    flat = frame._replace(depth_m=np.full_like(frame.depth_m, 0.245))
+    series = segment_series([flat], None)
+    assert series.geometry.area_m2 == pytest.approx(0.04 * 0.03, rel=0.05)
+
+
 def _frame(**change):
     f = synth.render_face(synth.plain(RED), (0.04, 0.03))
     return f._replace(**change)
