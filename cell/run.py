@@ -771,6 +771,8 @@ class CellRun:
             self._event("tracking_error", error=error.error)
             return "tracking_lost"
         self._event("cleared", into_bin=done)
+        if not done:
+            self._absorb_debris()
         self._finish_part("success")
         return "cleared"
 
@@ -791,8 +793,31 @@ class CellRun:
             self.world.wait(2.5 * self.world.belt_length / self.config.conveyor.speed)
             self.world.stop_belt()
         self._event("rejected", into_bin=done, seen_by=where)
+        if not done:
+            self._absorb_debris()
         self._finish_part("reject")
         return "rejected"
+
+    def _absorb_debris(self) -> None:
+        """A part the arm could not remove lies in a camera's view for good: that view's
+        empty scene has changed, so its background is learned again (arm at home, nothing
+        else moving), or every later frame would find the old part instead of the new one."""
+        for name, spec in (("camera1", self.config.camera1), ("camera2", self.config.camera2)):
+            if self._seen_by(name, spec):
+                self.perception.fit_background(name, [self.world.render(spec) for _ in range(3)])
+                if name == "camera2":
+                    self.validator.background = self.perception.backgrounds["camera2"]
+                self._event("background_refit", camera=name)
+        self._found_at = -1
+
+    def _seen_by(self, name: str, spec) -> bool:
+        from perception.exceptions import PerceptionError
+
+        try:
+            self.perception.locate(name, self.world.render(spec))
+        except PerceptionError:
+            return False
+        return True
 
     def on_recover(self) -> str:
         part = self.part

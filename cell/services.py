@@ -350,7 +350,12 @@ class EliminateLearner(LearningService):
         if not self.targets:
             raise MemoryFileError("the eliminate learner needs at least one target image")
         self.size_tolerance = float(size_tolerance)
-        self.colour_weight = 1.0
+        # Weights of the ranking terms: relative size mismatch + yaw_weight * yaw mismatch [rad]
+        # + colour_weight * (1 - chromaticity overlap with the target). Measured on 16 arrivals
+        # (oracle rank of the right hypothesis), colour only hurts: a part's top face rarely
+        # has the target's colours, so it is off by default.
+        self.yaw_weight = 0.5
+        self.colour_weight = 0.0
         self._ranked: dict[int, tuple] = {}
         self._descriptors: dict[int, Any] = {}  # face id -> descriptor (rows never change)
         self.path = Path(memory_path)
@@ -423,7 +428,7 @@ class EliminateLearner(LearningService):
                 period = math.pi / 2 if target.square else math.pi
                 d = (yaw - target.yaw_rad) % period
                 yaw_err = min(d, period - d)
-                score = size_err + 0.5 * yaw_err + self.colour_weight * colour
+                score = size_err + self.yaw_weight * yaw_err + self.colour_weight * colour
                 scored.append((score, t_index, h))
         scored.sort()
         ranked = [(self.targets[t].part_type, h) for _, t, h in scored]

@@ -94,7 +94,7 @@ class Validator:
         min_height: Height above the empty station that counts as part [m].
     """
 
-    def __init__(self, empty_controlled, background, threshold: float = 0.52,
+    def __init__(self, empty_controlled, background, threshold: float = 0.55,
                  min_height: float = 0.004) -> None:  # fmt: skip
         if not 0.0 < threshold < 1.0:
             raise CellError(f"validation threshold must be in (0, 1), got {threshold!r}")
