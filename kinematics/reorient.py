@@ -175,8 +175,11 @@ class PlannerOptions:
         lift_height: Straight lift after the grasp, and the pre-place height above the place
             pose, in world +z [m].
         place_clearance: The part is released this high above the support [m].
-        press_depth: The cup's tip is aimed this far inside the grasped face [m], so it really
-            touches.
+        press_depth: For grasps from above, the cup's tip is aimed this far inside the grasped
+            face [m], so it really touches (it presses the part onto its support).
+        side_standoff: For side grasps, the tip stops this far short of the face [m]: pressing
+            sideways would push the part along its support. It must stay below the cup's attach
+            distance (``cell.tool.SuctionSpec.attach_distance``, 6 mm by default).
         roll_step_deg: Tool rolls about the face normal: 0, step, 2 step, ... < 360 [deg].
         side_grasp_min_height: Side grasps (tool more than 45° from vertical) are tried only on
             faces whose centre is at least this high above world z = 0 (the table top) [m], at
@@ -201,6 +204,7 @@ class PlannerOptions:
     lift_height: float = 0.08  # [m]
     place_clearance: float = 0.005  # [m]
     press_depth: float = 0.002  # [m]
+    side_standoff: float = 0.002  # [m]
     roll_step_deg: float = 90.0  # [deg]
     side_grasp_min_height: float = 0.08  # [m]
     max_detailed: int = 4
@@ -228,7 +232,7 @@ class PlannerOptions:
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
                 raise KinematicsError(f"PlannerOptions.{name} must be > 0, got {value!r}")
-        for name in ("place_clearance", "press_depth", "side_grasp_min_height"):
+        for name in ("place_clearance", "press_depth", "side_standoff", "side_grasp_min_height"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
                 raise KinematicsError(f"PlannerOptions.{name} must be >= 0, got {value!r}")
@@ -770,7 +774,7 @@ class ReorientationPlanner:
         options = IKOptions(
             position_tolerance=self.options.ik_tolerance,
             rotation_tolerance=10 * self.options.ik_tolerance,
-            time_budget=0.05,
+            time_budget=0.5,  # a cap only: the restarts bound it, so seeds do not vary with load
             max_restarts=8,
         )
         up = np.array([0.0, 0.0, 1.0])
@@ -823,7 +827,11 @@ class ReorientationPlanner:
         return self.collision is None or not self.collision.in_collision(q)
 
     # ------------------------------------------------------------------ geometry
-    def _T_part_tool(self, face: str, roll: float, extents: np.ndarray) -> np.ndarray:
+    def _T_part_tool(
+        self, face: str, roll: float, extents: np.ndarray, inset: float | None = None
+    ) -> np.ndarray:
+        """The cup on ``face``: tool z = -normal, the lip ``inset`` inside the face (negative:
+        short of it; default ``press_depth``)."""
         axis, sign = FACES[face]
         n = np.zeros(3)
         n[axis] = sign
@@ -832,7 +840,8 @@ class ReorientationPlanner:
         x[(axis + 1) % 3] = 1.0
         y = np.cross(z, x)
         R = np.column_stack([x, y, z]) @ _rot_z(roll)
-        p = n * extents[axis] / 2.0 + z * self.options.press_depth
+        inset = self.options.press_depth if inset is None else inset
+        p = n * extents[axis] / 2.0 + z * inset
         return make_T(R, p)
 
     def _low_side_grasp(self, T_world_part: np.ndarray, face: str, extents: np.ndarray) -> bool:
@@ -944,7 +953,11 @@ class ReorientationPlanner:
                         f"({o.side_grasp_min_height} m): the hand would hit the table"
                     )
                     continue
-                T_part_tool = self._T_part_tool(face, 0.0, extents)
+                # A cup pressed sideways into a resting part pushes it along its support: side
+                # grasps stop short of the face (the cup seals within its attach distance).
+                from_above = sign * R_pick[2, axis] > math.sqrt(0.5)
+                inset = o.press_depth if from_above else -o.side_standoff
+                T_part_tool = self._T_part_tool(face, 0.0, extents, inset)
                 if face not in pick_ik:
                     pick_ik[face] = self._pick_rolls(T_pick @ T_part_tool, q_start, rolls)
                 if isinstance(pick_ik[face], str):

@@ -34,9 +34,9 @@ def panda(cell):
 
 
 def _ik(model, T, seed=None):
-    result = QPIK(model).solve(
-        T, model.q_home if seed is None else seed, IKOptions(time_budget=0.05)
-    )
+    # Restarts, not the clock, bound the solve: the test does not depend on the machine's load.
+    options = IKOptions(time_budget=2.0, max_restarts=30)
+    result = QPIK(model).solve(T, model.q_home if seed is None else seed, options)
     assert result.success
     return result.q
 

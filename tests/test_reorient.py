@@ -17,6 +17,7 @@ from cell.collision import PyBulletCollisionChecker
 from cell.layout import load_cell_config
 from kinematics.arm_config import load_arm_config
 from kinematics.exceptions import KinematicsError, NoFeasiblePlanError, TrajectoryError
+from kinematics.ik.base import IKOptions
 from kinematics.ik.qp import QPIK
 from kinematics.model import RobotModel
 from kinematics.reorient import (
@@ -40,6 +41,17 @@ CUP_LENGTH = 0.03  # [m] the cell's default suction cup (cell.layout.SuctionConf
 BELT_TOP = 0.02  # [m] urdf/cell.toml conveyor.top_z
 EXTENTS = np.array([0.04, 0.03, 0.035])
 YAW = 0.3
+
+
+# Restarts, not the clock, bound these solves, so the tests do not depend on the machine's load.
+DETERMINISTIC_IK = IKOptions(time_budget=2.0, max_restarts=30)
+
+
+def solve_ik(model, T, seed=None):
+    result = QPIK(model).solve(T, model.q_home if seed is None else seed, DETERMINISTIC_IK)
+    assert result.success
+    assert np.linalg.norm(model.fk(result.q)[:3, 3] - T[:3, 3]) < 1e-3
+    return result.q
 
 
 class Setup:
@@ -339,7 +351,7 @@ def test_a_start_in_collision_may_be_left(panda):
     contact (only samples after the first clear one must be clear)."""
     x, y = panda.site.xy
     T_in = make_T(np.diag([1.0, -1, -1]), [x, y, panda.site.top_z - 0.02])
-    q_in = QPIK(panda.model).solve(T_in, panda.model.q_home).q
+    q_in = solve_ik(panda.model, T_in)
     assert panda.collision.in_collision(q_in)
     plan = panda.planner.plan(panda.box, [np.eye(3)], q_in, pick_support_z=BELT_TOP)
     approach = plan.motions[0].trajectory
