@@ -202,7 +202,7 @@ class PlannerOptions:
     approach_offset: float = 0.06  # [m]
     retreat_offset: float = 0.06  # [m]
     lift_height: float = 0.08  # [m]
-    place_clearance: float = 0.005  # [m]
+    place_clearance: float = 0.003  # [m]
     press_depth: float = 0.002  # [m]
     side_standoff: float = 0.002  # [m]
     roll_step_deg: float = 90.0  # [deg]
