@@ -593,11 +593,13 @@ class ReorientationPlanner:
         q_start = self._check_q(q_start)
         rotations = self._check_rotations(R_deltas)
         rejections: dict[str, list[str]] = {}
-        plan = self._plan_leg(box, rotations, q_start, rejections)
+        # The pick IK per face depends only on the box and q_start: shared by every leg-1 search.
+        pick_cache: dict = {}
+        plan = self._plan_leg(box, rotations, q_start, rejections, pick_cache=pick_cache)
         if plan is not None:
             return plan._replace(planning_time=time.perf_counter() - t0, rejections=rejections)
         if allow_regrasp:
-            plan = self._plan_regrasp(box, rotations, q_start, rejections)
+            plan = self._plan_regrasp(box, rotations, q_start, rejections, pick_cache)
             if plan is not None:
                 return plan._replace(planning_time=time.perf_counter() - t0, rejections=rejections)
         raise NoFeasiblePlanError("no feasible pick-place plan for any candidate", rejections)
@@ -1248,6 +1250,7 @@ class ReorientationPlanner:
         rotations: list[np.ndarray],
         q_start: np.ndarray,
         rejections: dict[str, list[str]],
+        pick_cache: dict,
     ) -> PickPlacePlan | None:
         """First leg of a two-step reorientation through a 90° tilt onto the place site.
 
@@ -1257,7 +1260,6 @@ class ReorientationPlanner:
         """
         R_pick = box.T_world_part[:3, :3]
         extents = np.asarray(box.extents_xyz, float)
-        pick_cache: dict = {}
         for index, R_delta in enumerate(rotations):
             # Both steps near 90° first: the tilt whose remainder is the smallest rotation.
             # A tilt equal to R_delta is the one-leg problem that just failed.
