@@ -154,7 +154,7 @@ class MLNLearningService(LearningService):
         R_world_goal = np.asarray(candidate.R_delta) @ R_pick
         source = "memory" if candidate.source == "memory" else candidate.source
         return Decision(candidate.part_type, int(candidate.hypothesis), R_world_goal, source,
-                        int(candidate.face_id), float(-candidate.cost))  # fmt: skip
+                        int(candidate.face_id), float(self.learner.last_match_score))  # fmt: skip
 
     def feedback(self, observation: Observation, decision: Decision, success: bool,
                  verdict=None) -> None:  # fmt: skip

@@ -68,6 +68,9 @@ __all__ = [
 ]
 
 HINT_BASE = 2_000_000
+# A size mismatch costs at most this: target silhouettes of prisms lose their shaded slanted
+# sides, so a large mismatch is evidence, not proof.
+MAX_SIZE_COST = 8.0
 MEMORY_BASE = 1_000_000
 
 
@@ -230,6 +233,8 @@ class RotationLearner:
         size_sigma: Relative size error that costs 1.
         dims_sigma_m: Whole-box size error that costs 1 once a part type has a known face [m].
         colour_weight: Weight of the colour distance.
+        object_weight: Weight of the co-cluster evidence: colour-label overlap with a part
+            type's target and known faces.
         evidence_weight: Weight of the eq. 9 votes.
         reject_deg: A hypothesis within this angle of a rejected one is rejected too [deg].
         min_success_score: A success whose camera 2 score is below this is not learned (it is
@@ -250,6 +255,7 @@ class RotationLearner:
         size_sigma: float = 0.05,
         dims_sigma_m: float = 0.002,
         colour_weight: float = 0.5,
+        object_weight: float = 2.0,
         evidence_weight: float = 2.0,
         reject_deg: float = 20.0,
         min_success_score: float = 0.65,
@@ -261,7 +267,8 @@ class RotationLearner:
         for name, v in (("size_sigma", size_sigma), ("dims_sigma_m", dims_sigma_m)):
             if not float(v) > 0:
                 raise RotationInputError(f"{name} must be > 0, got {v!r}")
-        for name, v in (("colour_weight", colour_weight), ("evidence_weight", evidence_weight)):
+        for name, v in (("colour_weight", colour_weight), ("evidence_weight", evidence_weight),
+                        ("object_weight", object_weight)):  # fmt: skip
             if not float(v) >= 0:
                 raise RotationInputError(f"{name} must be >= 0, got {v!r}")
         if not 0 < float(reject_deg) < 90:
@@ -273,6 +280,7 @@ class RotationLearner:
         self.size_sigma = float(size_sigma)
         self.dims_sigma_m = float(dims_sigma_m)
         self.colour_weight = float(colour_weight)
+        self.object_weight = float(object_weight)
         self.evidence_weight = float(evidence_weight)
         self.reject_deg = float(reject_deg)
         if not 0.0 <= float(min_success_score) <= 1.0:
@@ -284,6 +292,7 @@ class RotationLearner:
         # tilt come after every tilt's first yaw.
         self.yaw_cost = 3.0
         self._cycle: _Cycle | None = None
+        self.last_match_score = 0.0  # best memory match of the last ranking (for the logs)
         self._faces_cache: tuple | None = None
 
     # ------------------------------------------------------------------ cycles
@@ -347,6 +356,39 @@ class RotationLearner:
                 out.setdefault(f.part_type, []).append(sorted([*g.size_m, g.height_m]))
         return {p: np.median(np.array(v), axis=0) for p, v in out.items()}
 
+    def _object_overlap(self, descriptor) -> dict[str, float]:
+        """Per part type, the best colour-label overlap of ``descriptor`` with its target
+        descriptor and its identified faces (O^C): sum over labels of min(area shares), after
+        mapping the query's labels onto each reference's (:meth:`align`)."""
+        share_q = _label_shares(descriptor)
+        if share_q is None:
+            return {}
+        faces, descs = self._stored()
+        refs: dict[str, list] = {}
+        for t in self.targets:
+            if t.descriptor is not None:
+                refs.setdefault(t.part_type, []).append(t.descriptor)
+        for f, d in zip(faces, descs, strict=True):
+            if f.part_type is not None:
+                refs.setdefault(f.part_type, []).append(d)
+        out = {}
+        for part_type, ds in refs.items():
+            best = 0.0
+            for d in ds:
+                share_r = _label_shares(d)
+                if share_r is None:
+                    continue
+                mapping = (
+                    self.describer.align(descriptor, d) if hasattr(self.describer, "align") else {}
+                )
+                mapped: dict[int, float] = {}
+                for label, v in share_q.items():
+                    m = mapping.get(label, label)
+                    mapped[m] = mapped.get(m, 0.0) + v
+                best = max(best, sum(min(v, share_r.get(k, 0.0)) for k, v in mapped.items()))
+            out[part_type] = best
+        return out
+
     def candidates(self, observation, exclude: Sequence[int] = ()) -> list[Candidate]:
         """Every hypothesis for this part, best first, rejected ones removed (eq. 11)."""
         descriptor = observation.descriptor
@@ -377,6 +419,7 @@ class RotationLearner:
                         )  # fmt: skip
                     )
         memory_cands.sort(key=lambda c: c.cost)
+        self.last_match_score = max((m[2] for m in cycle.match), default=0.0)
         inferred = self.infer(observation)
         out, seen = [], set(int(e) for e in exclude)
         for c in [*cycle.hints, *memory_cands, *inferred]:
@@ -396,8 +439,15 @@ class RotationLearner:
         extents, prism_side, prism_cap = _box_from_views(top, R_pick, descriptor)
         tilt_cost = {"box": 0.0, "prism-side": 0.0 if prism_side else 3.0,
                      "prism-cap": 0.5 if prism_cap else 3.5}  # fmt: skip
+        # A quarter turn about a lying prism's axis (the top's long side, x) or about a standing
+        # prism's long footprint axis puts an edge up, not a face: it rolls on release.
+        edge_up = ("x+90", "x-90") if prism_side else ("y+90", "y-90") if prism_cap else ()
         dims = np.sort(extents)
+        # Prism silhouettes lose their shaded slanted sides in the target image: sizes are
+        # looser evidence for them.
+        sigma = self.size_sigma * (2.5 if prism_side or prism_cap else 1.0)
         known = self._known_dims()
+        cocluster = self._object_overlap(descriptor)
         out = []
         for p_index, target in enumerate(self.targets):
             colour = 0.0
@@ -405,6 +455,10 @@ class RotationLearner:
             if appearance is not None and target.appearance is not None:
                 colour = 1.0 - float(np.minimum(appearance, target.appearance).sum())
             type_cost = self.colour_weight * colour
+            if target.part_type in cocluster:
+                # Seed §II: a face that matches no stored descriptor is assumed to belong to
+                # the object whose faces it shares most predicates with (the co-cluster).
+                type_cost += self.object_weight * (1.0 - cocluster[target.part_type])
             if target.part_type in known:
                 err = np.abs(dims - known[target.part_type]).max() / self.dims_sigma_m
                 type_cost += min(err, 6.0) ** 2 / 2
@@ -418,7 +472,11 @@ class RotationLearner:
                 size_err = max(
                     abs(max(a, b) - want[0]) / want[0], abs(min(a, b) - want[1]) / want[1]
                 )
-                cost = type_cost + (size_err / self.size_sigma) ** 2 / 2 + tilt_cost[tilt.kind]
+                size_cost = min((size_err / sigma) ** 2 / 2, MAX_SIZE_COST)
+                # A lying prism turns about its axis (x) only.
+                off_axis = prism_side and tilt.kind == "prism-side" and tilt.name[0] == "y"
+                wrong = tilt.name in edge_up or off_axis
+                cost = type_cost + size_cost + tilt_cost[tilt.kind] + 3.0 * wrong
                 cost -= self.evidence_weight * votes["tilt"].get(tilt.name, 0.0)
                 long_axis = sides[0] if a >= b else sides[1]
                 d = tilt.R @ np.eye(3)[long_axis]
@@ -561,6 +619,14 @@ class RotationLearner:
             self._close_part(False)
             self._cycle = None
         self.memory.close()
+
+
+def _label_shares(descriptor) -> dict[int, float] | None:
+    """Each colour label's share of the object's area over the series (MLN descriptors)."""
+    stats = getattr(descriptor, "label_stats", None)
+    if stats is None:
+        return None
+    return {int(k): float(v[0]) for k, v in stats.items()}
 
 
 def _box_from_views(top: np.ndarray, R_pick: np.ndarray, descriptor) -> tuple:
