@@ -48,12 +48,15 @@ class PartEstimate(NamedTuple):
         extents_xyz: (3,) box size along the part frame's x, y, z axes [m].
         top_z: World height of the top face [m].
         pixel_centroid: ``(u, v)`` centroid of the part's pixels in the image [px].
+        clipped: The part's region touches the image border, so part of it may be out of view
+            and the box is then too small (an arrival frame, not the genuine one).
     """
 
     T_world_part: np.ndarray
     extents_xyz: np.ndarray
     top_z: float
     pixel_centroid: tuple[float, float]
+    clipped: bool = False
 
     @property
     def support_z(self) -> float:
@@ -148,6 +151,8 @@ def estimate_part_pose(
             f"the largest foreground region has {stats[best, cv2.CC_STAT_AREA]} pixels, "
             f"fewer than min_pixels={min_pixels}"
         )
+    x0, y0, w_px, h_px = (int(stats[best, k]) for k in range(4))
+    clipped = x0 == 0 or y0 == 0 or x0 + w_px == depth.shape[1] or y0 + h_px == depth.shape[0]
     v, u = np.nonzero(labels == best)
     K = np.asarray(frame.K, dtype=np.float64)
     T_world_camera = np.asarray(frame.T_world_camera, dtype=np.float64)
@@ -192,4 +197,5 @@ def estimate_part_pose(
         extents_xyz=np.array([w, h, height]),
         top_z=top_z,
         pixel_centroid=(float(uf.mean()), float(vf.mean())),
+        clipped=clipped,
     )

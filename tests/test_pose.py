@@ -91,6 +91,17 @@ def test_pose_of_a_synthetic_box(center_xy, yaw, size, support_z):
     assert est.extents_xyz[0] >= est.extents_xyz[1]
     u, v = est.pixel_centroid
     assert 0 <= u < SIZE and 0 <= v < SIZE
+    assert not est.clipped
+
+
+def test_a_part_cut_by_the_image_border_is_flagged():
+    K, T = _camera()
+    empty = _ray_cast(K, T, 0.02)
+    # 0.45 + 0.07 m along x puts the box across the top image border (field of view ~ +-5.3 cm).
+    depth = _ray_cast(K, T, 0.02, (np.array([0.50, -0.30, 0.04]), 0.0, (0.04, 0.03, 0.04)))
+    est = estimate_part_pose(_frame(depth, K, T), empty)
+    assert est.clipped
+    assert est.extents_xyz[0] < 0.04  # the visible part is smaller than the box
 
 
 def test_image_up_is_world_x():
