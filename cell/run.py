@@ -486,6 +486,7 @@ class CellRun:
             hypothesis=decision.hypothesis,
             source=decision.source,
             score=decision.score,
+            face=decision.face_key,
         )
         return "decided"
 

@@ -152,3 +152,27 @@ def test_bad_arm_and_config_give_config_errors(tmp_path, monkeypatch, capsys):
     assert main(["run", "--config", str(bad), "--out", str(tmp_path)]) == 2
     with pytest.raises(ConfigError):
         _run(tmp_path / "x", arm="no_such_arm", parts=1)
+
+
+def test_second_run_resumes_what_the_first_learned(tmp_path):
+    memory = tmp_path / "memory.sqlite"
+    options = dict(parts=1, seed=7, part_ids=["WP3.4"], memory=memory)
+    _, first = _run(tmp_path / "a", **options)
+    verdicts = [e for e in first if e["event"] == "verdict"]
+    with sqlite3.connect(memory) as db:
+        faces = db.execute("SELECT id, part_type, hypothesis FROM faces").fetchall()
+        failed = db.execute("SELECT face_id, part_type, hypothesis FROM tried WHERE success=0")
+        failed = set(failed.fetchall())
+    assert faces and len(failed) >= sum(not e["data"]["success"] for e in verdicts)
+    _, second = _run(tmp_path / "b", **options)
+    resumed = [e["data"] for e in second if e["event"] == "decision"][0]
+    # The same part arrives with the same face up: the second run recognises the face it met
+    # in the first run and goes on from what it learned there.
+    assert resumed["face"] in {f[0] for f in faces}
+    known = {f[0]: (f[1], f[2]) for f in faces if f[2] is not None}
+    if resumed["face"] in known:
+        assert resumed["source"] == "memory"
+        assert (resumed["part_type"], resumed["hypothesis"]) == known[resumed["face"]]
+    else:
+        # Nothing the first run eliminated for that face is tried again.
+        assert (resumed["face"], resumed["part_type"], resumed["hypothesis"]) not in failed
