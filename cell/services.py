@@ -547,7 +547,10 @@ _PERCEPTION: dict[str, Any] = {
     "histogram": lambda **kw: DescriberPerception("histogram", **kw),
     "mln": lambda **kw: DescriberPerception("mln", **kw),
 }
-_LEARNING: dict[str, Any] = {"eliminate": EliminateLearner}
+_LEARNING: dict[str, Any] = {
+    "eliminate": EliminateLearner,
+    "mln": lambda *a: __import__("cell.services_mln").services_mln.MLNLearningService(*a),
+}
 
 
 def register_perception(name: str, factory) -> None:
