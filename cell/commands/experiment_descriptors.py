@@ -36,6 +36,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--queries", type=_positive_int, default=2, help="query series per face (default 2)"
     )
     parser.add_argument("--seed", type=int, default=0, help="seed of poses and light")
+    parser.add_argument(
+        "--options",
+        default=None,
+        help='JSON constructor arguments per describer, e.g. \'{"mln": {"geometry_weight": 0}}\'',
+    )
     parser.add_argument("--out", default=None, help="folder for JSON, CSV and PNG")
     parser.add_argument("--config", default=None, help="cell layout file (default urdf/cell.toml)")
     parser.add_argument("--json", action="store_true", help="one line of JSON (default indented)")
@@ -46,14 +51,27 @@ def main(args: argparse.Namespace) -> int:
 
     from cell.experiments.descriptors import DescriptorBenchmark, run, write_outputs
     from cell.layout import load_cell_config
-    from perception.base import describer_names
-    from perception.exceptions import UnknownFaceDescriberError
+    from perception.base import describer_names, make_describer
+    from perception.exceptions import InvalidInputError, UnknownFaceDescriberError
 
     names = tuple(n.strip() for n in args.describers.split(",") if n.strip())
     known = describer_names()
     for n in names:
         if n not in known:
             raise UnknownFaceDescriberError(n, known)
+    options = {}
+    if args.options:
+        try:
+            options = json.loads(args.options)
+        except json.JSONDecodeError as exc:
+            raise InvalidInputError(f"--options: not valid JSON ({exc})") from None
+        if not isinstance(options, dict) or not all(isinstance(v, dict) for v in options.values()):
+            raise InvalidInputError("--options: expected {describer name: {argument: value}}")
+        for n in options:
+            if n not in known:
+                raise UnknownFaceDescriberError(n, known)
+    for n in names:
+        make_describer(n, **options.get(n, {}))  # bad arguments fail before any rendering
     parts = tuple(p.strip() for p in args.parts.split(",")) if args.parts else None
     if parts:
         from cell.parts import load_part_meta
@@ -66,6 +84,7 @@ def main(args: argparse.Namespace) -> int:
         parts=parts,
         queries_per_face=args.queries,
         seed=args.seed,
+        options=options,
     )
     result = run(bench, load_cell_config(args.config), log=lambda m: print(m, file=sys.stderr))
     if args.out:

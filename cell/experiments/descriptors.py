@@ -72,6 +72,7 @@ class DescriptorBenchmark:
         step_m: Distance the part moves between frames [m].
         empty_frames: Empty-scene frames per camera height for the background.
         seed: Seed of yaws, offsets, heights and light.
+        options: Constructor arguments per describer name (for ablations).
     """
 
     lighting: str = "uncontrolled"
@@ -82,6 +83,7 @@ class DescriptorBenchmark:
     step_m: float = 0.008
     empty_frames: int = 10
     seed: int = 0
+    options: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.lighting not in LIGHTING_MODES:
@@ -230,7 +232,7 @@ def run(
     """
     config = config if config is not None else load_cell_config()
     gallery, queries, empties, render_ms = _render_all(bench, config, log)
-    results = evaluate(bench.describers, gallery, queries, empties, log)
+    results = evaluate(bench.describers, gallery, queries, empties, log, bench.options)
     return {
         "descriptors": results,
         "lighting": bench.lighting,
@@ -240,6 +242,7 @@ def run(
         "camera_heights_m": list(bench.camera_heights_m),
         "render_ms": round(render_ms, 2),
         "seed": bench.seed,
+        "options": bench.options,
     }
 
 
