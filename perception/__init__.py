@@ -38,3 +38,20 @@ def __getattr__(name: str):
 
         return getattr(importlib.import_module(_FACE_EXPORTS[name]), name)
     raise AttributeError(f"module 'perception' has no attribute {name!r}")
+
+
+# Point-cloud describers (seed 001), lazy for the same reason; the face __getattr__ serves them.
+_CLOUD_EXPORTS = {
+    "DEFAULT_CLOUD_DESCRIBER": "perception.pointcloud",
+    "CloudDescriber": "perception.pointcloud",
+    "PointCloud": "perception.pointcloud",
+    "cloud_describer_names": "perception.pointcloud",
+    "make_cloud_describer": "perception.pointcloud",
+    "read_pcd": "perception.pointcloud",
+    "write_pcd": "perception.pointcloud",
+    "PCDError": "perception.exceptions",
+    "UnknownDescriberError": "perception.exceptions",
+    "DescriberUnavailableError": "perception.exceptions",
+}
+_FACE_EXPORTS.update(_CLOUD_EXPORTS)
+__all__ += sorted(_CLOUD_EXPORTS)

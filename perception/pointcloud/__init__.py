@@ -15,16 +15,30 @@ from perception.pointcloud.base import (
     make_cloud_describer,
     register_cloud_describer,
 )
+from perception.pointcloud.colour import (
+    ESFRGBDescriber,
+    GOODRGBDescriber,
+    ShapeColourDescriber,
+    hsv_histogram,
+)
+from perception.pointcloud.deep import DeepOrthographicDescriber
+from perception.pointcloud.esf import ESFDescriber
 from perception.pointcloud.good import GOODDescriber
 from perception.pointcloud.pcd import read_pcd, write_pcd
 
 __all__ = [
     "DEFAULT_CLOUD_DESCRIBER",
     "CloudDescriber",
+    "DeepOrthographicDescriber",
+    "ESFDescriber",
+    "ESFRGBDescriber",
     "GOODDescriber",
+    "GOODRGBDescriber",
     "PointCloud",
+    "ShapeColourDescriber",
     "check_cloud",
     "cloud_describer_names",
+    "hsv_histogram",
     "make_cloud_describer",
     "read_pcd",
     "register_cloud_describer",

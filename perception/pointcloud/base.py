@@ -22,7 +22,7 @@ from perception.exceptions import InvalidInputError, UnknownDescriberError
 
 #: The describer open-ended learning uses when none is named: the best shape + colour one
 #: (10-fold 1-NN on the restaurant set; see :mod:`perception.pointcloud.colour`).
-DEFAULT_CLOUD_DESCRIBER = "good-rgb"
+DEFAULT_CLOUD_DESCRIBER = "esf-rgb"
 
 
 class PointCloud(NamedTuple):
@@ -97,6 +97,8 @@ _REGISTRY: dict[str, Callable[..., CloudDescriber]] = {}
 _DESCRIBER_MODULES = (
     "perception.pointcloud.good",
     "perception.pointcloud.esf",
+    "perception.pointcloud.colour",
+    "perception.pointcloud.deep",
 )
 
 
