@@ -23,18 +23,29 @@ maximised with scipy's L-BFGS. The Gaussian prior (as in Alchemy's PLL learning)
 weight of a formula that holds in every frame finite; such a formula ends up heavier than one
 seen once, which the frames where it fails pull down.
 
-Matching (eq. 7-8). A query's worlds are scored under a stored descriptor's MLN, over the
-stored descriptor's atoms and the query's: an atom of the candidate's world contributes
-log P_c(X_j = x_j | MB) (its Markov blanket is the candidate's formulas that contain it, evaluated
-on the query's world); a query atom the candidate never saw contributes log ``p_unseen`` (the
-candidate's world is closed). The mean over atoms and query frames is the log pseudo-likelihood
-per atom. Two attribute terms, both from depth so they do not change with distance, make
-faces of equal colour layout but different size or shade separable: the object's footprint
-(area, length, width on the table) and, for each shared formula, its key atom's area, mean
-colour and distance from the object centre. The similarity is exp(PLL + geometry + attributes);
-the argmax over candidates is the match (eq. 8), below ``threshold`` the query is unidentified,
-and :meth:`MLNDescriber.co_clusters` ranks candidates by the KL divergence of predicate
-distributions when nothing matches.
+Labels of a series. Each frame is quantised with the fixed palette; touching segments of one
+colour split by a palette threshold are merged (:func:`perception.quantize.merge_similar`), and
+labels whose mean colours over the whole series are closer than ``merge_tolerance`` become one
+label, so that noise and light do not break one paint into two labels from frame to frame.
+
+Matching (eq. 7-8). The query's labels are first aligned to the candidate's (:meth:`align`: a
+label the candidate lacks takes the candidate label of nearest mean colour, within
+``colour_tolerance``). The query's worlds are then scored under the candidate's MLN over both
+descriptors' atoms: an atom of the candidate's world contributes log P_c(X_j = x_j | MB) (its
+Markov blanket is the candidate's formulas that contain it, evaluated on the query's world); a
+query atom the candidate never saw contributes log ``p_unseen`` (the candidate's world is
+closed). The mean over atoms and query frames is the log pseudo-likelihood per atom. Two
+attribute terms make faces with the same neighbour relations separable:
+    * geometry (:meth:`MLNDescriber.log_geometry`): footprint area, length and width on the
+      table and the height above it, all metric from depth, so they do not change with the
+      camera's distance;
+    * layout (:meth:`MLNDescriber.log_attributes`): per label, its share of the area, the
+      spread of its pixels along and across the object's long axis and the orientation of its
+      key atoms (stripes along or across a face).
+The similarity is exp(PLL + geometry + layout); the argmax over candidates is the match (eq. 8),
+below ``threshold`` the query is unidentified, and :meth:`MLNDescriber.co_clusters` ranks
+candidates by the KL divergence of predicate distributions when nothing matches. The 2-D
+baselines see no depth; ``geometry_weight=0`` gives the MLN descriptor without it.
 """
 
 from __future__ import annotations
