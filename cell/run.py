@@ -575,6 +575,8 @@ class CellRun:
         part = self.part
         motions = [m for m in self._motions("lift", None) if m.kind in ("lift", "transfer")]
         inject = part.index in self.options.faults.get("drop_in_transfer", set())
+        if part.index in self.options.faults.get("obstacle_in_transfer", set()):
+            self._place_obstacle([m for m in motions if m.kind == "transfer"])
         try:
             for motion in motions:
                 at = len(motion.trajectory.t) // 2 if inject and motion.kind == "transfer" else None
@@ -820,9 +822,32 @@ class CellRun:
             return False
         return True
 
+    def _place_obstacle(self, motions) -> None:
+        """Fault injection: a fixed block appears across the coming transfer (someone's hand
+        in the cell); it is taken away again in the recovery."""
+        from cell._pybullet import p
+
+        if not motions:
+            return
+        trajectory = motions[0].trajectory
+        q_mid = trajectory.q[len(trajectory.t) // 2]
+        xyz = self.model.fk(q_mid)[:3, 3]
+        c = self.world.client
+        shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=[0.05] * 3, physicsClientId=c)
+        look = p.createVisualShape(
+            p.GEOM_BOX, halfExtents=[0.05] * 3, rgbaColor=[0.9, 0.1, 0.1, 1], physicsClientId=c
+        )
+        self.obstacle = p.createMultiBody(0.0, shape, look, xyz.tolist(), physicsClientId=c)
+        self._event("fault_injected", fault="obstacle", xyz=xyz)
+
     def on_recover(self) -> str:
         part = self.part
         self.tool.release()
+        if getattr(self, "obstacle", None) is not None:
+            from cell._pybullet import p
+
+            p.removeBody(self.obstacle, physicsClientId=self.world.client)
+            self.obstacle = None
         self.world.wait(0.5)
         with contextlib.suppress(TrackingError):
             self._home()

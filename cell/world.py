@@ -38,7 +38,10 @@ __all__ = ["BELT_THICKNESS", "CUP_LINK", "CellWorld", "JointState"]
 CUP_LINK = "cell_suction_cup"  # the cup's link, added to the arm's URDF (lip at its origin)
 
 BELT_THICKNESS = 0.012  # [m] the slab; its top is the conveyor's top_z
-BELT_MARGIN = 0.06  # [m] slab beyond the conveyor's ends
+BELT_MARGIN = 0.06  # [m] slab beyond the conveyor's start
+# [m] slab beyond its end: its edge must stay out of camera 1's view at every belt position, or
+# the edge moving through the image would look like an object.
+BELT_RUNOUT = 0.15
 BELT_FORCE = 500.0  # [N] the belt drive: far stronger than any part's inertia
 WALL = 0.01  # [m] reject bin wall thickness
 PART_FRICTION = 0.9
@@ -140,14 +143,14 @@ class CellWorld:
         self.belt_length = length  # [m] one transport
         yaw = math.atan2(self.belt_axis[1], self.belt_axis[0])
         quat = matrix_to_quat_xyzw(rpy_to_matrix([0.0, 0.0, yaw]))
-        # At joint value 0 the slab spans [-margin, length + margin] along the axis from start.
-        slab_len = length + 2 * BELT_MARGIN
+        # At joint value 0 the slab spans [-margin, length + runout] along the axis from start.
+        slab_len = length + BELT_MARGIN + BELT_RUNOUT
         half = [slab_len / 2, conv.width / 2, BELT_THICKNESS / 2]
         col = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=c)
         vis = p.createVisualShape(
             p.GEOM_BOX, halfExtents=half, rgbaColor=[0.12, 0.12, 0.14, 1.0], physicsClientId=c
         )
-        centre = start + (length / 2) * self.belt_axis[:2]
+        centre = start + ((length + BELT_RUNOUT - BELT_MARGIN) / 2) * self.belt_axis[:2]
         self.belt_id = p.createMultiBody(
             baseMass=0.0,
             baseCollisionShapeIndex=-1,

@@ -90,6 +90,16 @@ def test_ur5_two_parts(tmp_path):
     assert summary["arm"] == "ur5"
 
 
+def test_collision_in_transfer_recovers(tmp_path):
+    summary, events = _run(tmp_path, parts=2, seed=3, faults={"obstacle_in_transfer": {0}})
+    _check_consistent(summary, events, 2)
+    errors = [e for e in events if e["event"] == "tracking_error" and e["part"] == 0]
+    assert errors, "the arm should have hit the block"
+    recovered = [e for e in events if e["event"] == "transition" and e["from"] == "recover"]
+    assert recovered and recovered[0]["part"] == 0
+    assert any(e["event"] == "spawn" and e["part"] == 1 for e in events)
+
+
 def _verdict_rows(memory: Path) -> int:
     with sqlite3.connect(memory) as db:
         return db.execute("SELECT COUNT(*) FROM tried").fetchone()[0]
