@@ -68,6 +68,7 @@ from kinematics.trajectory import (
     JointLimits,
     Trajectory,
     TrajectoryState,
+    compute_segment,
     plan_chain,
     plan_segment,
 )
@@ -866,7 +867,12 @@ class ReorientationPlanner:
         inp = self._ruckig_input
         inp.current_position = q0
         inp.target_position = q1
-        result = self._ruckig.calculate(inp, self._ruckig_trajectory)
+        try:
+            result = self._ruckig.calculate(inp, self._ruckig_trajectory)
+        except ruckig.RuckigError:
+            # Ruckig 0.19.4 throws "error in step 1" on some valid boundary cases;
+            # compute_segment retries those with limits shaved by 1e-9 (see trajectory.py).
+            return compute_segment(q0, q1, self.limits, self.options.dt).duration
         if result not in (ruckig.Result.Working, ruckig.Result.Finished):
             raise TrajectoryError(f"Ruckig found no trajectory: {result.name}", field="q_goal")
         return float(self._ruckig_trajectory.duration)
@@ -894,7 +900,18 @@ class ReorientationPlanner:
         inp.max_velocity = [float(np.min(lim.v_max[moving] / dq[moving]))]
         inp.max_acceleration = [float(np.min(lim.a_max[moving] / dq[moving]))]
         inp.max_jerk = [float(np.min(lim.j_max[moving] / dq[moving]))]
-        self._ruckig_1.calculate(inp, self._ruckig_1_trajectory)
+        try:
+            self._ruckig_1.calculate(inp, self._ruckig_1_trajectory)
+        except ruckig.RuckigError:
+            # Same Ruckig boundary-case failure as in _duration: retry on the path parameter.
+            one = JointLimits(
+                np.array([-1.0]),
+                np.array([2.0]),
+                np.asarray(inp.max_velocity),
+                np.asarray(inp.max_acceleration),
+                np.asarray(inp.max_jerk),
+            )
+            return compute_segment([0.0], [1.0], one, self.options.dt).duration
         return float(self._ruckig_1_trajectory.duration)
 
     # ------------------------------------------------------------------ one leg
