@@ -11,10 +11,12 @@ import pytest
 
 from learning.exceptions import RotationInputError
 from learning.rotation import (
+    LEARNER_NAMES,
     RotationLearner,
     RotationMemory,
     TargetFace,
     WindowAccuracy,
+    make_rotation_learner,
     rot_z,
     rotation_angle_deg,
     tilts,
@@ -218,3 +220,25 @@ def test_bad_arguments(tmp_path, describer, targets, kw):
 def test_needs_targets(tmp_path, describer):
     with pytest.raises(RotationInputError):
         _learner(tmp_path, describer, [])
+
+
+@pytest.mark.parametrize("name", LEARNER_NAMES)
+def test_every_learning_approach_reuses_a_confirmed_face(tmp_path, describer, background, targets,
+                                                         name):  # fmt: skip
+    learner = make_rotation_learner(name, describer, targets, RotationMemory(tmp_path / "m.sqlite"))
+    other = _observe(describer, background, synth.corner_mark(BLUE, YELLOW, where=2), 1.0)
+    c = learner.decide(other)
+    learner.feedback(other, c, True)
+    first = _observe(describer, background, TARGET_PAINT, 0.4)
+    c = learner.decide(first)
+    learner.feedback(first, c, True)
+    assert learner.memory.counts()["identified_faces"] == 2
+    again = _observe(describer, background, TARGET_PAINT, -1.9)
+    m = learner.decide(again)
+    assert m.source == "memory" and m.part_type == "A"
+    assert rotation_angle_deg(_goal_body(m.R_delta, -1.9), np.eye(3)) < 8.0
+
+
+def test_unknown_learning_approach():
+    with pytest.raises(RotationInputError, match="label-spreading"):
+        make_rotation_learner("lwe", None, [], None)

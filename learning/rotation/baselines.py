@@ -40,9 +40,9 @@ def descriptor_features(descriptor) -> np.ndarray:
             f"the Table IV baselines need MLN descriptors, got {type(descriptor).__name__}"
         )
     v = np.zeros(_N_LABELS + 3)
-    for label, (share, _, _) in stats.items():
+    for label, values in stats.items():
         if 0 <= label < _N_LABELS:
-            v[label] = share
+            v[label] = values[0]  # the label's share of the object's area
     g = descriptor.geometry
     height = g.height_m if math.isfinite(g.height_m) else 0.0
     v[_N_LABELS:] = [100 * g.size_m[0], 100 * g.size_m[1], 100 * height]
@@ -70,11 +70,12 @@ class SemiSupervisedLearner(RotationLearner):
         self.name = method
         self.min_probability = float(min_probability)
 
-    def _model(self):
+    def _model(self, n_samples: int):
         if self.method == "label-spreading":
             from sklearn.semi_supervised import LabelSpreading
 
-            return LabelSpreading(kernel="knn", n_neighbors=5, max_iter=100)
+            k = max(1, min(5, n_samples - 1))
+            return LabelSpreading(kernel="knn", n_neighbors=k, max_iter=100)
         from sklearn.linear_model import LogisticRegression
         from sklearn.semi_supervised import SelfTrainingClassifier
 
@@ -95,7 +96,7 @@ class SemiSupervisedLearner(RotationLearner):
             i = known[0]
             d = float(np.linalg.norm(X[i] - X[-1]))
             return [(faces[i], descs[i], 1.0)] if d < 0.5 else []
-        model = self._model()
+        model = self._model(len(X))
         model.fit(X, y)
         proba = model.predict_proba(X[-1:])[0]
         order = np.argsort(-proba)[:top]
