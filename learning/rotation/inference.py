@@ -21,22 +21,30 @@ Decision, in order (eq. 8, 9, 11):
    when fewer than two atoms are shared). Hypotheses of one face rank by their success rate
    (eq. 10): (s + 1) / (s + f + 2).
 3. **Unknown faces: inference.** The hypothesis space is discrete: part type P (whose target
-   image is the only label) x the rotations that bring a face of the estimated box up (quarter
-   turns about its x and y axes, plus sixth turns for prism sides), with the in-plane yaw chosen
-   so that the new top face's long side lies along the target's (two yaws, four for a square
-   target). Each costs:
+   image is the only label) x the tilts that bring a face of the estimated box up (quarter and
+   half turns about its x and y axes; sixth turns about a lying prism's axis; quarter turns
+   about the 60/120 degree in-plane axes for a prism standing on a cap), with the in-plane yaw
+   chosen so that the new top face's long side lies along the target's (two yaws, four for a
+   square target; the other yaws come after every tilt's first, since camera 2 says when the
+   right face is up but turned). The box is the estimate's top face widened to the footprint
+   (slanted prism sides show there). Each hypothesis costs:
 
    * size: the new top face against the target face's size at the new height (target image
-     size / focal length x camera distance), and, once P has a known face, the whole box;
+     size / focal length x camera distance); once P has a known face, also the whole box;
+   * object (seed §II, co-clusters): colour-label overlap with P's target descriptor and with
+     P's identified faces O^C, so a new face of a known object is recognised by its colours;
    * colour: chromaticity-histogram distance to the target image;
    * eq. 9 evidence: key atoms shared with the target descriptor, highest weight first, as
-     displacement vectors V_c = V_c^T - V_c^in. An atom on the top face (genuine frame) votes for
-     "the target face is up" and its displacements give the yaw (the same Procrustes angle); an
-     atom that the oblique arrival frames show beyond the top face, on the side facing direction
-     -V^in, votes for the tilt that brings that side up.
+     displacement vectors V_c = V_c^T - V_c^in. Atoms on the top face (genuine frame) vote for
+     "the target face is up" and their Procrustes angle is the yaw; an atom that the oblique
+     arrival frames show beyond the top face, on the side facing -V^in, votes for the tilt
+     that brings that side up;
+   * tilt prior: tilts that put an edge up (a quarter turn about a lying prism's axis) or fit
+     only prisms when the image shows a box cost extra.
 
    The argmax of eq. 11 is the cheapest hypothesis left after removing every one that camera 2
-   rejected for this face (in this cycle, or stored with the face's D^U record).
+   rejected for this face (in this cycle, or stored with the face's D^U record), and memory
+   rotations that failed at least as often as they succeeded.
 
 Learning on/off (seed §V) is :class:`learning.rotation.window.WindowAccuracy` over camera 2's
 verdicts: when off, decisions still use memory and inference and retries still skip rejected
