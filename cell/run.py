@@ -128,7 +128,6 @@ class CellRun:
         from cell.tool import SuctionSpec, make_tool, tool_point_offset
         from cell.world import CellWorld
         from kinematics.arm_config import load_arm_config
-        from kinematics.exceptions import ConfigError
         from kinematics.model import RobotModel
         from kinematics.reorient import PlacementSite, ReorientationPlanner
         from kinematics.rotations import make_T, rpy_to_matrix
@@ -149,10 +148,7 @@ class CellRun:
                 value=str(self.out),
             ) from None
         arm_name = options.arm if options.arm is not None else config.resolve_arm_config()
-        try:
-            arm = load_arm_config(arm_name)
-        except ConfigError:
-            raise
+        arm = load_arm_config(arm_name)  # a bad name or path raises ConfigError here
         T_world_base = make_T(rpy_to_matrix(config.arm.base_rpy), config.arm.base_xyz)
         arm = arm.with_base_pose(T_world_base)
         self.arm = arm
@@ -240,15 +236,20 @@ class CellRun:
     def _fit_backgrounds(self) -> None:
         from cell.camera import Lighting, render
         from cell.validation import Validator
+        from perception.segmentation import Background
 
         w = self.world
         w.wait(0.2)
+        empty = {}
         for name, spec in (("camera1", self.config.camera1), ("camera2", self.config.camera2)):
-            self.perception.fit_background(name, [w.render(spec) for _ in range(EMPTY_FRAMES)])
+            empty[name] = [w.render(spec) for _ in range(EMPTY_FRAMES)]
+            self.perception.fit_background(name, empty[name])
         empty2 = render(w.client, self.config.camera2, Lighting("controlled"))
+        # The validator keeps its own model of the empty station (any perception service may
+        # be plugged in; camera 2's verdict does not depend on it).
         self.validator = Validator(
             empty2,
-            self.perception.backgrounds["camera2"],
+            Background.fit(empty["camera2"]),
             threshold=self.config.cycle.validation_threshold,
         )
         from cell.services import TargetInfo, chroma_histogram
@@ -260,7 +261,6 @@ class CellRun:
             appearance = chroma_histogram(t.raw_rgb, t.mask)
             infos.append(TargetInfo(pid, t.size_norm, t.yaw_rad, t.square, appearance, height))
         self.targets_info = infos
-        self.camera2_eye_z = float(self.config.camera2.eye_xyz[2])
 
     # ------------------------------------------------------------------ logging
 
@@ -807,9 +807,12 @@ class CellRun:
         else moving), or every later frame would find the old part instead of the new one."""
         for name, spec in (("camera1", self.config.camera1), ("camera2", self.config.camera2)):
             if self._seen_by(name, spec):
-                self.perception.fit_background(name, [self.world.render(spec) for _ in range(3)])
+                from perception.segmentation import Background
+
+                frames = [self.world.render(spec) for _ in range(3)]
+                self.perception.fit_background(name, frames)
                 if name == "camera2":
-                    self.validator.background = self.perception.backgrounds["camera2"]
+                    self.validator.background = Background.fit(frames)
                 self._event("background_refit", camera=name)
         self._found_at = -1
 
@@ -881,6 +884,7 @@ class CellRun:
         if len(self.strip) < STRIP_PARTS:
             self.strip.append(list(getattr(part, "strip", [])))
         self._event("part_done", **record)
+        self.events.flush()  # a crash loses at most the part in process
         # A part in the bin has left the cell.
         if part.body in self.world.parts:
             xyz, _ = self.world.part_pose(part.body)
