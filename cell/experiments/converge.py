@@ -315,6 +315,7 @@ def _run_repeat(args: tuple[dict, int]) -> dict:
         "true": [bool(r["true_success"]) for r in records],
         "self": [bool(r["self_judged_success"]) for r in records],
         "first_true": [bool(r["true_success"] and r["attempts"] == 1) for r in records],
+        "part_class": [str(r["truth"].get("part_type", "?")).split(".")[0] for r in records],
         "attempts": [int(r["attempts"]) for r in records],
         "wall_s": time.perf_counter() - t0,
         "sim_s": summary["sim_time_s"],
@@ -347,6 +348,10 @@ def summarise(options: ConvergeOptions, repeats: list[dict]) -> ConvergeResult:
             "wall_s": r["wall_s"], "fault": r["fault"], "memory": r["memory"],
         })  # fmt: skip
     k = parts_to_threshold(curve)
+    by_class: dict[str, list[bool]] = {}
+    for r in repeats:
+        for c, ok in zip(r.get("part_class", []), r["true"], strict=False):
+            by_class.setdefault(c, []).append(ok)
 
     def mean_of(key):
         vals = [p[key] for p in per_repeat if p[key] is not None]
@@ -368,6 +373,7 @@ def summarise(options: ConvergeOptions, repeats: list[dict]) -> ConvergeResult:
         "self_judged_accuracy": mean_of("self_judged_accuracy"),
         "final_window_accuracy": curve[-1] if curve else None,
         "mean_attempts": float(np.mean([np.mean(r["attempts"][:n]) for r in repeats])),
+        "true_accuracy_by_class": {c: float(np.mean(v)) for c, v in sorted(by_class.items())},
         "per_repeat": per_repeat,
         "curve": curve,
         "self_judged_curve": self_curve,
