@@ -383,7 +383,7 @@ class CellRun:
         self.world.wrap_belt_home()
         part.body = self.world.spawn_part(pid, (xy[0], xy[1], z), quat)
         part.truth = {"part_type": pid, "face_down": face, "yaw": yaw}
-        self._event("spawn", truth=part.truth)
+        self._event("spawn", truth=part.truth, memory=self.learner.memory_digest)
         self.world.wait(self.config.cycle.settle_s)
         part.truth["quat_rest"] = self.world.part_pose(part.body)[1].tolist()
         # The belt carries the part into camera 1's view; the arrival series is taken at fixed
@@ -587,7 +587,7 @@ class CellRun:
             self._home()
             part.recoveries += 1
             part.where = "lost"
-            self._event("dropped", reason=str(error))
+            self._event("dropped", reason=str(error), memory=self.learner.memory_digest)
             return "dropped"
         except TrackingError as error:
             self._event("tracking_error", error=error.error, contacts=error.contacts)
@@ -646,7 +646,7 @@ class CellRun:
             self.tool.release()
             self.world.wait(0.8)
             self._home()
-            self._event("dropped", reason=str(error))
+            self._event("dropped", reason=str(error), memory=self.learner.memory_digest)
             part.where = "lost"
             return "tracking_lost"
         except TrackingError as error:
@@ -795,7 +795,7 @@ class CellRun:
             self.world.run_belt()
             self.world.wait(2.5 * self.world.belt_length / self.config.conveyor.speed)
             self.world.stop_belt()
-        self._event("rejected", into_bin=done, seen_by=where)
+        self._event("rejected", into_bin=done, seen_by=where, memory=self.learner.memory_digest)
         if not done:
             self._absorb_debris()
         self._finish_part("reject")

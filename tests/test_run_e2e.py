@@ -112,7 +112,12 @@ def test_suction_released_mid_transfer(tmp_path):
     assert dropped and dropped[0]["part"] == 0
     # The run went on: the second part was processed after the drop.
     assert any(e["event"] == "spawn" and e["part"] == 1 for e in events)
-    # The aborted cycle taught nothing: only judged attempts reached the memory.
+    # The aborted cycle taught nothing: the memory at the drop is the memory before the cycle
+    # (no verdict came in between), and only judged attempts reached the memory.
+    spawn = next(e for e in events if e["event"] == "spawn" and e["part"] == 0)
+    between = [e for e in events if spawn["t"] <= e["t"] <= dropped[0]["t"]]
+    if not any(e["event"] == "verdict" for e in between):
+        assert dropped[0]["data"]["memory"] == spawn["data"]["memory"]
     learned = [e for e in events if e["event"] == "learned"]
     verdicts = [e for e in events if e["event"] == "verdict"]
     assert len(learned) == len(verdicts)
@@ -138,6 +143,9 @@ def test_part_out_of_reach_is_rejected_and_memory_unchanged(tmp_path):
     assert summary["rejects"] == 1
     assert any(e["event"] == "infeasible" for e in events)
     assert _verdict_rows(memory) == 0
+    spawn = next(e for e in events if e["event"] == "spawn")
+    rejected = next(e for e in events if e["event"] == "rejected")
+    assert rejected["data"]["memory"] == spawn["data"]["memory"]
     with sqlite3.connect(memory) as db:
         assert db.execute("SELECT COUNT(*) FROM faces").fetchone()[0] == 0
 
