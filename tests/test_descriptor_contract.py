@@ -142,3 +142,30 @@ def test_a_rendered_part_matches_itself_first():
     result = evaluate(["mln"], gallery, queries, empties)
     assert result["mln"]["WP3"] >= 5 / 6
     assert result["mln"]["failed"] == 0
+
+
+def test_benchmark_outputs_and_settings(tmp_path):
+    from cell.exceptions import CellConfigError
+    from cell.experiments.descriptors import DescriptorBenchmark, write_outputs
+
+    row = {"WP1": 1.0, "WP2": None, "WP3": 0.5, "all": 0.75, "describe_ms": 3.0}
+    result = {
+        "descriptors": {"mln": {**row, "match_ms": 1.0, "failed": 0}},
+        "lighting": "controlled",
+    }
+    paths = write_outputs(result, tmp_path / "out")
+    assert [p.name for p in paths] == ["descriptors.json", "descriptors.csv", "descriptors.png"]
+    assert json.loads(paths[0].read_text()) == result
+    lines = paths[1].read_text().splitlines()
+    assert lines[0].startswith("descriptor,lighting,WP1")
+    assert lines[1] == "mln,controlled,1.0,,0.5,0.75,3.0,1.0,0"
+    assert paths[2].stat().st_size > 1000
+    for bad in (
+        {"lighting": "dark"},
+        {"queries_per_face": 0},
+        {"camera_heights_m": ()},
+        {"camera_heights_m": (0.05,)},
+        {"empty_frames": 0},
+    ):
+        with pytest.raises(CellConfigError):
+            DescriptorBenchmark(**bad)
