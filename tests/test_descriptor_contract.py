@@ -169,3 +169,26 @@ def test_benchmark_outputs_and_settings(tmp_path):
     ):
         with pytest.raises(CellConfigError):
             DescriptorBenchmark(**bad)
+
+
+def test_third_party_describer_through_entry_point(monkeypatch):
+    import perception.base as base
+    from perception.baselines.histogram import HistogramDescriber
+
+    class Coarse(HistogramDescriber):
+        name = "coarse-histogram"
+
+        def __init__(self, threshold: float = 0.5) -> None:
+            super().__init__(threshold, bins=4)
+
+    class EntryPoint:
+        name = "coarse-histogram"
+
+        def load(self):
+            return Coarse
+
+    monkeypatch.setattr(base, "entry_points", lambda group: [EntryPoint()])
+    monkeypatch.setattr(base, "_loaded", False)
+    monkeypatch.setattr(base, "_REGISTRY", dict(base._REGISTRY))
+    assert "coarse-histogram" in base.describer_names()
+    assert base.make_describer("coarse-histogram").bins == 4
