@@ -242,3 +242,17 @@ def test_every_learning_approach_reuses_a_confirmed_face(tmp_path, describer, ba
 def test_unknown_learning_approach():
     with pytest.raises(RotationInputError, match="label-spreading"):
         make_rotation_learner("lwe", None, [], None)
+
+
+def test_a_new_part_starts_a_new_cycle(tmp_path, describer, background, targets):
+    learner = _learner(tmp_path, describer, targets)
+    paint = synth.two_tone(BLUE, YELLOW, 0.3)
+    obs = _observe(describer, background, paint, 0.2)
+    c = learner.decide(obs)
+    learner.feedback(obs, c, False, Verdict(False, 0.5, 0.2, 0.8, 90.0))
+    del obs  # its id may now be reused by the next part's descriptor
+    for _ in range(3):
+        nxt = _observe(describer, background, paint, 0.2)
+        assert learner.decide(nxt).source != "hint"
+        del nxt
+    assert learner.window.history() == [False, False, False]

@@ -208,8 +208,9 @@ class Candidate(NamedTuple):
 class _Cycle:
     """What one part's cycle has learned so far (kept even when learning is off)."""
 
-    def __init__(self, key: int) -> None:
-        self.key = key
+    def __init__(self, descriptor) -> None:
+        # The descriptor itself, not its id(): a freed descriptor's id is reused by the next.
+        self.descriptor = descriptor
         self.failed: list[tuple[str, np.ndarray]] = []
         self.hints: list[Candidate] = []
         self.success = False
@@ -306,11 +307,10 @@ class RotationLearner:
     # ------------------------------------------------------------------ cycles
 
     def _cycle_for(self, descriptor) -> _Cycle:
-        key = id(descriptor)
-        if self._cycle is None or self._cycle.key != key:
+        if self._cycle is None or self._cycle.descriptor is not descriptor:
             if self._cycle is not None and not self._cycle.success:
                 self._close_part(False)
-            self._cycle = _Cycle(key)
+            self._cycle = _Cycle(descriptor)
         return self._cycle
 
     def _close_part(self, success: bool) -> None:
