@@ -13,10 +13,15 @@ first. The MuJoCo model is compiled from the arm config's URDF once per solver:
 * a site :data:`kinematics.model.TOOL_FRAME` is attached to the tool body at
   ``T_flange_tool``, and the root body is placed at ``T_world_base``.
 
-One iteration is one ``mink.solve_ik`` QP (FrameTask with Levenberg-Marquardt damping,
-ConfigurationLimit as inequality constraints, daqp or osqp through qpsolvers) integrated over
-``dt = 1``, a full Gauss-Newton step. Descents that stall restart from random configurations
-within the time budget, exactly like the ``qp`` backend (same restart distribution).
+One iteration is the step of ``mink.solve_ik`` (FrameTask with Levenberg-Marquardt damping,
+ConfigurationLimit as inequality constraints) integrated over ``dt = 1``, a full Gauss-Newton
+step. The QP is mink's own, solved the cheapest exact way, as in the ``qp`` backend: its
+unconstrained minimiser when that meets the limits; the reduced step with the joints on a limit
+held there when the KKT conditions certify it; otherwise qpsolvers (daqp or osqp) on the same QP,
+with the limits as box bounds when every joint is limited at gain 1 (then mink's ``G dq <= h``
+is exactly a box). ``tests/test_ik.py`` checks the step against ``mink.solve_ik`` itself.
+Descents that stall restart from random configurations within the time budget, exactly like the
+``qp`` backend (same restart distribution).
 """
 
 from __future__ import annotations
@@ -124,7 +129,7 @@ class MinkIK(IKSolver):
                 file=model.config.file,
                 field="urdf",
             )
-        # MuJoCo qpos index of each model joint (both orders are the URDF's, but map by name).
+        # The model's q is MuJoCo's qpos as is: check that the joint orders agree.
         qpos_index = [int(mj.joint(name).qposadr[0]) for name in model.joint_names]
         if qpos_index != list(range(model.nq)):
             # Both parse the URDF tree depth-first; a serial arm gives the same order.
