@@ -97,7 +97,6 @@ class RobotModel:
         self._frame_ids: dict[str, int] = {}
         for name in self.frame_names:
             self._frame_ids.setdefault(name, _find_frame(model, name))
-        self._J = np.zeros((6, self.nq))
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -156,9 +155,10 @@ class RobotModel:
         """
         q = self.check_q(q)
         frame_id = self.frame_id(frame)
+        # Pinocchio returns a fresh array: no copy needed.
         return pin.computeFrameJacobian(
             self.pin_model, self.pin_data, q, frame_id, pin.LOCAL_WORLD_ALIGNED
-        ).copy()
+        )
 
     # ------------------------------------------------------------------ limits
     def within_limits(self, q: np.ndarray, tol: float = 0.0) -> bool:
