@@ -59,7 +59,13 @@ import numpy as np
 import pinocchio as pin
 import ruckig
 
-from kinematics.exceptions import KinematicsError, NoFeasiblePlanError, TrajectoryError
+from kinematics.exceptions import (
+    ConfigError,
+    KinematicsError,
+    NoFeasiblePlanError,
+    TrajectoryError,
+)
+from kinematics.grasps import ParallelGripperSpec, closing_axis, gripper_from_model
 from kinematics.ik.base import IKOptions, IKSolver
 from kinematics.model import RobotModel
 from kinematics.rotations import make_T, rotation_distance
@@ -81,6 +87,7 @@ __all__ = [
     "MOTION_KINDS",
     "PLACE",
     "RETREAT",
+    "TOOLS",
     "TRANSFER",
     "CollisionChecker",
     "Grasp",
@@ -105,6 +112,7 @@ APPROACH, GRASP, LIFT, TRANSFER, PLACE, RETREAT, HOME = (
 )
 MOTION_KINDS = (APPROACH, GRASP, LIFT, TRANSFER, PLACE, RETREAT, HOME)
 ATTACH, DETACH = "attach", "detach"
+TOOLS = ("suction", "gripper")  # PlannerOptions.tool
 
 # Faces of a box in its own frame: name -> (axis, sign of the outward normal).
 FACES: dict[str, tuple[int, int]] = {
@@ -198,6 +206,18 @@ class PlannerOptions:
             neighbouring waypoint has none). Iteration counts, not time, bound the solves, so a
             plan does not depend on the machine's load.
         ik_time_budget: Safety cap on one IK solve [s].
+        tool: ``"suction"`` (a cup at the model's tool point) or ``"gripper"`` (the arm's own
+            parallel gripper, Panda only; the model's tool point must be the TCP between the
+            fingertips, ``panda_hand_tcp``). See :mod:`kinematics.grasps`.
+        grasp_depth: Gripper: the most the TCP goes past the approach face [m]; it goes to the
+            part's centre (half its extent along the approach) when that is less, and less
+            still on a part too thin for the fingertips: they keep ``finger_support_clearance``
+            from the far face (the support). The pads reach about a centimetre either side of
+            the TCP; Panda's palm is 34 mm behind it, so 25 mm keeps it clear of the part.
+        gripper_clearance: Gripper: the open fingers clear each gripped face by at least this
+            [m] (perception error of the width), so ``width + 2 clearance <= opening``.
+        finger_support_clearance: Gripper: fingertips stop this far short of the face opposite
+            the approach face [m] (on a grasp from above, the support under the part).
     """
 
     approach_offset: float = 0.06  # [m]
@@ -216,8 +236,16 @@ class PlannerOptions:
     ik_tolerance: float = 1e-4  # [m]
     ik_restarts: int = 1
     ik_time_budget: float = 0.05  # [s]
+    tool: str = "suction"
+    grasp_depth: float = 0.025  # [m]
+    gripper_clearance: float = 0.008  # [m]
+    finger_support_clearance: float = 0.004  # [m]
 
     def __post_init__(self) -> None:
+        if self.tool not in TOOLS:
+            raise ConfigError(
+                "unknown tool", field="PlannerOptions.tool", value=self.tool, choices=TOOLS
+            )
         positive = (
             "approach_offset",
             "retreat_offset",
@@ -233,7 +261,15 @@ class PlannerOptions:
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
                 raise KinematicsError(f"PlannerOptions.{name} must be > 0, got {value!r}")
-        for name in ("place_clearance", "press_depth", "side_standoff", "side_grasp_min_height"):
+        for name in (
+            "place_clearance",
+            "press_depth",
+            "side_standoff",
+            "side_grasp_min_height",
+            "grasp_depth",
+            "gripper_clearance",
+            "finger_support_clearance",
+        ):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
                 raise KinematicsError(f"PlannerOptions.{name} must be >= 0, got {value!r}")
@@ -253,17 +289,21 @@ class PlannerOptions:
 
 
 class Grasp(NamedTuple):
-    """A suction grasp on a face of the part box.
+    """A grasp on the part box: the suction cup on a face, or the gripper's fingers entering
+    past a face (the approach face) and closing on the pair of faces the roll chooses
+    (:func:`kinematics.grasps.closing_axis`).
 
     Attributes:
         face: Face of the part frame: ``"+x"``, ``"-x"``, ``"+y"``, ``"-y"``, ``"+z"``, ``"-z"``.
         roll_deg: Roll of the tool about the face normal [deg].
         T_part_tool: (4, 4) tool pose in the part frame (fixed while the part is held).
+        width: Gripper: the part's extent between the fingers [m]; ``None`` for suction.
     """
 
     face: str
     roll_deg: float
     T_part_tool: np.ndarray
+    width: float | None = None
 
 
 class Motion(NamedTuple):
@@ -273,7 +313,8 @@ class Motion(NamedTuple):
         kind: One of :data:`MOTION_KINDS`.
         trajectory: The joint trajectory, from rest to rest.
         tool_action: What the tool does when the motion ends: ``None``, ``"attach"`` (switch the
-            suction on: the cup touches the face) or ``"detach"`` (release).
+            suction on: the cup touches the face; gripper: close the fingers, ``Tool.grip``) or
+            ``"detach"`` (release; gripper: open the fingers, ``Tool.release``).
         T_world_tool_goal: The tool pose the motion ends at, or ``None`` for a joint goal.
     """
 
@@ -348,6 +389,7 @@ class _Candidate(NamedTuple):
     q_grasp_r: np.ndarray  # this roll at the pick
     q_place_r: np.ndarray  # this roll at the place pose
     estimate: float  # [s] cheap time estimate
+    width: float | None = None  # [m] gripper: the part's extent between the fingers
 
 
 def _translate(T: np.ndarray, d: np.ndarray) -> np.ndarray:
@@ -479,10 +521,13 @@ class ReorientationPlanner:
         limits: Joint limits for every trajectory (``JointLimits.from_model(model)``, or scaled).
         place_site: The place/regrasp pedestal top.
         collision: Collision checker; ``None`` checks nothing (kinematic tests only).
-        options: Geometry and search settings.
+        options: Geometry and search settings; ``options.tool`` picks the suction cup or the
+            arm's parallel gripper.
 
     Raises:
         KinematicsError: Mismatched model, IK solver or limits.
+        ConfigError: ``tool="gripper"`` on an arm without a parallel gripper, or a model whose
+            tool point is not the TCP between the fingers.
     """
 
     def __init__(
@@ -510,7 +555,13 @@ class ReorientationPlanner:
         self.place_site = place_site
         self.collision = collision
         self.options = options or PlannerOptions()
+        if not isinstance(self.options, PlannerOptions):
+            raise KinematicsError(f"options must be PlannerOptions, got {self.options!r}")
         o = self.options
+        # The gripper's geometry (opening, fingertips) from the arm itself; None for suction.
+        self.gripper: ParallelGripperSpec | None = (
+            gripper_from_model(model) if o.tool == "gripper" else None
+        )
         self._ik_options = IKOptions(
             position_tolerance=o.ik_tolerance,
             rotation_tolerance=10 * o.ik_tolerance,
@@ -847,6 +898,37 @@ class ReorientationPlanner:
         p = n * extents[axis] / 2.0 + z * inset
         return make_T(R, p)
 
+    def _gripper_rolls(
+        self,
+        axis: int,
+        R_pick: np.ndarray,
+        extents: np.ndarray,
+        reasons: list[str],
+        face: str,
+    ) -> list[float]:
+        """The rolls [rad] (multiples of 90°: antipodal on box faces) whose gripped faces fit
+        the open fingers and are not on the support at the pick.
+
+        The width between the fingers must satisfy ``width + 2 gripper_clearance <= opening``;
+        the closing axis must be within 60° of horizontal, or a finger would go under the part.
+        """
+        o, spec = self.options, self.gripper
+        out = []
+        for k in range(4):
+            closing = closing_axis(axis, 90.0 * k)
+            width = float(extents[closing])
+            label = f"grasp {face}/{90 * k}"
+            if width + 2 * o.gripper_clearance > spec.opening:
+                reasons.append(
+                    f"{label}: width {width:.3f} m + 2 x {o.gripper_clearance} m clearance "
+                    f"exceeds the fingers' opening {spec.opening:.3f} m"
+                )
+            elif abs(R_pick[2, closing]) > 0.5:
+                reasons.append(f"{label}: a finger would go under the part at the pick")
+            else:
+                out.append(math.radians(90.0 * k))
+        return out
+
     def _low_side_grasp(self, T_world_part: np.ndarray, face: str, extents: np.ndarray) -> bool:
         axis, sign = FACES[face]
         normal_z = sign * T_world_part[2, axis]
@@ -972,13 +1054,37 @@ class ReorientationPlanner:
                         f"({o.side_grasp_min_height} m): the hand would hit the table"
                     )
                     continue
-                # A cup pressed sideways into a resting part pushes it along its support: side
-                # grasps stop short of the face (the cup seals within its attach distance).
-                from_above = sign * R_pick[2, axis] > math.sqrt(0.5)
-                inset = o.press_depth if from_above else -o.side_standoff
+                if self.gripper is not None:
+                    # The pads close through the part's centre when they can: a grasp off the
+                    # centre of mass lets the part pivot and slide out of the pads once the
+                    # hand tilts (measured in PyBullet: 15 mm deep on a 40 mm part drops it in
+                    # a 90° tilt, the centre holds). The tips stay short of the far face.
+                    inset = min(
+                        o.grasp_depth,
+                        extents[axis] / 2.0,
+                        extents[axis] - self.gripper.tip_below_tcp - o.finger_support_clearance,
+                    )
+                    if inset < 0.0:
+                        reasons.append(
+                            f"grasp {face}: the part is too thin along the approach "
+                            f"({extents[axis]:.3f} m) for the fingertips"
+                        )
+                        continue
+                    face_rolls = self._gripper_rolls(axis, R_pick, extents, reasons, face)
+                else:
+                    # A cup pressed sideways into a resting part pushes it along its support:
+                    # side grasps stop short of the face (the cup seals within its attach
+                    # distance).
+                    from_above = sign * R_pick[2, axis] > math.sqrt(0.5)
+                    inset = o.press_depth if from_above else -o.side_standoff
+                    face_rolls = rolls
                 T_part_tool = self._T_part_tool(face, 0.0, extents, inset)
                 if face not in pick_ik:
-                    pick_ik[face] = self._pick_rolls(T_pick @ T_part_tool, q_start, rolls)
+                    pick_ik[face] = (
+                        self._pick_rolls(T_pick @ T_part_tool, q_start, face_rolls)
+                        if face_rolls
+                        else "no grasp width fits the fingers"
+                    )
                 if isinstance(pick_ik[face], str):
                     reasons.append(f"grasp {face}: {pick_ik[face]}")
                     continue
@@ -987,6 +1093,13 @@ class ReorientationPlanner:
                 q_place0 = self._solve(T_place, q_grasp0)
                 for roll, qg in free_rolls:
                     label = f"grasp {face}/{math.degrees(roll):.0f}"
+                    width = None
+                    if self.gripper is not None:
+                        closing = closing_axis(axis, math.degrees(roll))
+                        if abs(R_goal[2, closing]) > 0.5:
+                            reasons.append(f"{label}: a finger would go under the part at the goal")
+                            continue
+                        width = float(extents[closing])
                     T_place_r = T_place @ _roll_T(roll)
                     qp = None if q_place0 is None else self._rolled(q_place0, roll, T_place_r)
                     if qp is None:  # roll 0 failed or left a limit: solve this roll itself
@@ -1001,7 +1114,7 @@ class ReorientationPlanner:
                     candidates.append(
                         _Candidate(
                             index, face, roll, R_delta, T_goal, T_part_tool, q_grasp0, q_place0,
-                            qg, qp, estimate,
+                            qg, qp, estimate, width,
                         )
                     )  # fmt: skip
         candidates.sort(key=lambda c: c.estimate)
@@ -1248,7 +1361,7 @@ class ReorientationPlanner:
         return PickPlacePlan(
             motions=tuple(motions),
             T_world_part_goal=cand.T_goal,
-            grasp=Grasp(cand.face, math.degrees(cand.roll), cand.T_part_tool),
+            grasp=Grasp(cand.face, math.degrees(cand.roll), cand.T_part_tool, cand.width),
             R_delta=cand.R_delta,
             candidate_index=cand.index,
             duration=float(sum(m.trajectory.duration for m in motions)),
