@@ -398,3 +398,20 @@ def test_benchmark_reports_every_key_and_skips_absent_peers(models, monkeypatch,
     assert out["n"] == 5 and out["peers"] == {}
     assert main(["bench", "ik", "--arm", "ur5", "--n", "5", "--backend", "trac"]) == 2
     assert "valid choices" in capsys.readouterr().err
+
+
+def test_entry_point_backends_are_found(models, monkeypatch):
+    from importlib.metadata import EntryPoint
+
+    import kinematics.ik.registry as registry
+
+    entry = EntryPoint(name="qp_from_entry_point", value="kinematics.ik.qp:QPIK", group="x")
+    monkeypatch.setattr(
+        registry,
+        "entry_points",
+        lambda group: [entry] if group == registry.ENTRY_POINT_GROUP else [],
+    )
+    monkeypatch.delitem(registry._REGISTRY, "qp_from_entry_point", raising=False)
+    assert "qp_from_entry_point" in available_ik_backends()
+    assert isinstance(make_ik(models["ur5"], "qp_from_entry_point"), QPIK)
+    registry._REGISTRY.pop("qp_from_entry_point")
