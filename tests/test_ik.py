@@ -368,10 +368,15 @@ def test_registry_names_choices_and_accepts_third_parties(models):
     class Wrapped(QPIK):
         name = "qp_test_wrapped"
 
+    import kinematics.ik.registry as registry
+
     register_ik(Wrapped.name, Wrapped)
-    assert isinstance(make_ik(models["ur5"], "qp_test_wrapped"), Wrapped)
-    with pytest.raises(ValueError, match="already registered"):
-        register_ik("qp", Wrapped)
+    try:
+        assert isinstance(make_ik(models["ur5"], "qp_test_wrapped"), Wrapped)
+        with pytest.raises(ValueError, match="already registered"):
+            register_ik("qp", Wrapped)
+    finally:
+        registry._REGISTRY.pop(Wrapped.name)
     with pytest.raises(TypeError):
         QPIK("ur5")
 
