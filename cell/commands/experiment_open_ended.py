@@ -9,6 +9,8 @@ from pathlib import Path
 HELP = "open-ended category learning with the simulated teacher (seed 001 Fig. 13)"
 
 THRESHOLDS = (0.67, 0.7, 0.8, 0.9)
+# Seed 001 runs the teacher with the best offline configuration (Sec. IV-B).
+DEFAULT_DISTANCE = "bhattacharyya"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -42,7 +44,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--runs", type=int, default=10, help="independent runs (default 10)")
     parser.add_argument("--k", type=int, default=1, help="k-NN neighbours (1, 3, 5, 7, 10)")
     parser.add_argument(
-        "--distance", default="chiSquared", help="distance function (default chiSquared)"
+        "--distance",
+        default=DEFAULT_DISTANCE,
+        help=f"distance function (default {DEFAULT_DISTANCE}: the offline best for the default "
+        "descriptor, esf-rgb 1-NN, where it ties with chiSquared and symmetricKL at 1.000 and "
+        "is the fastest, the seed's Fig. 4 tie-break)",
     )
     parser.add_argument(
         "--patience",
