@@ -16,8 +16,10 @@ facts (:class:`cell.services.TargetInfo`) and a memory path. This adapter turns 
 
 Registered names (importing this module registers them): ``mln`` (without prior; meant to be the
 default of ``cell run``) and the Table IV learners ``label-spreading`` and ``self-training``
-(:mod:`learning.rotation.baselines`). The "with prior" learner needs the face relations, which
-only an experiment can give (:mod:`cell.experiments.converge` builds it).
+(:mod:`learning.rotation.baselines`); and, for Table III, the perception services ``sift``,
+``brisk``, ``orb`` and ``zernike`` (perception's baseline describers in the cell's
+:class:`cell.services.DescriberPerception`). The "with prior" learner needs the face relations,
+which only an experiment can give (:mod:`cell.experiments.converge` builds it).
 """
 
 from __future__ import annotations
@@ -28,7 +30,15 @@ from pathlib import Path
 
 import numpy as np
 
-from cell.services import Decision, LearningService, Observation, register_learning
+from cell.services import (
+    Decision,
+    DescriberPerception,
+    LearningService,
+    Observation,
+    perception_names,
+    register_learning,
+    register_perception,
+)
 
 __all__ = ["MLNLearningService", "describe_target", "target_faces"]
 
@@ -189,3 +199,17 @@ def _factory(learner: str):
 
 for _name in ("mln", "label-spreading", "self-training"):
     register_learning(_name, _factory(_name))
+
+
+def _perception(describer: str):
+    def make(**kwargs):
+        return DescriberPerception(describer, **kwargs)
+
+    return make
+
+
+# Table III compares the 2-D descriptors inside the same cell: each baseline describer becomes
+# a perception service of that name (the cell ships "histogram" and "mln").
+for _name in ("sift", "brisk", "orb", "zernike"):
+    if _name not in perception_names():
+        register_perception(_name, _perception(_name))
