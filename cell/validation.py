@@ -13,11 +13,14 @@ Method:
    normalised image units (pixels divided by the focal length, so a height hypothesis turns it
    into metres).
 2. **Frame.** The part's pixels are those standing above the empty station in depth; the colours
-   are corrected by the per-channel gain between the empty scene and the frame's background
-   (uncontrolled light).
+   are mapped onto the target's controlled light by the per-channel gain between the frame's
+   station (table and pedestal around the part) and the same pixels of the empty station under
+   controlled light.
 3. **Compare.** The frame's part is moved onto the target's centroid and turned by small angles
-   (placement is never perfect); the score is the mean colour agreement over the union of both
-   masks (pixels in only one mask count as disagreement). Rotational symmetry of the face needs no
+   (placement is never perfect); the score is the weighted mean colour agreement over the union
+   of both masks (pixels in only one mask count as disagreement), a target pixel weighing more
+   the further its colour is from the face's ground colour, so that marks and patterns decide
+   and a plain face of the same colour does not pass. Rotational symmetry of the face needs no
    special case: a face turned by its symmetry looks like the target, so it scores like it.
 4. **Verdict.** Success when the best score reaches ``threshold``. When it does not, the best
    score over every yaw tells whether the right face is up at the wrong yaw (``yaw_offset_deg``).
@@ -36,6 +39,8 @@ from cell.exceptions import CellError
 
 __all__ = ["TargetImage", "Validator", "Verdict"]
 
+SALIENT_LEVELS = 40.0  # [8-bit levels] distance from the face's ground colour of full saliency
+PLAIN_WEIGHT = 0.25  # weight of a pixel of the face's plain ground (salient pixels: up to 1.25)
 COLOUR_SCALE = 25.0  # [8-bit levels] mean |difference| at which agreement falls to 1/e
 
 
@@ -70,6 +75,7 @@ class TargetImage(NamedTuple):
     yaw_rad: float  # long side's direction from world +x, in [-pi/2, pi/2)
     square: bool
     raw_rgb: np.ndarray  # the image as read, unblurred
+    weight: np.ndarray  # (H, W) per-pixel weight of the comparison (see Validator._score)
 
 
 def _largest(mask: np.ndarray, min_px: int = 30) -> np.ndarray | None:
@@ -94,7 +100,7 @@ class Validator:
         min_height: Height above the empty station that counts as part [m].
     """
 
-    def __init__(self, empty_controlled, background, threshold: float = 0.55,
+    def __init__(self, empty_controlled, background, threshold: float = 0.62,
                  min_height: float = 0.004) -> None:  # fmt: skip
         if not 0.0 < threshold < 1.0:
             raise CellError(f"validation threshold must be in (0, 1), got {threshold!r}")
@@ -133,15 +139,21 @@ class Validator:
         yaw = math.atan2(-du, -dv)  # world (x, y) = (-dv, -du)
         yaw = (yaw + math.pi / 2) % math.pi - math.pi / 2
         f = float(self.empty.K[0, 0])
+        blurred = cv2.GaussianBlur(rgb, (5, 5), 0)
+        # Saliency: how far a pixel's colour is from the face's dominant colour.
+        ground = np.median(blurred[mask].astype(np.float32), axis=0)
+        salient = np.abs(blurred.astype(np.float32) - ground).mean(axis=2) / SALIENT_LEVELS
+        weight = np.where(mask, PLAIN_WEIGHT + np.clip(salient, 0.0, 1.0), 1.0)
         target = TargetImage(
             part_type,
-            cv2.GaussianBlur(rgb, (5, 5), 0),
+            blurred,
             mask,
             (float(u.mean()), float(v.mean())),
             ((w + 1.0) / f, (h + 1.0) / f),
             yaw,
             abs(w - h) <= 0.12 * w,
             rgb,
+            weight,
         )
         self.targets[part_type] = target
         return target
@@ -158,12 +170,22 @@ class Validator:
         rgb_r = cv2.warpAffine(rgb, M, (w, h), flags=cv2.INTER_LINEAR)
         mask_r = cv2.warpAffine(mask.astype(np.uint8), M, (w, h), flags=cv2.INTER_NEAREST) > 0
         union = mask_r | target.mask
-        both = mask_r & target.mask
         if not union.any():
             return 0.0
-        diff = np.abs(rgb_r[both].astype(np.float32) - target.rgb[both].astype(np.float32))
-        agree = np.exp(-((diff.mean(axis=1) / COLOUR_SCALE) ** 2))
-        return float(agree.sum() / union.sum())
+        diff = np.abs(rgb_r.astype(np.float32) - target.rgb.astype(np.float32)).mean(axis=2)
+        agree = np.where(mask_r & target.mask, np.exp(-((diff / COLOUR_SCALE) ** 2)), 0.0)
+        # Pixels that make the target face what it is (a mark, a pattern) count more than its
+        # plain ground, so a plain face of the same colour does not pass for the target.
+        weight = target.weight
+        return float((agree * weight)[union].sum() / weight[union].sum())
+
+    def _gain_to_controlled(self, frame, mask: np.ndarray) -> np.ndarray:
+        """Per-channel gain that maps the frame's light onto the target images' controlled
+        light: the station around the part (table and pedestal top) is seen under both."""
+        far = ~cv2.dilate(mask.astype(np.uint8), np.ones((7, 7), np.uint8)).astype(bool)
+        observed = frame.rgb[far].astype(np.float64).sum(axis=0)
+        reference = self.empty.rgb[far].astype(np.float64).sum(axis=0)
+        return np.clip(reference / np.maximum(observed, 1.0), 0.25, 4.0)
 
     def judge(self, part_type: str, frame) -> Verdict:
         """Camera 2's verdict on a placement of ``part_type``."""
@@ -173,7 +195,7 @@ class Validator:
         mask = self.part_mask(frame)
         if mask is None:
             return Verdict(False, self.threshold, 0.0, 0.0, 0.0, "no part on the place station")
-        gain = self.background.colour_gain(frame, mask)
+        gain = self._gain_to_controlled(frame, mask)
         rgb = np.clip(frame.rgb.astype(np.float32) * gain.astype(np.float32), 0, 255)
         rgb = rgb.astype(np.uint8)
         v, u = np.nonzero(mask)
