@@ -10,6 +10,16 @@ Outputs in the run folder: ``events.jsonl`` (every transition: sim time, state, 
 ``summary.json``, ``strip.png`` (camera 1's genuine frame and camera 2's frames for the first
 parts) and the learner's SQLite memory (unless ``--memory`` puts it elsewhere).
 
+The summary's figures: ``median_cycle_s`` and ``cycle_s_median`` (by reorientation kind, "0",
+"90", "180" degrees of face change from ground truth) are over *cycles*, one per attempt:
+perceive, plan, pick, transfer, place and camera 2's verdict, in simulated seconds;
+``planning_ms_median`` is per planner call (wall clock; ``planning_cpu_ms_median`` on CPU time);
+``window_accuracy`` is the true success rate over the last 100 parts after each part.
+
+Fault injection (tests only, ``RunOptions.faults``): ``drop_in_transfer`` (the vacuum fails half
+way through the transfer of the given parts) and ``obstacle_in_transfer`` (a fixed block appears
+across the transfer; the arm hits it, the tracking watch aborts, the recovery removes it).
+
 Realness: parts are spawned once (random stable face, random yaw) and then move only by physics;
 the arm moves only by planned trajectories through the motors; the suction attaches only on real
 contact; the verdict comes from camera 2's image. Ground truth is read only to spawn parts, to
