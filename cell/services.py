@@ -170,7 +170,20 @@ def box_rotations() -> list[np.ndarray]:
     return out
 
 
-_ROTATIONS = box_rotations()
+_BOX = box_rotations()
+YAW_STEP_DEG = 30  # hints from camera 2 may turn a goal by any multiple of this
+
+
+def _turned(k: int, Q: np.ndarray) -> np.ndarray:
+    a = math.radians(YAW_STEP_DEG * k)
+    Rz = np.array([[math.cos(a), -math.sin(a), 0.0], [math.sin(a), math.cos(a), 0.0], [0, 0, 1.0]])
+    return Rz @ Q
+
+
+# Hypothesis h is _ROTATIONS[h]: the 24 box rotations first (what exploring tries), then each of
+# them turned about world z by every multiple of YAW_STEP_DEG (what camera 2's yaw hints may ask
+# for: a hexagonal face, or a box estimated 30 degrees off, needs turns a box group lacks).
+_ROTATIONS = [_turned(k, Q) for k in range(360 // YAW_STEP_DEG) for Q in _BOX]
 
 
 # ---------------------------------------------------------------------- perception
@@ -415,7 +428,7 @@ class EliminateLearner(LearningService):
             colour = 0.0
             if observation.appearance is not None:
                 colour = 1.0 - float(np.minimum(observation.appearance, target.appearance).sum())
-            for h, R in enumerate(_ROTATIONS):
+            for h, R in enumerate(_BOX):
                 up_axis = int(np.argmax(np.abs(R[2])))
                 sides = [i for i in range(3) if i != up_axis]
                 a, b = extents[sides[0]], extents[sides[1]]

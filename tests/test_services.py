@@ -176,3 +176,18 @@ def test_foreign_or_corrupt_memory_is_refused(tmp_path, scene):
         make_learning("eliminate", perception, targets, foreign)
     with pytest.raises(MemoryFileError):
         make_learning("eliminate", perception, [], tmp_path / "none.sqlite")
+
+
+def test_yaw_hints_reach_turns_beyond_the_box_group(tmp_path, scene):
+    perception, observations, targets = scene
+    learner = make_learning("eliminate", perception, targets, tmp_path / "m.sqlite")
+    obs = observations["WP1.2"]
+    first = learner.decide(obs)
+    # Camera 2: the right face, turned by 30 degrees (a hexagonal cap, or a yaw estimated off).
+    learner.feedback(obs, first, False, _fail(best=0.9, offset=30.0))
+    hinted = learner.decide(obs)
+    assert hinted.source == "hint" and hinted.hypothesis >= 24
+    a = np.radians(-30.0)
+    Rz = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1.0]])
+    np.testing.assert_allclose(hinted.R_world_goal, Rz @ first.R_world_goal, atol=1e-9)
+    learner.close()
