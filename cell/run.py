@@ -111,8 +111,6 @@ class _Part:
     planning_cpu_ms: list[float] = field(default_factory=list)  # CPU time, reorientation plans
     planned_s: float = 0.0
     t_arrived: float = 0.0
-    self_success: bool = False
-    verdicts: list[bool] = field(default_factory=list)
     frames: list = field(default_factory=list)  # for the strip
     # Ground truth, for scoring only.
     truth: dict = field(default_factory=dict)
@@ -677,8 +675,6 @@ class CellRun:
         verdict = self.validator.judge(part.decision.part_type, frame)
         part.on_station = self._on_station(frame)
         part.attempts += 1
-        part.verdicts.append(verdict.success)
-        part.self_success = verdict.success
         meta = self.metas[part.truth["part_type"]]
         truth = score_placement(
             self.world, part.body, meta, self.config.place.xy, self.config.place.top_z

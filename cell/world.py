@@ -12,10 +12,12 @@ What is in it:
   the belt has run one conveyor length it wraps: the *slab* (never a part) is reset upstream
   with its velocity kept, which is what the surface of a real looped belt does;
 * the place/regrasp station's pedestal and the reject bin (floor and four walls);
-* the arm (its URDF at the layout's base pose) with its locked joints held by their motors.
+* the arm (its URDF at the layout's base pose, with the suction cup added as a link on its tool
+  link) with its locked joints held by their motors.
 
 Ground truth (part poses) is read here only by :meth:`CellWorld.part_pose`, which
-:mod:`cell.scoring` and the spawn logic use; the decision path never calls it.
+:mod:`cell.scoring`, the spawn logic and the bin clean-up use; the decision path never calls
+it. Frames are rendered only on request (:meth:`CellWorld.render`), never while stepping.
 """
 
 from __future__ import annotations
@@ -448,11 +450,6 @@ class CellWorld:
         """Ground truth (position, quaternion xyzw) of a part: for spawning checks and scoring."""
         xyz, quat = p.getBasePositionAndOrientation(body, physicsClientId=self.client)
         return np.array(xyz), np.array(quat)
-
-    def part_speed(self, body: int) -> float:
-        """Ground-truth speed of a part [m/s], used only to wait for it to come to rest."""
-        lin, ang = p.getBaseVelocity(body, physicsClientId=self.client)
-        return float(np.linalg.norm(lin) + 0.05 * np.linalg.norm(ang))
 
     def remove_part(self, body: int) -> None:
         """Remove a part that has left the cell (fallen into the bin or off the table)."""
