@@ -1353,6 +1353,11 @@ class ReorientationPlanner:
             if where is not None and kind == TRANSFER:
                 trajectory = self._transfer_via(q_now, T_now, q_goal, T_goal)
                 where = None if trajectory is not None else where
+            elif where is not None and kind == APPROACH and self.gripper is not None:
+                # The open fingers reach wider than a cup: from beside the pedestal (a regrasp's
+                # second leg) the direct approach can sweep them through it; go over the top.
+                trajectory = self._transfer_via(q_now, self.model.fk(q_now), q_goal, T_goal)
+                where = None if trajectory is not None else where
             if where is not None:
                 raise _InfeasibleError(f"the {kind} motion collides at t={where:.3f} s")
             motions.append(Motion(kind, trajectory, action, T_goal))
