@@ -91,13 +91,13 @@ def test_ur5_two_parts(tmp_path):
 
 
 def test_collision_in_transfer_recovers(tmp_path):
-    summary, events = _run(tmp_path, parts=2, seed=3, faults={"obstacle_in_transfer": {0}})
+    summary, events = _run(tmp_path, parts=2, seed=3, faults={"obstacle_in_transfer": {0, 1}})
     _check_consistent(summary, events, 2)
-    errors = [e for e in events if e["event"] == "tracking_error" and e["part"] == 0]
+    errors = [e for e in events if e["event"] == "tracking_error"]
     assert errors, "the arm should have hit the block"
     recovered = [e for e in events if e["event"] == "transition" and e["from"] == "recover"]
-    assert recovered and recovered[0]["part"] == 0
-    assert any(e["event"] == "spawn" and e["part"] == 1 for e in events)
+    assert recovered and recovered[0]["part"] == errors[0]["part"]
+    assert {e["part"] for e in events if e["event"] == "part_done"} == {0, 1}
 
 
 def _verdict_rows(memory: Path) -> int:
@@ -106,15 +106,17 @@ def _verdict_rows(memory: Path) -> int:
 
 
 def test_suction_released_mid_transfer(tmp_path):
-    summary, events = _run(tmp_path, parts=2, seed=3, faults={"drop_in_transfer": {0}})
+    # Both parts get the fault (should a part never reach its transfer, the other one does).
+    summary, events = _run(tmp_path, parts=2, seed=3, faults={"drop_in_transfer": {0, 1}})
     _check_consistent(summary, events, 2)
     dropped = [e for e in events if e["event"] == "dropped"]
-    assert dropped and dropped[0]["part"] == 0
-    # The run went on: the second part was processed after the drop.
-    assert any(e["event"] == "spawn" and e["part"] == 1 for e in events)
+    assert dropped
+    first = dropped[0]["part"]
+    # The run went on after the drop: every part was processed.
+    assert {e["part"] for e in events if e["event"] == "part_done"} == {0, 1}
     # The aborted cycle taught nothing: the memory at the drop is the memory before the cycle
     # (no verdict came in between), and only judged attempts reached the memory.
-    spawn = next(e for e in events if e["event"] == "spawn" and e["part"] == 0)
+    spawn = next(e for e in events if e["event"] == "spawn" and e["part"] == first)
     between = [e for e in events if spawn["t"] <= e["t"] <= dropped[0]["t"]]
     if not any(e["event"] == "verdict" for e in between):
         assert dropped[0]["data"]["memory"] == spawn["data"]["memory"]
