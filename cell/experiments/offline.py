@@ -15,8 +15,10 @@ Vision Transformer-CNN Models", arXiv:2210.04613, 2023.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import hashlib
+import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -142,12 +144,16 @@ def load_views(
 
 
 def make_describer(descriptor: str, bins: int | None):
-    """The perception describer ``descriptor`` (with ``n_bins=bins`` for GOOD-based ones)."""
+    """The perception describer ``descriptor`` (with ``n_bins=bins`` for GOOD-based ones).
+
+    Libraries behind a describer may print while loading (the EfficientNet weights do); that
+    goes to stderr so that ``--json`` output stays clean.
+    """
     from perception.pointcloud import make_cloud_describer
 
-    if descriptor in BINNED_DESCRIPTORS and bins is not None:
-        return make_cloud_describer(descriptor, n_bins=bins)
-    return make_cloud_describer(descriptor)
+    kwargs = {"n_bins": bins} if descriptor in BINNED_DESCRIPTORS and bins is not None else {}
+    with contextlib.redirect_stdout(sys.stderr):
+        return make_cloud_describer(descriptor, **kwargs)
 
 
 def _describer_fingerprint(describer) -> str:
