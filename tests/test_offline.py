@@ -255,3 +255,35 @@ def test_cross_validation_on_synthetic_descriptors():
         fold_indices(y, 1)
     with pytest.raises(MemoryInputError, match="K must be one of"):
         cross_validate(X, y, ks=(2,), folds=4)
+
+
+def test_frame_to_cloud_matches_pixel_to_world():
+    import numpy as np
+
+    from cell.experiments.cell_clouds import frame_to_cloud
+    from cell.layout import load_cell_config
+    from perception.frames import RGBDFrame, pixel_to_world
+
+    spec = load_cell_config().camera1
+    T = spec.T_world_camera
+    h, w = spec.height, spec.width
+    # a level floor at z = 0 seen from the camera, with a 2 cm block in the middle
+    depth = np.full((h, w), T[2, 3], np.float32)
+    depth[h // 2 - 10 : h // 2 + 10, w // 2 - 8 : w // 2 + 8] = T[2, 3] - 0.02
+    rgb = np.zeros((h, w, 3), np.uint8)
+    rgb[..., 0] = np.arange(w, dtype=np.uint8)[None, :]
+    frame = RGBDFrame(rgb, depth, spec.K, T)
+    cloud = frame_to_cloud(frame, min_z=0.01)
+    assert len(cloud.xyz) == 20 * 16
+    np.testing.assert_allclose(cloud.xyz[:, 2], 0.02, atol=1e-6)
+    v, u = h // 2 - 10, w // 2 - 8  # first block pixel in row-major order
+    np.testing.assert_allclose(cloud.xyz[0], pixel_to_world(frame, u, v), atol=1e-9)
+    assert cloud.rgb[0, 0] == u
+    assert len(frame_to_cloud(frame, min_z=0.03).xyz) == 0
+
+
+def test_open_ended_needs_a_run(tiny_dataset, capsys):
+    code, _, err = _run(
+        capsys, ["experiment", "open-ended", "--dataset", str(tiny_dataset), "--runs", "0"]
+    )
+    assert code == 2 and "--runs must be >= 1" in err

@@ -85,6 +85,7 @@ def test_average_row_has_the_seed_columns():
         ({"threshold": 0.0}, "threshold"),
         ({"k": 2}, "K must be"),
         ({"patience": 0}, "patience"),
+        ({"views_to_teach": 0}, "views_to_teach"),
     ],
 )
 def test_bad_parameters(kwargs, match):
