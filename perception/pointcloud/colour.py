@@ -19,8 +19,22 @@ Design:
   the colour part to sum ``colour_weight``; the descriptor is their concatenation, so every
   bin-wise distance (χ², L1, KL, ...) adds a shape term and a colour term in a chosen ratio.
 
-Measured (restaurant set, 20 categories, stratified 10-fold, 1-NN, χ² distance): ESF 0.80,
-HSV colour alone 0.97, ``esf-rgb`` (weight 0.6) 1.000; see :data:`DEFAULT_COLOUR_WEIGHT`.
+Measured (restaurant set, 20 categories × 60 views, stratified 10-fold, 1-NN):
+
+============================  =======  =======
+descriptor                    χ²       L1
+============================  =======  =======
+HSV colour alone              0.973    0.961
+GOOD-15 alone                 0.784    0.788
+ESF alone                     0.800    0.808
+``good-rgb`` (weight 0.6)     0.979    0.976
+``good-rgb`` (weight 1.5)     0.988    0.984
+``esf-rgb`` (weight 0.6)      1.000    0.991
+============================  =======  =======
+
+``esf-rgb`` also scores 1.000 with symmetric KL and Bhattacharyya, for ESF seeds 0 and 1, and
+0.996 with K = 3 (χ²), so it is the open-ended default
+(:data:`~perception.pointcloud.base.DEFAULT_CLOUD_DESCRIBER`).
 """
 
 from __future__ import annotations

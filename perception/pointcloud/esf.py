@@ -39,8 +39,10 @@ Where we differ from PCL, and why:
 * **Vectorised tracing.** The Bresenham walk is evaluated in closed form: step i of a line with
   driving length L moves each axis by sign(Δ)·⌈|Δ|·i/L - ½⌉, which is what PCL's error-term
   recurrence produces (checked against a literal port in the tests).
-* **Precision.** float64 geometry (PCL uses float32); only values within rounding of a bin edge
-  can move.
+* **Precision.** float64 geometry (PCL uses float32), and cos θ as (u·v) / (|u||v|) instead of
+  the dot product of normalised vectors; only values within rounding of a bin edge can move.
+* **Grid edge.** A coordinate that rounds to just above 32 would index voxel 64, past PCL's grid
+  (undefined behaviour there); we clamp voxel indices to 0..63.
 * **Degenerate clouds.** PCL loops forever when no triple passes the tests (e.g. collinear
   points); we stop after a bounded number of draws and raise ``InvalidInputError``.
 """
