@@ -229,22 +229,23 @@ def test_holding_pinned_joints_gives_the_qp_solver_steps(models):
     assert calls["fast"] < 0.8 * calls["reference"]
 
 
-def test_osqp_solver_gives_the_same_solutions(models):
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_osqp_solver_solves_limit_bound_targets(backend, models):
     model = models["panda"]
-    daqp_solver, osqp_solver = QPIK(model), QPIK(model)
-    options = IKOptions(time_budget=0.25, qp_solver="osqp")
+    solver = make_ik(model, backend)
+    options = IKOptions(time_budget=0.5, qp_solver="osqp")
     rng = np.random.default_rng(2)
     solved = 0
     for i in range(20):
         q_true = model.random_q(rng)
         q_true[i % model.nq] = model.q_min[i % model.nq]  # limits bind: the QP solver runs
-        T = model.fk(q_true)
-        result = osqp_solver.solve(T, model.mid_q(), options)
+        result = solver.solve(model.fk(q_true), model.mid_q(), options)
         assert model.within_limits(result.q)
         solved += result.success
     assert solved >= 19
-    assert osqp_solver._osqp is not None  # set up once, then updated
-    assert daqp_solver._osqp is None
+    if backend == "qp":
+        assert solver._osqp is not None  # set up once, then updated
+        assert QPIK(model)._osqp is None
 
 
 @pytest.mark.parametrize("backend", BACKENDS)

@@ -27,6 +27,7 @@ Descents that stall restart from random configurations within the time budget, e
 from __future__ import annotations
 
 import math
+import warnings
 import xml.etree.ElementTree as ET
 
 import mink
@@ -354,7 +355,25 @@ class MinkIK(IKSolver):
         else:
             inequality = self._limits[0].compute_qp_inequalities(configuration, 1.0)
             problem = qpsolvers.Problem(H, c, inequality.G, inequality.h)
-        solution = qpsolvers.solve_problem(problem, solver=options.qp_solver)
+        if options.qp_solver == "osqp":
+            import scipy.sparse as sp
+
+            problem.P = sp.csc_matrix(problem.P)  # OSQP takes sparse matrices only
+            with warnings.catch_warnings():
+                # qpsolvers calls OSQP 1.1 in ways it warns about on every call; an unsolved
+                # QP still shows as solution.found == False.
+                warnings.simplefilter("ignore")
+                solution = qpsolvers.solve_problem(
+                    problem,
+                    solver="osqp",
+                    verbose=False,
+                    polishing=False,
+                    eps_abs=1e-10,
+                    eps_rel=1e-10,
+                    max_iter=4000,
+                )
+        else:
+            solution = qpsolvers.solve_problem(problem, solver=options.qp_solver)
         return solution.x if solution.found else None
 
     def _held_step(

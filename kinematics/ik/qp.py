@@ -293,7 +293,7 @@ class QPIK(IKSolver):
                 verbose=False,
                 eps_abs=1e-10,
                 eps_rel=1e-10,
-                polishing=True,
+                polishing=False,  # OSQP 1.1 prints from its polisher even when not verbose
                 max_iter=4000,
             )
             self._osqp = solver
