@@ -671,8 +671,13 @@ class CellRun:
         self.world.wait(0.2)
         frame = self.world.render(self.config.camera2)
         part.last_frame2 = frame
-        part.strip.append(frame.rgb)
         verdict = self.validator.judge(part.decision.part_type, frame)
+        # The strip shows camera 2's verdict as a frame: green success, red failure.
+        shown = frame.rgb.copy()
+        shown[:3], shown[-3:], shown[:, :3], shown[:, -3:] = (
+            (40, 200, 60) if verdict.success else (220, 40, 40),
+        ) * 4
+        part.strip.append(shown)
         part.on_station = self._on_station(frame)
         part.attempts += 1
         meta = self.metas[part.truth["part_type"]]
