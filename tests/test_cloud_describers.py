@@ -174,3 +174,14 @@ def test_hsv_histogram_of_pure_colours():
     assert h.sum() == pytest.approx(1.0)
     # Red: hue 0, saturated, bright; green hue 1/3 -> cell 2; blue 2/3 -> cell 4; black: all 0.
     assert h[0, 1, 1] == h[2, 1, 1] == h[4, 1, 1] == h[0, 0, 0] == pytest.approx(0.25)
+
+
+def test_repr_tells_configurations_apart():
+    assert repr(make_cloud_describer("esf", seed=0)) != repr(make_cloud_describer("esf", seed=1))
+    assert (
+        repr(make_cloud_describer("good", n_bins=5)) == "GOODDescriber(n_bins=5, threshold=0.0015)"
+    )
+    a = make_cloud_describer("esf-rgb", colour_weight=0.5)
+    b = make_cloud_describer("esf-rgb", colour_weight=0.6)
+    assert repr(a) != repr(b)
+    assert "ESFDescriber(seed=0)" in repr(a)

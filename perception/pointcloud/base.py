@@ -87,7 +87,10 @@ class CloudDescriber(abc.ABC):
         """
 
     def __repr__(self) -> str:
-        return f"{type(self).__name__}(name={self.name!r}, length={self.length})"
+        # Every public attribute is a constructor setting, so the repr tells two configurations
+        # apart (descriptor caches key on it).
+        settings = ", ".join(f"{k}={v!r}" for k, v in vars(self).items() if not k.startswith("_"))
+        return f"{type(self).__name__}({settings})"
 
 
 _REGISTRY: dict[str, Callable[..., CloudDescriber]] = {}
