@@ -69,21 +69,26 @@ def test_bad_options_name_the_field(kw, field):
 
 
 def test_tiny_placed_run_writes_labelled_outputs(tmp_path):
-    o = ConvergeOptions(classes="WP3", parts=3, repeats=1, motion="placed", out=tmp_path / "c")
+    # Two seeded repeats on a local process pool.
+    o = ConvergeOptions(classes="WP3", parts=2, repeats=2, workers=2, motion="placed",
+                        out=tmp_path / "c")  # fmt: skip
     result = run_converge(o, plot=True)
     s = json.loads((tmp_path / "c" / "converge.json").read_text())
     assert s == json.loads(json.dumps(result.summary))
-    assert s["motion"] == "placed" and s["parts"] == 3 and len(s["curve"]) == 3
-    assert s["parts_to_95"] is None  # three parts never fill a window
+    assert s["motion"] == "placed" and s["parts"] == 2 and len(s["curve"]) == 2
+    assert [p["seed"] for p in s["per_repeat"]] == [0, 1]
+    assert s["parts_to_95"] is None  # two parts never fill a window
     assert all(0.0 <= a <= 1.0 for a in s["curve"])
+    mean_true = sum(p["true_accuracy"] for p in s["per_repeat"]) / 2
+    assert s["curve"][-1] == pytest.approx(mean_true)
     rows = list(csv.DictReader((tmp_path / "c" / "curve.csv").open()))
-    assert len(rows) == 3 and {r["motion"] for r in rows} == {"placed"}
+    assert len(rows) == 2 and {r["motion"] for r in rows} == {"placed"}
     assert (tmp_path / "c" / "curve.png").stat().st_size > 1000
     # The MLN learner's memory is a rotation memory with what camera 2 judged.
     db = sqlite3.connect(tmp_path / "c" / "repeat_0" / "memory.sqlite")
     faces = db.execute("SELECT COUNT(*) FROM faces").fetchone()[0]
     hyps = db.execute("SELECT SUM(successes + failures) FROM hypotheses").fetchone()[0]
-    assert faces >= 1 and hyps >= 3
+    assert faces >= 1 and hyps >= 2
     events = [json.loads(x) for x in (tmp_path / "c" / "repeat_0" / "events.jsonl").open()]
     planned = [e for e in events if e["event"] == "planned"]
     assert planned and all(e["data"]["motion"] == "placed" for e in planned)
