@@ -134,3 +134,18 @@ def test_corrupt_compressed_data(tmp_path):
     path.write_bytes(bytes(raw))
     with pytest.raises(PCDError, match="binary_compressed"):
         read_pcd(path)
+
+
+@pytest.mark.parametrize("name", ["cocacola_52.pcd", "mug_24_compressed.pcd", "tiny_binary.pcd"])
+def test_agrees_with_pypcd4(name):
+    pypcd4 = pytest.importorskip("pypcd4")
+    reference = pypcd4.PointCloud.from_path(DATA / name)
+    fields = list(reference.fields)
+    values = reference.numpy()
+    xyz = values[:, [fields.index(a) for a in ("x", "y", "z")]].astype(np.float64)
+    finite = np.all(np.isfinite(xyz), axis=1)
+    packed = reference.pc_data["rgb"].view(np.uint32)[finite]
+    cloud = read_pcd(DATA / name)
+    np.testing.assert_array_equal(cloud.xyz, xyz[finite])
+    expected_rgb = np.stack([(packed >> 16) & 255, (packed >> 8) & 255, packed & 255], axis=1)
+    np.testing.assert_array_equal(cloud.rgb, expected_rgb)
