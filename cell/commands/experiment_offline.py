@@ -59,7 +59,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--views-per-category",
         type=int,
-        help="use only the first N views of each category (quick runs)",
+        help="use only the first N views of each category (quick runs); for cell:parts, "
+        "the views rendered per part (default 60)",
     )
     parser.add_argument("--categories", type=int, help="use only the first N categories")
     parser.add_argument("--sweep", action="store_true", help="evaluate the whole grid")

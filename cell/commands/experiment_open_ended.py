@@ -58,7 +58,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--seed", type=int, default=0, help="base seed of the orders (0)")
     parser.add_argument(
-        "--views-per-category", type=int, help="use only the first N views of each category"
+        "--views-per-category",
+        type=int,
+        help="use only the first N views of each category (quick runs); for cell:parts, "
+        "the views rendered per part (default 60)",
     )
     parser.add_argument("--categories", type=int, help="use only the first N categories")
     parser.add_argument("--workers", type=int, help="worker processes (default: CPU count)")

@@ -71,7 +71,7 @@ def frame_to_cloud(frame, min_z: float, max_depth: float | None = None):
 
 def render_part_clouds(
     *,
-    views_per_part: int = 20,
+    views_per_part: int = 60,
     parts: int | None = None,
     seed: int = 0,
     min_points: int = 30,

@@ -113,7 +113,7 @@ def load_views(
         from cell.experiments.cell_clouds import render_part_clouds
 
         rendered = render_part_clouds(
-            views_per_part=views_per_category or 20, parts=categories, seed=seed
+            views_per_part=views_per_category or 60, parts=categories, seed=seed
         )
         return Views(
             CELL_SOURCE,
