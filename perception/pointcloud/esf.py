@@ -124,8 +124,16 @@ def trace_lines(lut: np.ndarray, start: np.ndarray, end: np.ndarray) -> tuple[np
     Returns:
         (occupied, count): (M,) int arrays, the occupied voxels met and the voxels visited.
     """
-    start_t = np.ascontiguousarray(start.T, dtype=np.int32)
-    delta = np.ascontiguousarray(end.T, dtype=np.int32) - start_t
+    return _trace_lines_t(
+        lut,
+        np.ascontiguousarray(start.T, dtype=np.int32),
+        np.ascontiguousarray(end.T, dtype=np.int32),
+    )
+
+
+def _trace_lines_t(lut: np.ndarray, start_t: np.ndarray, end_t: np.ndarray):
+    """:func:`trace_lines` on (3, M) int32 start and end voxels."""
+    delta = end_t - start_t
     count = np.maximum(np.maximum(np.abs(delta[0]), np.abs(delta[1])), np.abs(delta[2]))
     count = np.maximum(count, 1)
     # Sort once by step count so that every group below is a slice, not a gather.
@@ -165,7 +173,7 @@ def _sample_triples(p: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray
     """Draw SAMPLES accepted triples in order.
 
     Returns:
-        (idx, sides, heron, theta): (M, 3) point indices, (M, 3) side lengths |p2-p1|,
+        (idx, sides, heron, theta): (M, 3) point indices, (3, M) side lengths |p2-p1|,
         |p3-p1|, |p2-p3|, (M,) squared Heron areas and (M, 3) angle bins θ₁, θ₂, θ₃.
     """
     n = len(p)
@@ -195,7 +203,7 @@ def _sample_triples(p: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray
         theta = np.floor(np.stack([th1[keep], th2[keep], th3[keep]], axis=1) + 0.5)
         chunk = (
             np.stack([i1[keep], i2[keep], i3[keep]], axis=1),
-            np.stack([a[keep], b[keep], c[keep]], axis=1),
+            np.stack([a[keep], b[keep], c[keep]]),
             heron[keep],
             theta.astype(np.int64),
         )
@@ -208,7 +216,11 @@ def _sample_triples(p: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray
             f"ESF found only {total} of {SAMPLES} non-degenerate point triples in "
             f"{_MAX_DRAW_ROUNDS} rounds: the {n}-point cloud is (nearly) collinear or too small"
         )
-    return tuple(np.concatenate(parts)[:SAMPLES] for parts in zip(*accepted, strict=True))
+    idx = np.concatenate([chunk[0] for chunk in accepted])[:SAMPLES]
+    sides = np.concatenate([chunk[1] for chunk in accepted], axis=1)[:, :SAMPLES]
+    heron = np.concatenate([chunk[2] for chunk in accepted])[:SAMPLES]
+    theta = np.concatenate([chunk[3] for chunk in accepted])[:SAMPLES]
+    return idx, sides, heron, theta
 
 
 def esf_histogram(xyz: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -221,12 +233,15 @@ def esf_histogram(xyz: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     voxels = _voxel_index(p)
     lut = _occupancy(voxels)
     idx, sides, heron, theta = _sample_triples(p, rng)
-    v1, v2, v3 = voxels[idx[:, 0]], voxels[idx[:, 1]], voxels[idx[:, 2]]
-    # Lines in PCL's order per triple: 1->2, 1->3, 2->3.
-    occupied, count = trace_lines(lut, np.concatenate([v1, v1, v2]), np.concatenate([v2, v3, v3]))
     m = len(idx)
-    occupied = occupied.reshape(3, m).T
-    count = count.reshape(3, m).T
+    voxels_t = np.ascontiguousarray(voxels.T, dtype=np.int32)
+    # Lines in PCL's order per triple: 1->2, 1->3, 2->3, as rows of (3, m) results.
+    i1, i2, i3 = idx[:, 0], idx[:, 1], idx[:, 2]
+    occupied, count = _trace_lines_t(
+        lut, voxels_t[:, np.concatenate([i1, i1, i2])], voxels_t[:, np.concatenate([i2, i3, i3])]
+    )
+    occupied = occupied.reshape(3, m)
+    count = count.reshape(3, m)
     line_class = _classify(occupied, count)
     # One flat (10 * 64) histogram; sub-histogram r occupies bins r*64 .. r*64 + 63.
     keys, weights = [], []
@@ -237,12 +252,12 @@ def esf_histogram(xyz: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     weights.append(np.ones(len(keys[-1])))
 
     # A3 (rows 0-2) and D3 (rows 3-5) by triangle class.
-    k_sum = occupied.sum(axis=1)
-    c_sum = count.sum(axis=1)
+    k_sum = occupied.sum(axis=0)
+    c_sum = count.sum(axis=0)
     tri_class = np.where(k_sum <= 21, 1, np.where(c_sum - k_sum < 4, 0, 2))  # 0 IN 1 OUT 2 MIX
     # Angle at p1 pairs with side 2->3, at p3 with side 1->2, at p2 with side 1->3.
     keys.append((tri_class[:, None] * BINS + theta).reshape(-1))
-    weights.append((count[:, [2, 0, 1]] / 32.0).reshape(-1))
+    weights.append((count[[2, 0, 1]].T / 32.0).reshape(-1))
     d3 = np.sqrt(np.sqrt(heron))
     keys.append((3 + tri_class) * BINS + _bin(d3 / d3.max()))
     weights.append(np.ones(m))
