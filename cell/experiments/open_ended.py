@@ -117,6 +117,7 @@ def plot_runs(runs: Sequence, categories: Sequence[str], threshold: float, out: 
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
 
     out.mkdir(parents=True, exist_ok=True)
     paths = []
@@ -137,6 +138,7 @@ def plot_runs(runs: Sequence, categories: Sequence[str], threshold: float, out: 
             label=f"run {r.run + 1}",
         )
     ax.set_xlabel("learned categories")
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_ylabel("global classification accuracy (F1)")
     ax.set_title("Fig. 15: F1 as new categories are learned")
     ax.legend(fontsize=7, ncol=2)
@@ -147,6 +149,7 @@ def plot_runs(runs: Sequence, categories: Sequence[str], threshold: float, out: 
         ax.plot(range(1, len(r.learned_curve) + 1), r.learned_curve, label=f"run {r.run + 1}")
     ax.set_xlabel("question / correction iterations")
     ax.set_ylabel("learned categories")
+    ax.yaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_title("Fig. 16: learned categories against iterations")
     ax.legend(fontsize=7, ncol=2)
     save(fig, "fig16_learned_categories.png")
