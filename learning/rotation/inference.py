@@ -402,7 +402,8 @@ class RotationLearner:
         descriptor = observation.descriptor
         cycle = self._cycle_for(descriptor)
         if cycle.match is None:
-            cycle.match = tuple(self.match_memory(descriptor))
+            # Unidentified duplicates of a face must not crowd its identified record out.
+            cycle.match = tuple(self.match_memory(descriptor, top=8))
         stored_failures: list[tuple[str, np.ndarray]] = []
         memory_cands: list[Candidate] = []
         for face, stored, score in cycle.match:
@@ -608,7 +609,12 @@ class RotationLearner:
         if candidate.source == "memory" and candidate.face_id >= 0:
             face_id, psi = candidate.face_id, candidate.psi
         else:
-            matches = self.match_memory(descriptor, top=1)
+            # The best-matching stored face, unless it is another part type's known face: a
+            # look-alike face of another object must not collect this object's rotations.
+            matches = [
+                m for m in self.match_memory(descriptor, top=3)
+                if m[0].part_type in (None, candidate.part_type)
+            ]  # fmt: skip
             if matches:
                 face, stored, _ = matches[0]
                 face_id = face.id
