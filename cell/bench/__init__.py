@@ -1,1 +1,1 @@
-"""Benchmark implementations behind ``cell bench ...``: protocols, peers, JSON figures."""
+"""Benchmarks behind `cell bench ...`: they print figures as JSON; no timing lives in tests."""
