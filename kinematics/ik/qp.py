@@ -241,6 +241,14 @@ class QPIK(IKSolver):
                     B[:, pinned] = J_pinned
                     np.dot(B.T, B, out=BtB)
                     np.add(H_diagonal, mu, out=H_diagonal)
+                    # The joints may be leaving their limits: the unconstrained step, if
+                    # feasible, is the QP solution.
+                    _, dq, info = dposv(H, g)
+                    if info == 0:
+                        q_next = q + dq
+                        if _within(q_next.tolist(), q_min_list, q_max_list):
+                            feasible = True
+                            pinned, sides = [], []
             if not feasible:
                 dq = self._bounded_step(q, options.qp_solver)
                 if dq is None:
