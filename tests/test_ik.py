@@ -72,7 +72,7 @@ def test_backend_solves_random_reachable_targets(arm, backend, models, solvers):
     assert isinstance(solver, IKSolver)
     solved = 0
     q_seed = model.mid_q()
-    for T in _targets(model, 200, seed=hash(arm) % 1000):
+    for T in _targets(model, 200, seed=sum(map(ord, arm))):
         result = solver.solve(T, q_seed, RELAXED)
         assert isinstance(result, IKResult)
         # Every returned q is within the limits, success or not, and its reported errors
