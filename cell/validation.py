@@ -22,8 +22,10 @@ Method:
    the further its colour is from the face's ground colour, so that marks and patterns decide
    and a plain face of the same colour does not pass. Rotational symmetry of the face needs no
    special case: a face turned by its symmetry looks like the target, so it scores like it.
-4. **Verdict.** Success when the best score reaches ``threshold``. When it does not, the best
-   score over every yaw tells whether the right face is up at the wrong yaw (``yaw_offset_deg``).
+4. **Verdict.** Success when the best score reaches ``threshold``, the target's *mark* (its most
+   salient pixels: a band, a glyph, WP2's tan mark) agrees too, and no other yaw looks clearly
+   more like the target. Otherwise the best score over every yaw tells whether the right face is
+   up at the wrong yaw (``yaw_offset_deg``).
 """
 
 from __future__ import annotations
@@ -40,6 +42,8 @@ from cell.exceptions import CellError
 __all__ = ["TargetImage", "Validator", "Verdict"]
 
 SALIENT_LEVELS = 40.0  # [8-bit levels] distance from the face's ground colour of full saliency
+MARK_PERCENTILE = 85.0  # the target's pixels above this saliency percentile are its mark
+MARK_THRESHOLD = 0.4  # mean agreement the mark needs (targets placed right: >= 0.69 measured)
 PLAIN_WEIGHT = 0.25  # weight of a pixel of the face's plain ground (salient pixels: up to 1.25)
 COLOUR_SCALE = 25.0  # [8-bit levels] mean |difference| at which agreement falls to 1/e
 
@@ -76,6 +80,7 @@ class TargetImage(NamedTuple):
     square: bool
     raw_rgb: np.ndarray  # the image as read, unblurred
     weight: np.ndarray  # (H, W) per-pixel weight of the comparison (see Validator._score)
+    mark: np.ndarray  # (H, W) bool: the target's most salient pixels
 
 
 def _largest(mask: np.ndarray, min_px: int = 30) -> np.ndarray | None:
@@ -112,6 +117,9 @@ class Validator:
         # A face turned by its own symmetry looks the same: yaw 0 wins unless another yaw looks
         # clearly more like the target.
         self.yaw_margin = 0.03
+        # The target's mark (its most salient pixels) must agree at least this well: a face
+        # with the target's ground and pattern but without its mark (WP2) is not the target.
+        self.mark_threshold = MARK_THRESHOLD
 
     def add_target(self, part_type: str, path: str | Path) -> TargetImage:
         """Read one ``target.png`` and prepare it."""
@@ -144,6 +152,7 @@ class Validator:
         ground = np.median(blurred[mask].astype(np.float32), axis=0)
         salient = np.abs(blurred.astype(np.float32) - ground).mean(axis=2) / SALIENT_LEVELS
         weight = np.where(mask, PLAIN_WEIGHT + np.clip(salient, 0.0, 1.0), 1.0)
+        mark = mask & (salient >= max(np.percentile(salient[mask], MARK_PERCENTILE), 0.25))
         target = TargetImage(
             part_type,
             blurred,
@@ -154,6 +163,7 @@ class Validator:
             abs(w - h) <= 0.12 * w,
             rgb,
             weight,
+            mark,
         )
         self.targets[part_type] = target
         return target
@@ -163,7 +173,8 @@ class Validator:
         height = self.background.depth_m - frame.depth_m
         return _largest(np.isfinite(height) & (height > self.min_height))
 
-    def _score(self, target: TargetImage, rgb, mask, centroid, angle_deg: float) -> float:
+    def _score(self, target: TargetImage, rgb, mask, centroid, angle_deg: float,
+               return_mark: bool = False):  # fmt: skip
         h, w = mask.shape
         M = cv2.getRotationMatrix2D(centroid, angle_deg, 1.0)
         M[:, 2] += np.asarray(target.centroid) - np.asarray(centroid)
@@ -177,7 +188,12 @@ class Validator:
         # Pixels that make the target face what it is (a mark, a pattern) count more than its
         # plain ground, so a plain face of the same colour does not pass for the target.
         weight = target.weight
-        return float((agree * weight)[union].sum() / weight[union].sum())
+        score = float((agree * weight)[union].sum() / weight[union].sum())
+        if not return_mark:
+            return score
+        # The mark: the target's most salient pixels (a band, a glyph, the tan mark of WP2) must
+        # be there, not only the face's ground; pixels the frame's part misses count as 0.
+        return score, float(agree[target.mark].mean()) if target.mark.any() else 1.0
 
     def _gain_to_controlled(self, frame, mask: np.ndarray) -> np.ndarray:
         """Per-channel gain that maps the frame's light onto the target images' controlled
@@ -201,7 +217,8 @@ class Validator:
         v, u = np.nonzero(mask)
         centroid = (float(u.mean()), float(v.mean()))
         rgb = cv2.GaussianBlur(rgb, (5, 5), 0)
-        near = max(self._score(target, rgb, mask, centroid, a) for a in range(-8, 9, 4))
+        scored = [self._score(target, rgb, mask, centroid, a, True) for a in range(-8, 9, 4)]
+        near, mark = max(scored)
         others = {a: self._score(target, rgb, mask, centroid, a) for a in range(30, 331, 10)}
         best_angle = max(others, key=others.get)
         best_other = others[best_angle]
@@ -211,6 +228,8 @@ class Validator:
         best = max(near, best_other)
         if near < self.threshold:
             reason = f"looks like the target at {near:.2f} (< {self.threshold})"
+        elif mark < self.mark_threshold:
+            reason = f"the target's mark is missing ({mark:.2f} < {self.mark_threshold})"
         elif near < best_other - self.yaw_margin:
             reason = f"the target face looks turned by {offset:.0f} deg"
         else:

@@ -14,7 +14,7 @@ from cell.parts.stage import PartStage
 from cell.validation import Validator
 from perception.segmentation import Background
 
-PARTS = ("WP3.2", "WP1.2", "WP2.4")  # rich texture, a small corner mark, muted pattern
+PARTS = ("WP3.2", "WP1.2", "WP2.4", "WP2.2")  # rich texture, corner mark, muted patterns
 
 
 @pytest.fixture(scope="module")
@@ -53,6 +53,14 @@ def test_other_faces_fail(stage, part_id):
     for face in range(len(meta.faces)):
         if face != meta.target_face:
             assert not validator.judge(part_id, look(part_id, face, 0.0)).success
+
+
+def test_a_look_alike_without_the_mark_fails(stage):
+    # WP2.5's striped face has WP2.2's target's ground and stripes but not its tan corner mark
+    # (a wrong part-type guess seen in a real run scored 0.69 on the rest of the face).
+    validator, look, _ = stage
+    verdict = validator.judge("WP2.2", look("WP2.5", 0, 0.0))
+    assert not verdict.success
 
 
 def test_turned_target_fails_and_reports_its_yaw(stage):
