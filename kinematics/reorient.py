@@ -81,6 +81,7 @@ from kinematics.trajectory import (
 
 __all__ = [
     "APPROACH",
+    "DEFAULT_SITE_SIZE",
     "GRASP",
     "HOME",
     "LIFT",
@@ -113,6 +114,7 @@ APPROACH, GRASP, LIFT, TRANSFER, PLACE, RETREAT, HOME = (
 MOTION_KINDS = (APPROACH, GRASP, LIFT, TRANSFER, PLACE, RETREAT, HOME)
 ATTACH, DETACH = "attach", "detach"
 TOOLS = ("suction", "gripper")  # PlannerOptions.tool
+DEFAULT_SITE_SIZE = 0.10  # [m] side of the place site's top when PlacementSite.size_xy is None
 
 # Faces of a box in its own frame: name -> (axis, sign of the outward normal).
 FACES: dict[str, tuple[int, int]] = {
@@ -161,10 +163,14 @@ class PlacementSite:
     Attributes:
         xy: Centre of the top face in the world [m].
         top_z: World height of the top face [m].
+        size_xy: Side lengths of the top face along world x and y [m], for the held-part check
+            (``PlannerOptions.check_held_part``); ``None``: unknown, taken as
+            :data:`DEFAULT_SITE_SIZE` square.
     """
 
     xy: tuple[float, float]
     top_z: float
+    size_xy: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         xy = tuple(float(v) for v in self.xy)
@@ -172,6 +178,13 @@ class PlacementSite:
             raise KinematicsError(f"PlacementSite needs finite xy (2) and top_z, got {self}")
         object.__setattr__(self, "xy", xy)
         object.__setattr__(self, "top_z", float(self.top_z))
+        if self.size_xy is not None:
+            size = tuple(float(v) for v in self.size_xy)
+            if len(size) != 2 or not all(math.isfinite(v) and v > 0 for v in size):
+                raise KinematicsError(
+                    f"PlacementSite.size_xy must be two sizes > 0 [m], got {self.size_xy!r}"
+                )
+            object.__setattr__(self, "size_xy", size)
 
 
 @dataclass(frozen=True)
@@ -218,6 +231,12 @@ class PlannerOptions:
             [m] (perception error of the width), so ``width + 2 clearance <= opening``.
         finger_support_clearance: Gripper: fingertips stop this far short of the face opposite
             the approach face [m] (on a grasp from above, the support under the part).
+        check_held_part: Check the held part's box along the transfer: its corners stay
+            ``held_clearance`` above the table top (world z = 0) and, where it overlaps the
+            place site's top (grown by the clearance), above that top; a transfer that fails
+            is retried through the raised via point. ``None``: on for the gripper (a part
+            held by friction is knocked out of the fingers by a scrape), off for suction.
+        held_clearance: Clearance of the held part's box in that check [m].
     """
 
     approach_offset: float = 0.06  # [m]
@@ -240,6 +259,8 @@ class PlannerOptions:
     grasp_depth: float = 0.025  # [m]
     gripper_clearance: float = 0.008  # [m]
     finger_support_clearance: float = 0.004  # [m]
+    check_held_part: bool | None = None
+    held_clearance: float = 0.02  # [m]
 
     def __post_init__(self) -> None:
         if self.tool not in TOOLS:
@@ -269,6 +290,7 @@ class PlannerOptions:
             "grasp_depth",
             "gripper_clearance",
             "finger_support_clearance",
+            "held_clearance",
         ):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
@@ -281,6 +303,11 @@ class PlannerOptions:
         if not isinstance(self.ik_restarts, int) or self.ik_restarts < 0:
             raise KinematicsError(
                 f"PlannerOptions.ik_restarts must be an int >= 0, got {self.ik_restarts!r}"
+            )
+        if self.check_held_part not in (None, True, False):
+            raise KinematicsError(
+                "PlannerOptions.check_held_part must be None, True or False, got "
+                f"{self.check_held_part!r}"
             )
         if not isinstance(self.max_detailed, int) or self.max_detailed < 1:
             raise KinematicsError(
@@ -390,6 +417,7 @@ class _Candidate(NamedTuple):
     q_place_r: np.ndarray  # this roll at the place pose
     estimate: float  # [s] cheap time estimate
     width: float | None = None  # [m] gripper: the part's extent between the fingers
+    extents: np.ndarray | None = None  # [m] the part's box (held-part check)
 
 
 def _translate(T: np.ndarray, d: np.ndarray) -> np.ndarray:
@@ -561,6 +589,9 @@ class ReorientationPlanner:
         # The gripper's geometry (opening, fingertips) from the arm itself; None for suction.
         self.gripper: ParallelGripperSpec | None = (
             gripper_from_model(model) if o.tool == "gripper" else None
+        )
+        self._check_held = (
+            self.gripper is not None if o.check_held_part is None else o.check_held_part
         )
         self._ik_options = IKOptions(
             position_tolerance=o.ik_tolerance,
@@ -1114,7 +1145,7 @@ class ReorientationPlanner:
                     candidates.append(
                         _Candidate(
                             index, face, roll, R_delta, T_goal, T_part_tool, q_grasp0, q_place0,
-                            qg, qp, estimate, width,
+                            qg, qp, estimate, width, extents,
                         )
                     )  # fmt: skip
         candidates.sort(key=lambda c: c.estimate)
@@ -1308,11 +1339,49 @@ class ReorientationPlanner:
                 escaping = False
         return None
 
+    def _held_clash(
+        self, trajectory: Trajectory, T_tool_part: np.ndarray, extents: np.ndarray
+    ) -> float | None:
+        """Time [s] of the first checked sample where the held part's box comes within
+        ``held_clearance`` of the table top or of the place site's top, or ``None``.
+
+        The site's top is the square ``size_xy`` (grown by the clearance) at ``top_z``: a box
+        whose xy bounds overlap it must stay above ``top_z + held_clearance``. Samples as in
+        :meth:`_trajectory_collision`.
+        """
+        o, site = self.options, self.place_site
+        clearance = o.held_clearance
+        size = site.size_xy if site.size_xy is not None else (DEFAULT_SITE_SIZE,) * 2
+        lo_site = np.asarray(site.xy) - 0.5 * np.asarray(size) - clearance
+        hi_site = np.asarray(site.xy) + 0.5 * np.asarray(size) + clearance
+        signs = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], float)
+        corners = 0.5 * signs * np.asarray(extents, float)  # (8, 3) in the part frame
+        q = trajectory.q
+        travel = np.concatenate([[0.0], np.cumsum(np.max(np.abs(np.diff(q, axis=0)), axis=1))])
+        bucket = np.floor(travel / o.collision_step)
+        for i in [0, *(np.flatnonzero(np.diff(bucket) > 0) + 1).tolist(), len(q) - 1]:
+            T = self.model.fk(q[i]) @ T_tool_part
+            world = corners @ T[:3, :3].T + T[:3, 3]
+            z_low = float(world[:, 2].min())
+            if z_low < clearance:
+                return float(trajectory.t[i])
+            lo, hi = world[:, :2].min(axis=0), world[:, :2].max(axis=0)
+            over_site = bool(np.all(lo < hi_site) and np.all(hi > lo_site))
+            if over_site and z_low < site.top_z + clearance:
+                return float(trajectory.t[i])
+        return None
+
     def _transfer_via(
-        self, q0: np.ndarray, T0: np.ndarray, q1: np.ndarray, T1: np.ndarray
+        self,
+        q0: np.ndarray,
+        T0: np.ndarray,
+        q1: np.ndarray,
+        T1: np.ndarray,
+        held: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> Trajectory | None:
         """A transfer that collided, retried through a via point ``transfer_via_height`` above
-        the higher end (same tool orientation as the start), or ``None`` if that collides too."""
+        the higher end (same tool orientation as the start), or ``None`` if that collides too
+        (the arm, or with ``held`` = (``T_tool_part``, extents) the held part's box)."""
         o = self.options
         T_via = T0.copy()
         T_via[:3, 3] = 0.5 * (T0[:3, 3] + T1[:3, 3])
@@ -1324,7 +1393,11 @@ class ReorientationPlanner:
             trajectory = plan_chain(np.array([q0, q_via, q1]), self.limits, o.dt)
         except TrajectoryError:
             return None
-        return None if self._trajectory_collision(trajectory) is not None else trajectory
+        if self._trajectory_collision(trajectory) is not None:
+            return None
+        if held is not None and self._held_clash(trajectory, *held) is not None:
+            return None
+        return trajectory
 
     def _build(
         self,
@@ -1344,14 +1417,19 @@ class ReorientationPlanner:
                      (RETREAT, True, None)]  # fmt: skip
         motions = []
         q_now, T_now = q_start, None
+        held = None
+        if self._check_held and cand.extents is not None:
+            held = (np.linalg.inv(cand.T_part_tool), cand.extents)
         for (kind, straight, action), q_goal, T_goal in zip(steps, qs, targets, strict=True):
             if straight:
                 trajectory = self._straight(q_now, q_goal, T_now, T_goal)
             else:
                 trajectory = plan_segment(q_now, q_goal, self.limits, o.dt)
             where = self._trajectory_collision(trajectory, leaving=kind == APPROACH)
+            if where is None and kind == TRANSFER and held is not None:
+                where = self._held_clash(trajectory, *held)
             if where is not None and kind == TRANSFER:
-                trajectory = self._transfer_via(q_now, T_now, q_goal, T_goal)
+                trajectory = self._transfer_via(q_now, T_now, q_goal, T_goal, held)
                 where = None if trajectory is not None else where
             elif where is not None and kind == APPROACH and self.gripper is not None:
                 # The open fingers reach wider than a cup: from beside the pedestal (a regrasp's

@@ -49,7 +49,9 @@ class Setup:
         self.model = RobotModel(self.arm)
         self.limits = JointLimits.from_model(self.model)
         self.collision = PyBulletCollisionChecker.from_layout(self.cell, self.arm)
-        self.site = PlacementSite(self.cell.place.xy, self.cell.place.top_z)
+        self.site = PlacementSite(
+            self.cell.place.xy, self.cell.place.top_z, self.cell.place.pedestal_size_xyz[:2]
+        )
         self.planner = ReorientationPlanner(
             self.model,
             QPIK(self.model),
@@ -129,6 +131,19 @@ def check_gripper_plan(s: Setup, plan, q_start, box: PartBox) -> None:
     # The closing axis is horizontal at both ends (no finger under the part).
     for q_end in (grasp_q, place_q):
         assert abs(s.model.fk(q_end)[2, 1]) < 0.5
+    # The held part's box keeps clear of the table and the pedestal top along the transfer.
+    clearance = s.planner.options.held_clearance
+    T_tool_part = np.linalg.inv(grasp.T_part_tool)
+    signs = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], float)
+    corners = 0.5 * signs * np.asarray(box.extents_xyz)
+    half = 0.5 * np.asarray(s.site.size_xy) + clearance
+    for qs in plan.motions[3].trajectory.q[::2]:
+        T = s.model.fk(qs) @ T_tool_part
+        world = corners @ T[:3, :3].T + T[:3, 3]
+        assert world[:, 2].min() > 0.5 * clearance
+        lo, hi = world[:, :2].min(axis=0), world[:, :2].max(axis=0)
+        if np.all(lo < np.asarray(s.site.xy) + half) and np.all(hi > np.asarray(s.site.xy) - half):
+            assert world[:, 2].min() > s.site.top_z + 0.5 * clearance
 
 
 def test_yaw_only_plan(s):
@@ -187,9 +202,39 @@ def test_a_part_wider_than_the_opening_has_no_grasp(s):
 
 def test_suction_stays_the_default(s):
     options = PlannerOptions()
-    assert options.tool == "suction"
+    assert options.tool == "suction" and options.check_held_part is None
     suction = ReorientationPlanner(s.model, QPIK(s.model), s.limits, s.site, None)
-    assert suction.gripper is None
+    assert suction.gripper is None and not suction._check_held
+    assert s.planner._check_held  # on by default for the gripper
+
+
+def test_a_transfer_that_drags_the_part_over_the_pedestal_is_refused(s):
+    # A clearance no transfer can keep (half a metre above the table) refuses every transfer,
+    # the raised via included: the held part's box really is checked.
+    high = dataclasses.replace(s.planner.options, held_clearance=0.5)
+    with pytest.raises(KinematicsError, match="held_clearance"):
+        dataclasses.replace(high, held_clearance=-0.1)
+    planner = ReorientationPlanner(s.model, s.planner.ik, s.limits, s.site, s.collision, high)
+    with pytest.raises(NoFeasiblePlanError) as info:
+        planner.plan(
+            s.box,
+            [rpy_to_matrix([0, 0, 0.5])],
+            s.model.q_home,
+            pick_support_z=BELT_TOP,
+            allow_regrasp=False,
+        )
+    assert "transfer motion collides" in " ".join(info.value.reasons["R_delta[0]"])
+
+
+@pytest.mark.parametrize("size", [(0.05,), (0.05, 0.0), (0.05, math.inf)])
+def test_site_size_validation(size):
+    with pytest.raises(KinematicsError, match="size_xy"):
+        PlacementSite((0.35, 0.2), 0.11, size)
+
+
+def test_check_held_part_validation():
+    with pytest.raises(KinematicsError, match="check_held_part"):
+        PlannerOptions(check_held_part="yes")
 
 
 @pytest.mark.parametrize(
