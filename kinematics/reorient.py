@@ -6,10 +6,23 @@ service gives a rotation Θ and the cell turns it into world-frame candidate rot
 motion: approach, grasp, lift, transfer/rotate, place, retreat, each a jerk-limited
 :class:`~kinematics.trajectory.Trajectory` that :mod:`cell` executes with the PyBullet motors.
 
-Model of the tool: a suction cup at the model's tool point (``RobotModel.fk(q)``, the arm config's
-tool frame with its fixed offset). The tool's +z points out of the cup, so a cup on a face has
-tool z = minus the face's outward normal. Rolls about the face normal come in steps of
-``roll_step_deg``.
+Model of the tool (``PlannerOptions.tool``):
+
+* ``"suction"`` (default): a suction cup at the model's tool point (``RobotModel.fk(q)``, the arm
+  config's tool frame with its fixed offset). The tool's +z points out of the cup, so a cup on a
+  face has tool z = minus the face's outward normal. Rolls about the face normal come in steps
+  of ``roll_step_deg``.
+* ``"gripper"``: the arm's own parallel gripper (Panda), tool point ``panda_hand_tcp`` between
+  the fingertips. A grasp is named by the face the fingers enter past (tool z = minus its
+  normal, from above, or from the side at the place site) and a roll in 90° steps that picks the
+  pair of opposite faces the fingers close on (:mod:`kinematics.grasps`). The width between
+  them must fit the opening (URDF finger limits) with ``gripper_clearance`` each side, the
+  closing axis must be horizontal at pick and place (no finger under the part), and the TCP
+  goes to the part's centre along the approach, with the fingertips short of the support.
+  The tool actions are the suction's: ``"attach"`` closes the fingers (``Tool.grip``),
+  ``"detach"`` opens them (``Tool.release``). Along the transfer the held part's box is checked
+  against the table and the place site's top (``check_held_part``), and an approach that sweeps
+  the open fingers through the pedestal goes over it.
 
 Search, cheapest test first (planning target: 50 ms a cycle):
 
@@ -1139,6 +1152,8 @@ class ReorientationPlanner:
                         reasons.append(f"{label}: no IK at the place pose")
                         continue
                     if not self._free(qp):
+                        qp = self._other_branch(T_place_r, qp)
+                    if qp is None:
                         reasons.append(f"{label}: collision at the place pose")
                         continue
                     estimate = self._duration(q_start, qg) + self._duration(qg, qp)
@@ -1190,14 +1205,30 @@ class ReorientationPlanner:
         q0 = self._solve(T_grasp0, q_start)
         if q0 is None:
             return "no IK at the pick"
-        free = []
-        for roll in rolls:
-            q = self._rolled(q0, roll, T_grasp0 @ _roll_T(roll))
-            if q is not None and self._free(q):
-                free.append((roll, q))
-        if not free:
-            return "every roll collides (or leaves the limits) at the pick"
-        return q0, free
+        for attempt in range(2):
+            free = []
+            for roll in rolls:
+                q = self._rolled(q0, roll, T_grasp0 @ _roll_T(roll))
+                if q is not None and self._free(q):
+                    free.append((roll, q))
+            if free:
+                return q0, free
+            q0 = self._other_branch(T_grasp0, q0) if attempt == 0 else None
+            if q0 is None:
+                break
+        return "every roll collides (or leaves the limits) at the pick"
+
+    def _other_branch(self, T: np.ndarray, q: np.ndarray) -> np.ndarray | None:
+        """Gripper only: ``q`` (an IK solution of ``T``) collides; one more solve from the seed
+        cache, which may land on another branch. ``None`` when that fails, collides or is the
+        same. (The open fingers reach wider than a cup, so the branch the neighbouring pose
+        seeds is in collision more often, beside the pedestal above all.) Suction: ``None``."""
+        if self.gripper is None:
+            return None
+        result = self.ik.solve(T, self._seed_for(T), self._ik_options)
+        if not result.success or float(np.max(np.abs(result.q - q))) < 1e-3:
+            return None
+        return result.q if self._free(result.q) else None
 
     def _waypoints(
         self,
@@ -1249,6 +1280,8 @@ class ReorientationPlanner:
             if q is None:
                 return f"no IK at the {name}"
             if not self._free(q):
+                q = self._other_branch(T, q)
+            if q is None:
                 return f"collision at the {name}"
             qs.append(q)
         chain = [q_start, *qs]
