@@ -145,7 +145,10 @@ class CellRun:
             config = config.with_lighting(options.lighting)
         self.config = config
         self.options = options
-        self.rng = np.random.default_rng(options.seed)
+        # Two streams: what arrives (part, face, yaw) must not depend on how many frames the
+        # cell happened to render (sensor noise), so runs of one seed see the same parts.
+        self.rng = np.random.default_rng([options.seed, 0])
+        self.sensor_rng = np.random.default_rng([options.seed, 1])
         self.out = Path(options.out)
         try:
             self.out.mkdir(parents=True, exist_ok=True)
@@ -194,7 +197,7 @@ class CellRun:
             config,
             arm,
             gui=options.gui,
-            rng=self.rng,
+            rng=self.sensor_rng,
             suction=spec if config.arm.tool == "suction" else None,
         )
         self.tool = make_tool(self.world, config.arm.tool)

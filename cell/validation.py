@@ -193,7 +193,10 @@ class Validator:
             return score
         # The mark: the target's most salient pixels (a band, a glyph, the tan mark of WP2) must
         # be there, not only the face's ground; pixels the frame's part misses count as 0.
-        return score, float(agree[target.mark].mean()) if target.mark.any() else 1.0
+        # A placement a few millimetres off shifts a small mark by a pixel or two: each mark pixel
+        # takes the best agreement within two pixels.
+        near = cv2.dilate(agree.astype(np.float32), np.ones((5, 5), np.uint8))
+        return score, float(near[target.mark].mean()) if target.mark.any() else 1.0
 
     def _gain_to_controlled(self, frame, mask: np.ndarray) -> np.ndarray:
         """Per-channel gain that maps the frame's light onto the target images' controlled
