@@ -20,7 +20,8 @@ Protocol.
       design and size, ``FaceMeta.look_alike``) count as the same face: no image can tell
       them apart.
     * Each camera height has its own :class:`perception.segmentation.Background`, fitted on
-      empty-scene frames under the same lighting mode, as the cell would at start-up.
+      empty-scene frames under the same lighting mode, as the cell would at start-up; the
+      heights share one sequence of training lights, as one camera's calibration would.
 
 This is a perception benchmark scene, not the cell: parts are placed with
 ``resetBasePositionAndOrientation`` (no physics steps run). In the cell itself parts move only by
@@ -182,10 +183,14 @@ def _render_all(bench: DescriptorBenchmark, config: CellConfig, log: Callable[[s
         specs = {h: _camera_at(config.camera1, h) for h in bench.camera_heights_m}
         gallery_h = float(config.camera1.eye_xyz[2])
         specs.setdefault(gallery_h, config.camera1)
-        empties = {
-            h: [render(client, s, lighting, rng) for _ in range(bench.empty_frames)]
-            for h, s in specs.items()
-        }
+        # One camera's calibration seen from several heights: every height's empty frames get
+        # the same sequence of lights, so the backgrounds share one colour reference (the cell
+        # fits one background per camera; different references would shift colours by the
+        # random mean of their training light, about 8 % for 10 frames).
+        empties = {}
+        for h, s in specs.items():
+            light_rng = np.random.default_rng([bench.seed, 7])
+            empties[h] = [render(client, s, lighting, light_rng) for _ in range(bench.empty_frames)]
         conv = config.conveyor
         direction = np.subtract(conv.end_xy, conv.start_xy)
         direction = direction / np.linalg.norm(direction)
