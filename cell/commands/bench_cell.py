@@ -31,18 +31,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     from cell.exceptions import CellConfigError
     from cell.layout import load_cell_config
-    from cell.run import CellRun, RunOptions
+    from cell.run import CellRun, RunOptions, stdout_to_stderr
 
     if args.parts < 1:
         raise CellConfigError("must be at least 1", field="--parts", value=args.parts)
     config = load_cell_config(args.config)
     with tempfile.TemporaryDirectory(prefix="cell_bench_") as tmp:
         out = Path(args.out) if args.out else Path(tmp)
-        run = CellRun(config, RunOptions(parts=args.parts, seed=args.seed, out=out, arm=args.arm))
-        try:
-            summary = run.run()
-        finally:
-            run.close()
+        with stdout_to_stderr():
+            run = CellRun(
+                config, RunOptions(parts=args.parts, seed=args.seed, out=out, arm=args.arm)
+            )
+            try:
+                summary = run.run()
+            finally:
+                run.close()
     result = {
         "real_time_factor": summary["real_time_factor"],
         "cycle_s_median": summary["cycle_s_median"],

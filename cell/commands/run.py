@@ -95,7 +95,7 @@ def _check(args: argparse.Namespace) -> None:
 
 def main(args: argparse.Namespace) -> int:
     from cell.layout import load_cell_config
-    from cell.run import CellRun, RunOptions
+    from cell.run import CellRun, RunOptions, stdout_to_stderr
 
     _check(args)
     config = load_cell_config(args.config)
@@ -112,11 +112,12 @@ def main(args: argparse.Namespace) -> int:
         part_ids=args.parts_from,
         progress=not args.no_progress,
     )
-    run = CellRun(config, options)
-    try:
-        summary = run.run()
-    finally:
-        run.close()
+    with stdout_to_stderr():
+        run = CellRun(config, options)
+        try:
+            summary = run.run()
+        finally:
+            run.close()
     headline = {k: summary.get(k) for k in HEADLINE}
     headline["out"] = str(options.out)
     print(json.dumps(headline))
