@@ -176,7 +176,7 @@ def test_bad_arm_and_config_give_config_errors(tmp_path, monkeypatch, capsys):
 
 def test_second_run_resumes_what_the_first_learned(tmp_path):
     memory = tmp_path / "memory.sqlite"
-    options = dict(parts=1, seed=7, part_ids=["WP3.4"], memory=memory)
+    options = dict(parts=1, seed=7, part_ids=["WP2.1"], memory=memory)
     _, first = _run(tmp_path / "a", **options)
     verdicts = [e for e in first if e["event"] == "verdict"]
     with sqlite3.connect(memory) as db:
