@@ -5,7 +5,10 @@ Where it sits: the cycle (:mod:`cell.run`) hands camera 1's arrival series to a
 rotation Θ to try, and reports camera 2's verdict back to it. Both are built by name through
 :func:`make_perception` / :func:`make_learning`; :func:`perception_names` / :func:`learning_names`
 list the known names. Other packages add their own through the entry-point groups
-``robot_cell.perception`` and ``robot_cell.learning`` (an entry point names a service class).
+``robot_cell.perception`` and ``robot_cell.learning`` (an entry point names a service class or
+factory; in the perception group it may also name a :class:`perception.base.FaceDescriber`, the
+same entry points that :func:`perception.base.make_describer` reads, and is then wrapped in a
+:class:`DescriberPerception`).
 
 Shipped defaults, vision only:
 
@@ -578,11 +581,33 @@ def register_learning(name: str, factory) -> None:
 
 def _entry_points(group: str, registry: dict) -> None:
     for ep in entry_points(group=group):
-        if ep.name not in registry:
-            registry[ep.name] = ep.load()
+        if ep.name in registry:
+            continue
+        obj = ep.load()
+        if group == PERCEPTION_GROUP and _is_describer(obj):
+            # perception.base reads the same group for face describers: such an entry point
+            # becomes a perception service around that describer.
+            name = getattr(obj, "name", "") or ep.name
+            registry[ep.name] = lambda _name=name, **kw: DescriberPerception(_name, **kw)
+        else:
+            registry[ep.name] = obj
+
+
+def _is_describer(obj) -> bool:
+    import inspect
+
+    from perception.base import FaceDescriber
+
+    return inspect.isclass(obj) and issubclass(obj, FaceDescriber)
 
 
 def perception_names() -> list[str]:
+    """Known perception services: one per registered face describer (built-in or from an entry
+    point: ``mln``, ``histogram``, ``sift``, ...), plus services registered here."""
+    from perception.base import describer_names
+
+    for name in describer_names():
+        _PERCEPTION.setdefault(name, lambda _name=name, **kw: DescriberPerception(_name, **kw))
     _entry_points(PERCEPTION_GROUP, _PERCEPTION)
     return sorted(_PERCEPTION)
 

@@ -48,7 +48,12 @@ def scene():
 
 
 def test_registries_list_the_defaults_and_refuse_unknown_names():
+    from perception.base import describer_names
+
     assert {"histogram", "mln"} <= set(perception_names())
+    # Every face describer of perception is a perception service of the cell.
+    assert set(describer_names()) <= set(perception_names())
+    assert make_perception("orb").name == "orb"
     assert "eliminate" in learning_names()
     with pytest.raises(UnknownServiceError) as info:
         make_perception("no_such_describer")
