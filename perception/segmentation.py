@@ -242,7 +242,8 @@ class ObjectGeometry(NamedTuple):
         centre_world: Object centre in the world (mean of its back-projected pixels) [m].
         area_px: Object area in the genuine frame [px].
         area_m2: Object area on the table plane, sum of (z/fx)(z/fy) over its pixels [m^2].
-        size_m: (length, width) of the minimum-area rectangle of its world xy points [m].
+        size_m: (length, width) of the minimum-area rectangle of its pixels back-projected at
+            the object's median depth, plus one pixel's footprint [m].
         yaw_rad: In-plane angle of the rectangle's long side from world +x, in [-pi/2, pi/2)
             [rad]. Ambiguous by pi (and by pi/2 for square footprints); use
             :func:`perception.mln.relative_yaw` between two MLN descriptors for a full angle.
@@ -346,11 +347,17 @@ def _geometry(view: ObjectView, background: Background | None, genuine: int, n: 
     K = view.frame.K
     z = view.frame.depth_m[view.mask].astype(np.float64)
     area_m2 = float(np.sum(z * z) / (K[0, 0] * K[1, 1]))
-    xy = view.xyz_world[view.mask][:, :2].astype(np.float32)
+    # Footprint: every object pixel back-projected at the object's median depth, so that a
+    # rim pixel whose depth mixes in the support below cannot push the rectangle outwards.
+    z_med = float(np.median(z))
+    vs, us = np.nonzero(view.mask)
+    rays = np.stack([(us - K[0, 2]) / K[0, 0], (vs - K[1, 2]) / K[1, 1], np.ones(len(us))], 1)
+    T = view.frame.T_world_camera
+    xy = ((z_med * rays) @ T[:3, :3].T + T[:3, 3])[:, :2].astype(np.float32)
     (_, _), (w, h), angle_deg = cv2.minAreaRect(xy)
     # The rectangle runs through the outermost pixel centres; a pixel's footprint on the object
     # (median depth / focal length) restores the half pixel lost at each side.
-    pixel_m = float(np.median(z)) / math.sqrt(K[0, 0] * K[1, 1])
+    pixel_m = z_med / math.sqrt(K[0, 0] * K[1, 1])
     w, h = w + pixel_m, h + pixel_m
     length, width, yaw = (w, h, math.radians(angle_deg))
     if h > w:
