@@ -54,7 +54,6 @@ __all__ = ["CellRun", "RunOptions", "run_cell"]
 WINDOW = 100  # parts in the sliding accuracy window (seed 000, §V)
 EMPTY_FRAMES = 4  # empty-scene frames per camera for the backgrounds
 STRIP_PARTS = 4
-GRIPPER_DEPTH = 0.015  # [m] how far the parallel gripper's fingertips reach down a part's sides
 
 
 class PartDroppedError(CellError):
@@ -139,8 +138,10 @@ class CellRun:
         from cell.tool import SuctionSpec, make_tool, tool_point_offset
         from cell.world import CellWorld
         from kinematics.arm_config import load_arm_config
+        from kinematics.exceptions import ConfigError
+        from kinematics.ik import make_ik
         from kinematics.model import RobotModel
-        from kinematics.reorient import PlacementSite, ReorientationPlanner
+        from kinematics.reorient import PlacementSite, PlannerOptions, ReorientationPlanner
         from kinematics.rotations import make_T, rpy_to_matrix
         from kinematics.trajectory import JointLimits
 
@@ -168,34 +169,39 @@ class CellRun:
         self.arm = arm
         s = config.suction
         spec = SuctionSpec(s.length, s.radius, s.attach_distance, s.attach_angle_deg, s.max_force)
-        # The kinematic tool point is the cup's lip; for the fingers it sits GRIPPER_DEPTH behind
-        # the fingertips, so a "grasp on a face" puts the fingertips that far down its sides.
-        if config.arm.tool == "suction":
-            T_tool_point = tool_point_offset(spec)
-        else:
-            T_tool_point = np.eye(4)
-            T_tool_point[2, 3] = -GRIPPER_DEPTH
+        # The kinematic tool point is the cup's lip for suction; for the parallel gripper it is
+        # the arm's own panda_hand_tcp between the fingertips (the planner picks the grasp depth
+        # per part).
+        T_tool_point = tool_point_offset(spec) if config.arm.tool == "suction" else np.eye(4)
         arm_tool = dataclasses.replace(
             arm, T_flange_tool=np.asarray(arm.T_flange_tool) @ T_tool_point
         )
         self.model = RobotModel.from_config(arm_tool)
         self.limits = JointLimits.from_model(self.model)
-        try:
-            from kinematics.ik import make_ik
-
-            self.ik = make_ik(self.model, "qp")
-        except ImportError:
-            from kinematics.ik.qp import QPIK
-
-            self.ik = QPIK(self.model)
+        self.ik = make_ik(self.model, "qp")
         self.collision = PyBulletCollisionChecker.from_layout(config, arm_tool)
-        self.planner = ReorientationPlanner(
-            self.model,
-            self.ik,
-            self.limits,
-            PlacementSite(tuple(config.place.xy), config.place.top_z),
-            self.collision,
-        )
+        try:
+            self.planner = ReorientationPlanner(
+                self.model,
+                self.ik,
+                self.limits,
+                PlacementSite(
+                    tuple(config.place.xy),
+                    config.place.top_z,
+                    tuple(config.place.pedestal_size_xyz[:2]),
+                ),
+                self.collision,
+                PlannerOptions(tool=config.arm.tool),
+            )
+        except ConfigError as error:
+            # e.g. tool = "gripper" on an arm without Panda's fingers: name the cell file.
+            raise CellConfigError(
+                error.message,
+                file=config.file,
+                field=error.field or "arm.tool",
+                value=config.arm.tool,
+                choices=error.choices,
+            ) from None
         self.world = CellWorld(
             config,
             arm,

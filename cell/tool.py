@@ -272,7 +272,13 @@ class ParallelGripper(Tool):
         self.fingers = fingers
         for j in fingers:
             world.locked_ids.pop(j, None)
-            p.changeDynamics(world.robot_id, j, lateralFriction=1.5, physicsClientId=c)
+            # Compliant pads: PyBullet's rigid point contacts give almost no grip against
+            # twisting about the closing axis, so a part turned 50-100 deg inside the fingers
+            # during a 90 deg tilt; soft, anchored pads hold it within ~6 deg.
+            p.changeDynamics(
+                world.robot_id, j, lateralFriction=1.5, frictionAnchor=1,
+                contactStiffness=1e4, contactDamping=100, physicsClientId=c,
+            )  # fmt: skip
         self._held = -1
         self.open()
 

@@ -26,6 +26,7 @@ class ConfigError(KinematicsError, ValueError):
         value: object | None = None,
         choices: object | None = None,
     ) -> None:
+        self.message = message
         self.file = file
         self.field = field
         self.value = value

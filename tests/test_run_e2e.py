@@ -196,3 +196,22 @@ def test_second_run_resumes_what_the_first_learned(tmp_path):
     else:
         # Nothing the first run eliminated for that face is tried again.
         assert (resumed["face"], resumed["part_type"], resumed["hypothesis"]) not in failed
+
+
+def test_gripper_tool_needs_the_pandas_fingers(tmp_path):
+    from cell.exceptions import CellConfigError
+
+    gripper = tmp_path / "cell.toml"
+    gripper.write_text(
+        DEFAULT_CELL_CONFIG.read_text().replace('tool = "suction"', 'tool = "gripper"', 1)
+    )
+    config = load_cell_config(gripper)
+    assert config.arm.tool == "gripper"
+    with pytest.raises(CellConfigError) as info:
+        CellRun(config, RunOptions(out=tmp_path / "ur5", arm="ur5", parts=1))
+    assert info.value.field == "arm.tool"
+    assert info.value.choices == ["suction"]
+    assert str(gripper) in str(info.value)
+    # Panda has the fingers: the run builds the gripper planner and tool.
+    run = CellRun(config, RunOptions(out=tmp_path / "panda", parts=1))
+    assert run.planner.options.tool == "gripper"
