@@ -30,13 +30,10 @@ summary).
 from __future__ import annotations
 
 import contextlib
-import ctypes
 import dataclasses
 import json
 import math
-import os
 import statistics
-import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -1027,22 +1024,6 @@ class CellRun:
         self.learner.close()
         self.world.close()
         self.collision.close()
-
-
-@contextlib.contextmanager
-def stdout_to_stderr():
-    """Send everything written to file descriptor 1 (PyBullet's C warnings while loading URDFs
-    included) to stderr, so a command's stdout carries only its JSON."""
-    sys.stdout.flush()
-    saved = os.dup(1)
-    try:
-        os.dup2(2, 1)
-        yield
-    finally:
-        sys.stdout.flush()
-        ctypes.CDLL(None).fflush(None)
-        os.dup2(saved, 1)
-        os.close(saved)
 
 
 def _json_default(value):

@@ -21,20 +21,19 @@ wall-clock budget buys less CPU).
 from __future__ import annotations
 
 import contextlib
-import ctypes
 import math
 import os
-import sys
 import tempfile
 import time
 import warnings
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 
+from cell._fds import redirected_fds
 from kinematics.arm_config import urdf_root_link, urdf_with_absolute_meshes
 from kinematics.ik import IKOptions, make_ik
 from kinematics.model import RobotModel
@@ -365,20 +364,6 @@ def benchmark_ik(
     return report
 
 
-@contextlib.contextmanager
-def _quiet() -> Iterator[None]:
+def _quiet() -> contextlib.AbstractContextManager[None]:
     """Silence C-level stdout/stderr (KDL, URDF parsers) so JSON output stays clean."""
-    sys.stdout.flush()
-    sys.stderr.flush()
-    saved = {fd: os.dup(fd) for fd in (1, 2)}
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    try:
-        for fd in saved:
-            os.dup2(devnull, fd)
-        yield
-    finally:
-        ctypes.CDLL(None).fflush(None)
-        for fd, copy in saved.items():
-            os.dup2(copy, fd)
-            os.close(copy)
-        os.close(devnull)
+    return redirected_fds((1, 2))
