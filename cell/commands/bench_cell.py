@@ -31,7 +31,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     from cell.exceptions import CellConfigError
     from cell.layout import load_cell_config
-    from cell.run import CellRun, RunOptions, stdout_to_stderr
+    from cell._fds import stdout_to_stderr
+    from cell.run import CellRun, RunOptions
 
     if args.parts < 1:
         raise CellConfigError("must be at least 1", field="--parts", value=args.parts)

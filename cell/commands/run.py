@@ -95,7 +95,8 @@ def _check(args: argparse.Namespace) -> None:
 
 def main(args: argparse.Namespace) -> int:
     from cell.layout import load_cell_config
-    from cell.run import CellRun, RunOptions, stdout_to_stderr
+    from cell._fds import stdout_to_stderr
+    from cell.run import CellRun, RunOptions
 
     _check(args)
     config = load_cell_config(args.config)
