@@ -29,9 +29,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    from cell._fds import stdout_to_stderr
     from cell.exceptions import CellConfigError
     from cell.layout import load_cell_config
-    from cell._fds import stdout_to_stderr
     from cell.run import CellRun, RunOptions
 
     if args.parts < 1:

@@ -94,8 +94,8 @@ def _check(args: argparse.Namespace) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from cell.layout import load_cell_config
     from cell._fds import stdout_to_stderr
+    from cell.layout import load_cell_config
     from cell.run import CellRun, RunOptions
 
     _check(args)
