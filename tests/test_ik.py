@@ -126,13 +126,17 @@ def test_from_a_nearby_seed_both_converge_to_the_same_configuration(arm, models,
         np.testing.assert_allclose(q_qp.q, q_mink.q, atol=5e-3)
 
 
+@pytest.mark.parametrize("budget_clock", ["wall", "cpu"])
 @pytest.mark.parametrize("backend", BACKENDS)
-def test_unreachable_target_returns_best_q_without_raising(backend, models, solvers):
+def test_unreachable_target_returns_best_q_without_raising(backend, budget_clock, models, solvers):
     model = models["ur5"]
     T = np.eye(4)
     T[:3, 3] = [3.0, 0.0, 0.5]  # far beyond the UR5's ~0.85 m reach
-    result = solvers[("ur5", backend)].solve(T, model.mid_q(), IKOptions(time_budget=0.02))
+    options = IKOptions(time_budget=0.02, budget_clock=budget_clock)
+    result = solvers[("ur5", backend)].solve(T, model.mid_q(), options)
     assert not result.success
+    # The budget, on either clock, is spent on restarts: more than one descent ran.
+    assert result.iterations > options.max_iterations
     assert model.within_limits(result.q)
     # The best q found stretches towards the target: at most reach-limited distance away.
     assert 3.0 - 1.0 < result.position_error < 3.0
@@ -343,6 +347,7 @@ def test_mink_model_matches_pinocchio_with_a_moved_base():
         ("max_iterations", 0, "max_iterations"),
         ("max_restarts", -1, "max_restarts"),
         ("qp_solver", "quadprog", "qp_solver"),
+        ("budget_clock", "gpu", "budget_clock"),
         ("q_posture", (0.0, float("nan")), "q_posture"),
     ],
 )
@@ -393,6 +398,11 @@ def test_benchmark_reports_every_key_and_skips_absent_peers(models, monkeypatch,
     keys = {"solve_rate", "median_ms", "mean_ms", "p95_ms", "mean_iterations"}
     assert keys <= set(report)
     assert report["solve_rate"] >= 0.95 and report["claimed_but_unverified"] == 0
+    assert report["budget_clock"] == "wall"  # the protocol's figures are wall-clock ones
+    cpu_budget = report["cpu_budget"]  # the same backend, the budget counted in CPU time
+    assert keys <= set(cpu_budget) and cpu_budget["budget_clock"] == "cpu"
+    assert cpu_budget["n"] == 20 and cpu_budget["solve_rate"] >= 0.95
+    assert "cpu_budget" not in report["peers"] and "qp_cpu_budget" not in report["peers"]
     assert keys <= set(report["peers"]["pybullet"])
     assert 0.0 <= report["peers"]["pybullet"]["solve_rate"] <= 1.0
     assert report["peers"]["tracik"]["solve_rate"] is None

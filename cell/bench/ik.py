@@ -16,11 +16,19 @@ The solvers take turns target by target (in a rotating order), so a change in th
 during the run weighs on all of them alike. Times are wall-clock around each call, including
 each wrapper's Python overhead, with the process CPU time next to them (on a busy machine a
 wall-clock budget buys less CPU).
+
+The protocol's budget is wall clock, and the top-level figures of our backend are measured that
+way. On a shared machine, though, a wall-clock budget measures the neighbours as much as the
+solver: every millisecond another process takes is a millisecond the solver loses. So our
+backend runs a second time on the same targets, in the same rotation, with the budget counted in
+this process's CPU time (``IKOptions.budget_clock = "cpu"``), a stand-in for a quiet machine;
+those figures are reported under ``"cpu_budget"``, never mixed with the main ones.
 """
 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import math
 import os
 import tempfile
@@ -147,8 +155,9 @@ class Contender:
         return figures
 
 
-def ours(model: RobotModel, backend: str, options: IKOptions) -> Contender:
-    """Our backend under the protocol."""
+def ours(model: RobotModel, backend: str, options: IKOptions, name: str | None = None) -> Contender:
+    """Our backend under the protocol (``options.budget_clock`` says which clock the budget
+    is counted on)."""
     solver = make_ik(model, backend)
     q_seed = model.mid_q()
 
@@ -156,7 +165,7 @@ def ours(model: RobotModel, backend: str, options: IKOptions) -> Contender:
         result = solver.solve(T, q_seed, options)
         return result.q, result.iterations, result.success
 
-    return Contender(backend, solve)
+    return Contender(name or backend, solve)
 
 
 def pybullet_peer(model: RobotModel, options: IKOptions, stack: contextlib.ExitStack) -> Contender:
@@ -333,7 +342,15 @@ def benchmark_ik(
         "cpu_count": os.cpu_count(),
     }
     with contextlib.ExitStack() as stack:
-        contenders = [ours(model, backend, options)]
+        contenders = [
+            ours(model, backend, options),
+            ours(
+                model,
+                backend,
+                dataclasses.replace(options, budget_clock="cpu"),
+                name=f"{backend}_cpu_budget",
+            ),
+        ]
         skipped_peers = {}
         for name in peers:
             try:
@@ -357,8 +374,19 @@ def benchmark_ik(
                 contender.iterations.append(iterations)
                 contender.claimed_unverified += bool(claimed and q is not None and not ok)
     report.update(contenders[0].figures())
+    report["budget_clock"] = options.budget_clock
     report["claimed_but_unverified"] = contenders[0].claimed_unverified
-    report["peers"] = {c.name: c.figures() for c in contenders[1:]}
+    report["cpu_budget"] = {
+        **contenders[1].figures(),
+        "budget_clock": "cpu",
+        "claimed_but_unverified": contenders[1].claimed_unverified,
+        "note": (
+            "same backend and targets, the time budget counted in process CPU time instead of "
+            "wall clock: a stand-in for a quiet machine; the protocol's figures are the top-level "
+            "ones"
+        ),
+    }
+    report["peers"] = {c.name: c.figures() for c in contenders[2:]}
     report["peers"].update(skipped_peers)
     report["load_average_end"] = round(os.getloadavg()[0], 2)
     return report

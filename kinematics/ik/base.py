@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 import time
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -31,6 +32,7 @@ from kinematics.exceptions import (
 from kinematics.model import RobotModel
 
 QP_SOLVERS = ("daqp", "osqp")
+BUDGET_CLOCKS = ("wall", "cpu")
 
 
 @dataclass(frozen=True)
@@ -40,7 +42,7 @@ class IKOptions:
     Attributes:
         position_tolerance: [m] success when the tool point is this close to the target.
         rotation_tolerance: [rad] and its orientation within this angle.
-        time_budget: [s] wall-clock budget of one solve, restarts included.
+        time_budget: [s] budget of one solve, restarts included, on ``budget_clock``.
         max_iterations: Iterations of one descent before a random restart.
         max_restarts: Random restarts allowed after the seed's descent (``None``: as many as the
             time budget allows; 0: only the seed, for continuous path tracking).
@@ -53,6 +55,11 @@ class IKOptions:
         qp_solver: "daqp" (default) or "osqp" for the limit-constrained steps.
         seed: Seed of the random restarts (each solve starts its own generator from it, so the
             sequence of restarts is reproducible; how many fit the budget depends on speed).
+        budget_clock: The clock ``time_budget`` is counted on: "wall" (default, the wall
+            clock, what a caller waiting for the answer sees and TRAC-IK's protocol uses) or
+            "cpu" (this process's CPU time). On a shared, busy machine a wall-clock budget
+            buys however much CPU the neighbours leave; the "cpu" budget measures the solver
+            as on a quiet machine. ``IKResult.time`` is wall-clock time either way.
     """
 
     position_tolerance: float = 1e-5  # [m]
@@ -65,6 +72,7 @@ class IKOptions:
     q_posture: tuple[float, ...] | None = field(default=None)
     qp_solver: str = "daqp"
     seed: int = 0
+    budget_clock: str = "wall"
 
     def __post_init__(self) -> None:
         for name in ("position_tolerance", "rotation_tolerance", "time_budget"):
@@ -92,6 +100,11 @@ class IKOptions:
         if self.qp_solver not in QP_SOLVERS:
             raise InvalidOptionError(
                 f"IKOptions.qp_solver must be one of {list(QP_SOLVERS)}, got {self.qp_solver!r}"
+            )
+        if self.budget_clock not in BUDGET_CLOCKS:
+            raise InvalidOptionError(
+                f"IKOptions.budget_clock must be one of {list(BUDGET_CLOCKS)}, "
+                f"got {self.budget_clock!r}"
             )
         if self.q_posture is not None:
             q_posture = tuple(float(v) for v in self.q_posture)
@@ -236,3 +249,8 @@ class IKSolver(ABC):
 def clock() -> float:
     """[s] the monotonic clock the backends time themselves with."""
     return time.perf_counter()
+
+
+def budget_clock(options: IKOptions) -> Callable[[], float]:
+    """[s] the clock ``options.time_budget`` is counted on (see ``IKOptions.budget_clock``)."""
+    return clock if options.budget_clock == "wall" else time.process_time

@@ -29,6 +29,7 @@ from __future__ import annotations
 import math
 import warnings
 import xml.etree.ElementTree as ET
+from collections.abc import Callable
 
 import mink
 import mujoco
@@ -39,7 +40,7 @@ from scipy.linalg.lapack import dposv
 
 from kinematics.arm_config import urdf_with_absolute_meshes
 from kinematics.exceptions import ConfigError
-from kinematics.ik.base import IKOptions, IKResult, IKSolver, clock
+from kinematics.ik.base import IKOptions, IKResult, IKSolver, budget_clock, clock
 from kinematics.ik.qp import _ON_LIMIT, _RESTART_SCALES, _within
 from kinematics.model import TOOL_FRAME, RobotModel
 
@@ -190,7 +191,8 @@ class MinkIK(IKSolver):
         options = options or self._default_options
         T = self.check_target(T_world_target)
         q = self.check_seed(q_seed)
-        deadline = t_start + options.time_budget
+        tick = budget_clock(options)  # the clock the budget is counted on
+        deadline = tick() + options.time_budget
         self._task.set_target(mink.SE3.from_matrix(T))
         tasks = [self._task]
         if options.posture_weight > 0.0:
@@ -204,11 +206,11 @@ class MinkIK(IKSolver):
         restarts = 0
         rng = None
         while True:
-            q, success, used, error_sq, _ = self._descend(q, T, tasks, options, deadline)
+            q, success, used, error_sq, _ = self._descend(q, T, tasks, options, deadline, tick)
             iterations += used
             if error_sq < best[0]:
                 best = (error_sq, q)
-            if success or clock() >= deadline:
+            if success or tick() >= deadline:
                 break
             if options.max_restarts is not None and restarts >= options.max_restarts:
                 break
@@ -239,6 +241,7 @@ class MinkIK(IKSolver):
         tasks: list,
         options: IKOptions,
         deadline: float,
+        tick: Callable[[], float],
     ) -> tuple[np.ndarray, bool, int, float, tuple[float, float] | None]:
         """One mink descent from ``q``: as :meth:`kinematics.ik.qp.QPIK._descend`."""
         configuration = self.configuration
@@ -280,7 +283,7 @@ class MinkIK(IKSolver):
                     used = iteration + 1
                     break
                 window_sq = error_sq
-            if clock() >= deadline:
+            if tick() >= deadline:
                 used = iteration + 1
                 break
             dq = self.step(tasks, options, residual)

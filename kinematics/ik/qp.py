@@ -38,13 +38,14 @@ the full box, where limits are in the way more often.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 import pinocchio as pin
 import qpsolvers
 from scipy.linalg.lapack import dposv
 
-from kinematics.ik.base import IKOptions, IKResult, IKSolver, clock
+from kinematics.ik.base import IKOptions, IKResult, IKSolver, budget_clock, clock
 from kinematics.model import RobotModel
 
 _LWA = pin.LOCAL_WORLD_ALIGNED
@@ -110,7 +111,8 @@ class QPIK(IKSolver):
         options = options or self._default_options
         T = self.check_target(T_world_target)
         q = self.check_seed(q_seed)
-        deadline = t_start + options.time_budget
+        tick = budget_clock(options)  # the clock the budget is counted on
+        deadline = tick() + options.time_budget
         p_target = np.ascontiguousarray(T[:3, 3])
         R_target = np.ascontiguousarray(T[:3, :3])
         q_posture = self.posture(options)
@@ -121,14 +123,14 @@ class QPIK(IKSolver):
         rng = None
         while True:
             q, success, used, error_sq, errors_sq = self._descend(
-                q, p_target, R_target, q_posture, options, deadline
+                q, p_target, R_target, q_posture, options, deadline, tick
             )
             iterations += used
             if error_sq < best[0]:
                 best = (error_sq, q)
             if success:
                 break
-            if clock() >= deadline:
+            if tick() >= deadline:
                 break
             if options.max_restarts is not None and restarts >= options.max_restarts:
                 break
@@ -162,6 +164,7 @@ class QPIK(IKSolver):
         q_posture: np.ndarray,
         options: IKOptions,
         deadline: float,
+        tick: Callable[[], float],
     ) -> tuple[np.ndarray, bool, int, float, tuple[float, float] | None]:
         """One damped descent from ``q``.
 
@@ -213,7 +216,7 @@ class QPIK(IKSolver):
                     used = iteration + 1
                     break  # stalled: a local minimum or a limit holds it; restart
                 window_sq = error_sq
-            if clock() >= deadline:
+            if tick() >= deadline:
                 used = iteration + 1
                 break
             mu = error_damping * error_sq + damping
