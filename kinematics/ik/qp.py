@@ -30,9 +30,13 @@ cheapest exact way, and every shortcut is certified by the QP's optimality (KKT)
 A descent that has not converged within ``max_iterations`` or stalls (its squared error has not
 halved over 4 iterations) restarts from a random configuration, until the time budget is spent:
 restarts are what lift the solve rate on targets whose seed falls in the wrong basin. Restarts
-are drawn uniformly in the joint box shrunk about its middle by 0.5, 0.5, then the full box, in
-turn: on the Panda a descent from the half box succeeds about 70% of the time against 46% from
-the full box, where limits are in the way more often.
+are drawn uniformly in the joint box shrunk about its middle by 0.7: a descent from the inner
+box meets fewer limits on its way (on the Panda a descent from the half box succeeds about 70%
+of the time against 46% from the full box), while the descent itself still reaches solutions on
+the limits. Measured on 4 x 4000 Panda targets (TRAC-IK protocol, iterations counted, so
+independent of machine load), 0.7 needs > 150 iterations on 0.10-0.18% of the targets against
+0.27-0.32% for the former 0.5, 0.5, 1.0 cycle, and fewer beyond 200; the UR5 and iiwa are
+unchanged or better. Those long tails are what a 5 ms budget cuts off.
 """
 
 from __future__ import annotations
@@ -53,9 +57,9 @@ _ON_LIMIT = 1e-12  # [rad] a bounded step ending this close to a limit ends on i
 _STALL_WINDOW = 4  # iterations over which the error must shrink by _STALL_RATIO, or restart
 _STALL_RATIO = 0.5
 # Restart configurations are uniform in the joint box shrunk about its middle by these factors,
-# in turn: descents from the inner box succeed far more often (fewer limits in the way), while
-# the full box keeps every solution reachable.
-_RESTART_SCALES = (0.5, 0.5, 1.0)
+# in turn: descents from the inner box succeed far more often (fewer limits in the way), and
+# descend to solutions on the limits all the same (see the module docstring for the figures).
+_RESTART_SCALES = (0.7,)
 _ERROR_DAMPING = 0.1  # Levenberg-Marquardt damping per unit of squared error e^T e / 2
 
 
