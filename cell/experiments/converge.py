@@ -64,9 +64,10 @@ class ConvergeOptions:
         motion: "full" or "placed".
         seed: First seed.
         workers: Processes in the pool.
-        validation_threshold: Camera 2's success score. The layout's 0.52 lets WP2 look-alikes
-            through (their scores reach 0.63, true placements score 0.58-0.90); the experiments
-            use 0.65.
+        validation_threshold: Camera 2's success score. The layout's 0.52 lets most WP2
+            look-alikes through (they score 0.52-0.63); true placements score 0.42-0.91, and at
+            0.65 camera 2 rejected 22 of 52 correct full-motion placements. The experiments use
+            0.55 (full motion, 60 parts: 0.63 true accuracy at 0.55 against 0.30 at 0.65).
         out: Output folder.
     """
 
@@ -80,7 +81,7 @@ class ConvergeOptions:
     motion: str = "placed"
     seed: int = 0
     workers: int = 1
-    validation_threshold: float = 0.65
+    validation_threshold: float = 0.55
     out: Path = Path("runs/converge")
 
     def __post_init__(self) -> None:
