@@ -121,7 +121,7 @@ def track_cartesian_path(
         max_joint_step: Largest joint motion between neighbouring points [rad] before it counts
             as a jump to another IK branch.
         ik_options: Options for every solve; default ``IKOptions(max_restarts=0,
-            time_budget=0.05)`` (restarts would allow jumps between branches).
+            time_budget=0.05, budget_clock="cpu")`` (restarts would allow jumps between branches).
 
     Raises:
         TrajectoryError: malformed poses or arguments, or ``q_start`` not at ``T_world_start``.
@@ -145,7 +145,7 @@ def track_cartesian_path(
 
         # Warm-started solves converge in a few iterations; the generous budget only keeps a
         # busy machine's scheduling hiccups from turning into spurious failures.
-        ik_options = IKOptions(max_restarts=0, time_budget=0.05)
+        ik_options = IKOptions(max_restarts=0, time_budget=0.05, budget_clock="cpu")
 
     T_at_start = np.asarray(model.fk(q0), dtype=float)
     position_gap = float(np.linalg.norm(T_at_start[:3, 3] - T_start[:3, 3]))

@@ -610,12 +610,14 @@ class ReorientationPlanner:
             position_tolerance=o.ik_tolerance,
             rotation_tolerance=10 * o.ik_tolerance,
             time_budget=o.ik_time_budget,
+            budget_clock="cpu",  # CPU time: plans do not change with the machine's load
             max_restarts=o.ik_restarts,
         )
         self._ik_local = IKOptions(
             position_tolerance=o.ik_tolerance,
             rotation_tolerance=10 * o.ik_tolerance,
             time_budget=o.ik_time_budget,
+            budget_clock="cpu",  # CPU time: plans do not change with the machine's load
             max_restarts=0,
         )
         q_home = np.asarray(model.q_home, float)
@@ -873,6 +875,7 @@ class ReorientationPlanner:
             position_tolerance=self.options.ik_tolerance,
             rotation_tolerance=10 * self.options.ik_tolerance,
             time_budget=0.5,  # a cap only: the restarts bound it, so seeds do not vary with load
+            budget_clock="cpu",
             max_restarts=8,
         )
         up = np.array([0.0, 0.0, 1.0])

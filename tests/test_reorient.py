@@ -250,7 +250,11 @@ def test_plan_to_home(panda):
     assert check_limits(motion.trajectory, panda.limits) == []
     q_table = (
         QPIK(panda.model)
-        .solve(make_T(np.diag([1.0, -1, -1]), [0.55, 0.25, -0.05]), panda.model.q_home)
+        .solve(
+            make_T(np.diag([1.0, -1, -1]), [0.55, 0.25, -0.05]),
+            panda.model.q_home,
+            IKOptions(time_budget=0.05, budget_clock="cpu"),
+        )
         .q
     )
     with pytest.raises(NoFeasiblePlanError, match="home"):
