@@ -20,9 +20,10 @@ import numpy as np
 
 from perception.exceptions import InvalidInputError, UnknownDescriberError
 
-#: The describer open-ended learning uses when none is named: the best shape + colour one
-#: (10-fold 1-NN on the restaurant set; see :mod:`perception.pointcloud.colour`).
-DEFAULT_CLOUD_DESCRIBER = "esf-rgb"
+#: The describer open-ended learning uses when none is named: shape + colour + size, the best in
+#: 10-fold 1-NN and with the simulated teacher at tau = 0.9 on the restaurant set (see
+#: :mod:`perception.pointcloud.colour` and :mod:`perception.pointcloud.shape_size`).
+DEFAULT_CLOUD_DESCRIBER = "esf-rgb-size"
 
 
 class PointCloud(NamedTuple):
@@ -101,6 +102,7 @@ _DESCRIBER_MODULES = (
     "perception.pointcloud.good",
     "perception.pointcloud.esf",
     "perception.pointcloud.colour",
+    "perception.pointcloud.shape_size",
     "perception.pointcloud.deep",
 )
 
