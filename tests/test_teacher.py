@@ -1,5 +1,7 @@
 """The simulated teacher (seed 001 Fig. 13) on synthetic descriptors, and the run pool."""
 
+import os
+
 import numpy as np
 import pytest
 
@@ -120,3 +122,22 @@ def test_pool_arguments():
     if not ray_available():
         with pytest.raises(ExperimentError, match="ray"):
             run_parallel(abs, [1], backend="ray")
+
+
+@pytest.mark.skipif(
+    os.environ.get("ROBOT_CELL_TEST_RAY") == "0",
+    reason="ROBOT_CELL_TEST_RAY=0: skip the Ray start-up (~10-15 s on 2 cores)",
+)
+def test_ray_backend_gives_the_same_runs_in_order():
+    # The same experiment definition (a bound method of a frozen dataclass of arrays) goes to
+    # Ray's workers unchanged; the results match the serial runs and keep the order.
+    ray = pytest.importorskip("ray")
+    X, y = _separable(categories=4, views=10)
+    experiment = OpenEndedExperiment(X, y, threshold=0.7)
+    serial = [experiment.run(i) for i in range(3)]
+    started_here = not ray.is_initialized()
+    try:
+        assert run_parallel(experiment.run, range(3), workers=2, backend="ray") == serial
+    finally:
+        if started_here:  # no Ray cluster left running for the rest of the suite
+            ray.shutdown()
