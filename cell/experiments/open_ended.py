@@ -28,7 +28,7 @@ def run_open_ended(
     threshold: float,
     runs: int,
     k: int = 1,
-    distance: str = "chiSquared",
+    distance: str = "bhattacharyya",  # the command's default (experiment_open_ended.py)
     patience: int = 100,
     seed: int = 0,
     workers: int | None = None,

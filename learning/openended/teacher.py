@@ -109,7 +109,9 @@ class OpenEndedExperiment:
         X: ``(N, d)`` descriptors, one row per view.
         y: ``(N,)`` category index of each view, in ``[0, C)``.
         threshold: Protocol threshold tau, in (0, 1).
-        distance: Distance function of the memory.
+        distance: Distance function of the memory (default Bhattacharyya: with the default
+            describer, ``esf-rgb-size``, it learns all 20 restaurant categories in each of the
+            10 runs at tau = 0.9, as the command's default does).
         k: K of the memory's k-NN rule.
         patience: Questions without crossing the threshold before the breakpoint.
         views_to_teach: Views stored when a category is introduced.
@@ -119,7 +121,7 @@ class OpenEndedExperiment:
     X: np.ndarray
     y: np.ndarray
     threshold: float = 0.67
-    distance: str = "chiSquared"
+    distance: str = "bhattacharyya"
     k: int = 1
     patience: int = 100
     views_to_teach: int = 3
