@@ -33,8 +33,10 @@ ESF alone                     0.800    0.808
 ============================  =======  =======
 
 ``esf-rgb`` also scores 1.000 with symmetric KL and Bhattacharyya, for ESF seeds 0 and 1, and
-0.996 with K = 3 (χ²), so it is the open-ended default
-(:data:`~perception.pointcloud.base.DEFAULT_CLOUD_DESCRIBER`).
+0.996 with K = 3 (χ²). In the few-shot regime of open-ended learning it is weaker (three views
+per category: 3-shot 1-NN 0.65), so the open-ended default
+(:data:`~perception.pointcloud.base.DEFAULT_CLOUD_DESCRIBER`) is ``esf-rgb-size``
+(:mod:`perception.pointcloud.shape_size`), which adds the object's metric extents.
 """
 
 from __future__ import annotations
