@@ -87,8 +87,8 @@ class CycleConfig:
     """
 
     max_attempts: int = 6
-    perception: str = "histogram"
-    learning: str = "eliminate"
+    perception: str = "mln"
+    learning: str = "mln"
     settle_s: float = 0.3
     arrival_spacing: float = 0.012
     max_tracking_error: float = 0.15

@@ -18,6 +18,11 @@ LEGAL = {(src, row.trigger, row.dest) for row in CELL_TRANSITIONS for src in
          (row.source if isinstance(row.source, tuple) else (row.source,))}  # fmt: skip
 
 
+# The vision-only services of issue 4, for tests that read the eliminate learner's tables; the
+# cell's defaults (the MLN descriptor and learner) run in every other test here.
+ELIMINATE = {"perception": "histogram", "learning": "eliminate"}
+
+
 def _run(tmp_path: Path, config=None, **options):
     run = CellRun(config or load_cell_config(), RunOptions(out=tmp_path, **options))
     try:
@@ -140,7 +145,10 @@ def test_part_out_of_reach_is_rejected_and_memory_unchanged(tmp_path):
     path.write_text(text)
     memory = tmp_path / "memory.sqlite"
     config = load_cell_config(path)
-    summary, events = _run(tmp_path / "run", config=config, parts=1, seed=1, memory=memory)
+    # The memory's tables below are the eliminate learner's (the digest check works for any).
+    summary, events = _run(
+        tmp_path / "run", config=config, parts=1, seed=1, memory=memory, **ELIMINATE
+    )
     _check_consistent(summary, events, 1)
     assert summary["rejects"] == 1
     assert any(e["event"] == "infeasible" for e in events)
@@ -176,7 +184,7 @@ def test_bad_arm_and_config_give_config_errors(tmp_path, monkeypatch, capsys):
 
 def test_second_run_resumes_what_the_first_learned(tmp_path):
     memory = tmp_path / "memory.sqlite"
-    options = dict(parts=1, seed=7, part_ids=["WP2.1"], memory=memory)
+    options = dict(parts=1, seed=7, part_ids=["WP2.1"], memory=memory, **ELIMINATE)
     _, first = _run(tmp_path / "a", **options)
     verdicts = [e for e in first if e["event"] == "verdict"]
     with sqlite3.connect(memory) as db:
