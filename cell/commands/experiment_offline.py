@@ -43,8 +43,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--descriptor",
-        help="good, esf, good-rgb, esf-rgb or deep (default good; with --sweep a comma list, "
-        "default good,esf,good-rgb,esf-rgb)",
+        help="good, esf, good-rgb, esf-rgb, esf-rgb-size or deep (default good; with --sweep a "
+        "comma list, default good,esf,good-rgb,esf-rgb,esf-rgb-size)",
     )
     parser.add_argument(
         "--bins", help="GOOD bins per projection axis (default 15; sweep default 5,10,15,20,30)"

@@ -30,8 +30,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--cache", help="where archives are unpacked (default ~/.cache/...)")
     parser.add_argument(
         "--descriptor",
-        help="good, esf, good-rgb, esf-rgb or deep (default: perception's "
-        "DEFAULT_CLOUD_DESCRIBER, the best shape + colour descriptor)",
+        help="good, esf, good-rgb, esf-rgb, esf-rgb-size or deep (default: perception's "
+        "DEFAULT_CLOUD_DESCRIBER, esf-rgb-size: shape, colour and size)",
     )
     parser.add_argument("--bins", type=int, default=15, help="GOOD bins (default 15)")
     parser.add_argument(
@@ -47,7 +47,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--distance",
         default=DEFAULT_DISTANCE,
         help=f"distance function (default {DEFAULT_DISTANCE}: the offline best for the default "
-        "descriptor, esf-rgb 1-NN, where it ties with chiSquared and symmetricKL at 1.000 and "
+        "descriptor (esf-rgb-size 1-NN 10-fold: 1.000; chiSquared 0.998), and for esf-rgb it ties with chiSquared and symmetricKL at 1.000 and "
         "is the fastest, the seed's Fig. 4 tie-break)",
     )
     parser.add_argument(

@@ -46,7 +46,7 @@ __all__ = [
 DEFAULT_DATASET = REPO_ROOT.parent / "shared" / "datasets" / "restaurant"
 CELL_SOURCE = "cell:parts"
 BINNED_DESCRIPTORS = ("good", "good-rgb")  # the descriptors that take --bins
-SWEEP_DESCRIPTORS = ("good", "esf", "good-rgb", "esf-rgb")
+SWEEP_DESCRIPTORS = ("good", "esf", "good-rgb", "esf-rgb", "esf-rgb-size")
 SWEEP_BINS = (5, 10, 15, 20, 30)
 
 
