@@ -47,8 +47,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--distance",
         default=DEFAULT_DISTANCE,
         help=f"distance function (default {DEFAULT_DISTANCE}: the offline best for the default "
-        "descriptor (esf-rgb-size 1-NN 10-fold: 1.000; chiSquared 0.998), and for esf-rgb it ties with chiSquared and symmetricKL at 1.000 and "
-        "is the fastest, the seed's Fig. 4 tie-break)",
+        "descriptor (esf-rgb-size, 1-NN 10-fold: 1.000; chiSquared 0.998) and the fastest of "
+        "the ties, the seed's Fig. 4 tie-break)",
     )
     parser.add_argument(
         "--patience",
