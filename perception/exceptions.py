@@ -33,10 +33,12 @@ class UnknownDescriberError(PerceptionError, KeyError):
         choices: the registered names.
     """
 
+    kind = "cloud describer"
+
     def __init__(self, name: str, choices: list[str]) -> None:
         self.name = name
         self.choices = list(choices)
-        super().__init__(f"unknown cloud describer {name!r}; choose one of {', '.join(choices)}")
+        super().__init__(f"unknown {self.kind} {name!r}; choose one of {', '.join(choices)}")
 
     def __str__(self) -> str:  # KeyError would quote the whole message
         return self.args[0]
@@ -60,18 +62,7 @@ class NoObjectError(PerceptionError):
         super().__init__(f"no object found in {self.n_frames} frame(s): {reason}")
 
 
-class UnknownFaceDescriberError(PerceptionError, KeyError):
-    """A face (2-D image) describer name is not registered.
+class UnknownFaceDescriberError(UnknownDescriberError):
+    """A face (2-D image) describer name is not registered (attributes as its base)."""
 
-    Attributes:
-        name: the name asked for.
-        choices: the registered names.
-    """
-
-    def __init__(self, name: str, choices: list[str]) -> None:
-        self.name = name
-        self.choices = list(choices)
-        super().__init__(f"unknown face describer {name!r}; choose one of {', '.join(choices)}")
-
-    def __str__(self) -> str:  # KeyError would quote the whole message
-        return self.args[0]
+    kind = "face describer"
