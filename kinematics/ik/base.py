@@ -136,6 +136,11 @@ class IKResult(NamedTuple):
     time: float
 
 
+# Restart configurations are uniform in the joint box shrunk about its middle by these factors,
+# in turn (see IKSolver._restart_q and the qp module docstring for the figures).
+RESTART_SCALES = (0.7,)
+
+
 class IKSolver(ABC):
     """Inverse kinematics of one :class:`~kinematics.model.RobotModel`'s tool point.
 
@@ -151,6 +156,8 @@ class IKSolver(ABC):
         self.model = model
         self._q_min_list = list(map(float, model.q_min))
         self._q_max_list = list(map(float, model.q_max))
+        self._q_mid = 0.5 * (np.asarray(model.q_min) + np.asarray(model.q_max))
+        self._q_half = 0.5 * (np.asarray(model.q_max) - np.asarray(model.q_min))
 
     @abstractmethod
     def solve(
@@ -235,6 +242,37 @@ class IKSolver(ABC):
                 f"(joints {list(self.model.joint_names)}), got {len(q_posture)}"
             )
         return q_posture
+
+    def _restart_q(self, rng: np.random.Generator, restarts: int) -> np.ndarray:
+        """The seed of restart number ``restarts``: uniform in the joint box shrunk about its
+        middle by :data:`RESTART_SCALES` (cycled). Descents from the inner box succeed far more
+        often (fewer limits in the way) and still reach solutions on the limits."""
+        scale = RESTART_SCALES[restarts % len(RESTART_SCALES)]
+        return self._q_mid + scale * self._q_half * rng.uniform(-1.0, 1.0, self.model.nq)
+
+    def _result(
+        self,
+        q: np.ndarray,
+        T_world_target: np.ndarray,
+        options: IKOptions,
+        iterations: int,
+        t_start: float,
+        errors: tuple[float, float] | None = None,
+    ) -> IKResult:
+        """The :class:`IKResult` of the best ``q``; ``errors`` when the caller already measured
+        them at ``q`` exactly as :meth:`pose_errors` does, else measured here by FK."""
+        position_error, rotation_error = errors or self.pose_errors(q, T_world_target)
+        return IKResult(
+            q=q,
+            success=(
+                position_error <= options.position_tolerance
+                and rotation_error <= options.rotation_tolerance
+            ),
+            position_error=position_error,
+            rotation_error=rotation_error,
+            iterations=iterations,
+            time=clock() - t_start,
+        )
 
     def pose_errors(self, q: np.ndarray, T_world_target: np.ndarray) -> tuple[float, float]:
         """Position [m] and rotation [rad] errors of the tool point at ``q``, by FK."""

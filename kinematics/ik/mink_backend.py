@@ -41,7 +41,7 @@ from scipy.linalg.lapack import dposv
 from kinematics.arm_config import urdf_with_absolute_meshes
 from kinematics.exceptions import ConfigError
 from kinematics.ik.base import IKOptions, IKResult, IKSolver, budget_clock, clock
-from kinematics.ik.qp import _ON_LIMIT, _RESTART_SCALES, _within
+from kinematics.ik.qp import _ON_LIMIT, _within
 from kinematics.model import TOOL_FRAME, RobotModel
 
 _STALL_WINDOW = 4  # iterations over which the error must halve, or the descent restarts
@@ -143,8 +143,6 @@ class MinkIK(IKSolver):
             )
         self._q_min = np.array(model.q_min)
         self._q_max = np.array(model.q_max)
-        self._q_mid = 0.5 * (self._q_min + self._q_max)
-        self._q_half = 0.5 * (self._q_max - self._q_min)
         self.configuration = mink.Configuration(mj)
         self._task = mink.FrameTask(
             TOOL_FRAME,
@@ -216,23 +214,10 @@ class MinkIK(IKSolver):
                 break
             if rng is None:
                 rng = np.random.default_rng(options.seed)
-            scale = _RESTART_SCALES[restarts % len(_RESTART_SCALES)]
-            q = self._q_mid + scale * self._q_half * rng.uniform(-1.0, 1.0, self.model.nq)
+            q = self._restart_q(rng, restarts)
             restarts += 1
-        q = best[1]
         # Measured by Pinocchio like every backend (MuJoCo's FK agrees to ~1e-15).
-        position_error, rotation_error = self.pose_errors(q, T)
-        return IKResult(
-            q=q,
-            success=(
-                position_error <= options.position_tolerance
-                and rotation_error <= options.rotation_tolerance
-            ),
-            position_error=position_error,
-            rotation_error=rotation_error,
-            iterations=iterations,
-            time=clock() - t_start,
-        )
+        return self._result(best[1], T, options, iterations, t_start)
 
     def _descend(
         self,

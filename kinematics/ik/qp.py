@@ -56,10 +56,6 @@ _LWA = pin.LOCAL_WORLD_ALIGNED
 _ON_LIMIT = 1e-12  # [rad] a bounded step ending this close to a limit ends on it
 _STALL_WINDOW = 4  # iterations over which the error must shrink by _STALL_RATIO, or restart
 _STALL_RATIO = 0.5
-# Restart configurations are uniform in the joint box shrunk about its middle by these factors,
-# in turn: descents from the inner box succeed far more often (fewer limits in the way), and
-# descend to solutions on the limits all the same (see the module docstring for the figures).
-_RESTART_SCALES = (0.7,)
 _ERROR_DAMPING = 0.1  # Levenberg-Marquardt damping per unit of squared error e^T e / 2
 
 
@@ -90,8 +86,6 @@ class QPIK(IKSolver):
         self._q_home = np.array(model.q_home)
         self._q_min_list = self._q_min.tolist()
         self._q_max_list = self._q_max.tolist()
-        self._q_mid = 0.5 * (self._q_min + self._q_max)
-        self._q_half = 0.5 * (self._q_max - self._q_min)
         self._nq = model.nq
         n = self._nq
         self._B = np.zeros((6, n + 1))
@@ -140,25 +134,11 @@ class QPIK(IKSolver):
                 break
             if rng is None:
                 rng = np.random.default_rng(options.seed)
-            scale = _RESTART_SCALES[restarts % len(_RESTART_SCALES)]
-            q = self._q_mid + scale * self._q_half * rng.uniform(-1.0, 1.0, self._nq)
+            q = self._restart_q(rng, restarts)
             restarts += 1
-        q = best[1]
-        if success:  # the descent measured them at q, exactly as pose_errors does
-            position_error, rotation_error = map(math.sqrt, errors_sq)
-        else:
-            position_error, rotation_error = self.pose_errors(q, T)
-        return IKResult(
-            q=q,
-            success=(
-                position_error <= options.position_tolerance
-                and rotation_error <= options.rotation_tolerance
-            ),
-            position_error=position_error,
-            rotation_error=rotation_error,
-            iterations=iterations,
-            time=clock() - t_start,
-        )
+        # On success the descent measured the errors at q, exactly as pose_errors does.
+        errors = tuple(map(math.sqrt, errors_sq)) if success else None
+        return self._result(best[1], T, options, iterations, t_start, errors)
 
     def _descend(
         self,
