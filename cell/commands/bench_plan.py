@@ -8,20 +8,15 @@ from __future__ import annotations
 import argparse
 import json
 
+from cell.commands._args import positive_int
+
 HELP = "time the reorientation planner on random parts, per rotation kind (0, 90, 180 degrees)"
-
-
-def _positive_int(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}")
-    return value
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--arm", default="panda", help="arm name in urdf/arms/ (default panda)")
     parser.add_argument(
-        "--n", type=_positive_int, default=20, help="parts per rotation kind (default 20)"
+        "--n", type=positive_int, default=20, help="parts per rotation kind (default 20)"
     )
     parser.add_argument("--seed", type=int, default=0, help="seed of the random parts")
     parser.add_argument(

@@ -9,14 +9,9 @@ import argparse
 import json
 import sys
 
+from cell.commands._args import positive_int
+
 HELP = "face-identification accuracy of MLN and the 2-D baselines (seed 000, Table III)"
-
-
-def _positive_int(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}")
-    return value
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -33,7 +28,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--parts", default=None, help="comma-separated part ids (default: all 20)")
     parser.add_argument(
-        "--queries", type=_positive_int, default=2, help="query series per face (default 2)"
+        "--queries", type=positive_int, default=2, help="query series per face (default 2)"
     )
     parser.add_argument("--seed", type=int, default=0, help="seed of poses and light")
     parser.add_argument(
