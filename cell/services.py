@@ -41,6 +41,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from cell.exceptions import MemoryFileError, UnknownServiceError
+from learning.rotation.inference import TargetFace
 
 __all__ = [
     "Decision",
@@ -104,30 +105,11 @@ def chroma_histogram(rgb: np.ndarray, mask: np.ndarray) -> np.ndarray:
     return (hist / s).ravel() if s > 0 else hist.ravel()
 
 
-class TargetInfo(NamedTuple):
-    """What the cell reads from one part type's ``target.png`` (vision only).
-
-    Attributes:
-        part_type: The part type's name (its folder name; a label of the prior image).
-        size_norm: (long, short) side of the target face in camera 2's image, divided by the
-            focal length (times a distance gives metres).
-        yaw_rad: Direction of the long side from world +x, in [-pi/2, pi/2) [rad].
-        square: The two sides are within 12 % of each other.
-        appearance: Chromaticity histogram of the target face (:func:`chroma_histogram`).
-        camera_height: Height of camera 2's eye above the place station's top [m].
-    """
-
-    part_type: str
-    size_norm: tuple[float, float]
-    yaw_rad: float
-    square: bool
-    appearance: np.ndarray
-    camera_height: float
-
-    def size_at(self, part_height: float) -> tuple[float, float]:
-        """The target face's sides [m] if the part stands ``part_height`` on the station."""
-        d = self.camera_height - part_height
-        return (self.size_norm[0] * d, self.size_norm[1] * d)
+# What the cell reads from one part type's ``target.png`` (vision only: sizes, yaw and colours of
+# the target face in camera 2's image) is exactly what the rotation learner knows of a part type,
+# so it is one type. The cell fills every field but ``descriptor``, which a describer-backed
+# learner adds (:mod:`cell.services_mln`).
+TargetInfo = TargetFace
 
 
 class Decision(NamedTuple):

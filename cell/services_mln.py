@@ -95,10 +95,9 @@ def describe_target(describer, rgb: np.ndarray, mask: np.ndarray, camera2, backg
 
 
 def target_faces(perception, targets: Sequence, camera2=None) -> list:
-    """:class:`learning.rotation.TargetFace` per part type, with the target's descriptor."""
+    """:class:`learning.rotation.TargetFace` per part type, with the target's descriptor added."""
     from cell.layout import load_cell_config
     from cell.parts import load_part_meta
-    from learning.rotation import TargetFace
     from perception.exceptions import PerceptionError
 
     camera2 = camera2 if camera2 is not None else load_cell_config().camera2
@@ -118,10 +117,7 @@ def target_faces(perception, targets: Sequence, camera2=None) -> list:
                 )
             except PerceptionError:
                 descriptor = None  # no eq. 9 evidence for this part type, sizes still rank
-        out.append(
-            TargetFace(t.part_type, tuple(t.size_norm), float(t.yaw_rad), bool(t.square),
-                       np.asarray(t.appearance, float), float(t.camera_height), descriptor)
-        )  # fmt: skip
+        out.append(t._replace(descriptor=descriptor))
     return out
 
 
