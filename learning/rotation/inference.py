@@ -193,6 +193,7 @@ class Candidate(NamedTuple):
         face_id: Memory face it came from (-1 for inference).
         psi: In-plane yaw ψ used to carry a stored Θ into this sighting [rad].
         evidence: Displacement vectors (eq. 9) that voted for it, for the logs.
+        psi_ambiguous: ψ is known only modulo a half turn (too few shared key atoms).
     """
 
     hypothesis: int
@@ -203,6 +204,7 @@ class Candidate(NamedTuple):
     face_id: int = -1
     psi: float = 0.0
     evidence: tuple = ()
+    psi_ambiguous: bool = False
 
 
 class _Cycle:
@@ -408,25 +410,32 @@ class RotationLearner:
         memory_cands: list[Candidate] = []
         for face, stored, score in cycle.match:
             psi, ambiguous = _descriptor_yaw(self.describer, descriptor, stored)
-            variants = [psi, psi + math.pi] if ambiguous else [psi]
+            variants = [psi]
+            if ambiguous:
+                # The footprint gives the yaw modulo its symmetry: a half turn, or a quarter
+                # turn for a square footprint (measured: unambiguous yaws were all within 2 deg,
+                # ambiguous ones off by these turns half the time).
+                step = math.pi / 2 if _square_footprint(descriptor) else math.pi
+                variants = [psi + k * step for k in range(int(round(2 * math.pi / step)))]
             for h in self.memory.hypotheses(face.id):
                 for v, yaw in enumerate(variants):
                     R = h.R_delta @ rot_z(yaw)
-                    if h.failures > 0 and h.successes == 0:
-                        if v == 0:
-                            # Only the measured yaw: the half-turn variant of a rejected
-                            # rotation is exactly camera 2's "turned" correction.
+                    if h.successes == 0:
+                        if v == 0 and not ambiguous:
+                            # A rejection is only recorded against a face whose yaw was
+                            # measured (see _learn), so it is excluded at the measured yaw.
                             stored_failures.append((h.part_type, R))
                         continue
-                    if h.successes <= h.failures:
-                        continue  # no longer trusted; inference ranks it among the others
+                    # Eq. 10's success rate ranks the face's rotations. One appearance can be
+                    # several physical faces (a plain box's four sides look alike), each with
+                    # its own rotation: a rotation that failed here is still right for one of
+                    # them, so it is ranked lower, never dropped.
                     rate = (h.successes + 1) / (h.successes + h.failures + 2)
                     cost = -rate * score - (0.01 if v == 0 else 0.0)
                     memory_cands.append(
-                        Candidate(
-                            MEMORY_BASE + 4 * h.id + v, h.part_type, R, "memory", cost, face.id, yaw
-                        )  # fmt: skip
-                    )
+                        Candidate(MEMORY_BASE + 4 * h.id + v, h.part_type, R, "memory", cost,
+                                  face.id, yaw, (), ambiguous)
+                    )  # fmt: skip
         memory_cands.sort(key=lambda c: c.cost)
         self.last_match_score = max((m[2] for m in cycle.match), default=0.0)
         inferred = self.infer(observation)
@@ -607,7 +616,7 @@ class RotationLearner:
     def _learn(self, cycle: _Cycle, descriptor, candidate: Candidate, success: bool) -> None:
         memory = self.memory
         if candidate.source == "memory" and candidate.face_id >= 0:
-            face_id, psi = candidate.face_id, candidate.psi
+            face_id, psi, ambiguous = candidate.face_id, candidate.psi, candidate.psi_ambiguous
         else:
             # The best-matching stored face, unless it is another part type's known face: a
             # look-alike face of another object must not collect this object's rotations.
@@ -618,12 +627,17 @@ class RotationLearner:
             if matches:
                 face, stored, _ = matches[0]
                 face_id = face.id
-                psi, _ = _descriptor_yaw(self.describer, descriptor, stored)
+                psi, ambiguous = _descriptor_yaw(self.describer, descriptor, stored)
             else:
                 face_id = memory.add_face(self.describer.name, descriptor.to_dict())
-                psi = 0.0
+                psi, ambiguous = 0.0, False
             # Later attempts of this cycle see the face they are adding evidence to.
             cycle.match = None
+        if ambiguous and not success:
+            # The face's frame is known here only modulo a half turn, so the rejection cannot
+            # be placed in it: recorded, it would exclude the right rotation of the next
+            # sighting, which lies the other way round. The cycle still excludes it.
+            return
         memory.touch(face_id)
         R_stored = np.asarray(candidate.R_delta) @ rot_z(-psi)
         memory.record(face_id, candidate.part_type, _orthonormal(R_stored), success)
@@ -641,6 +655,15 @@ def _label_shares(descriptor) -> dict[int, float] | None:
     if stats is None:
         return None
     return {int(k): float(v[0]) for k, v in stats.items()}
+
+
+def _square_footprint(descriptor, tolerance: float = 0.12) -> bool:
+    """The descriptor's footprint has sides within ``tolerance`` of each other."""
+    g = getattr(descriptor, "geometry", None)
+    if g is None:
+        return False
+    length, width = float(g.size_m[0]), float(g.size_m[1])
+    return abs(length - width) <= tolerance * max(length, width)
 
 
 def _box_from_views(top: np.ndarray, R_pick: np.ndarray, descriptor) -> tuple:

@@ -353,7 +353,8 @@ class RotationMemory:
 
         A hypothesis of the same part type within ``merge_deg`` of an existing one counts as
         that one. A success identifies the face as belonging to ``part_type`` (D^U -> D^C);
-        a failure of its only successful hypothesis makes it unidentified again.
+        a failure that leaves no rotation succeeding at least as often as it fails makes it
+        unidentified again.
         """
         self._require_transaction()
         R_delta = _check_rotation(R_delta)
@@ -380,7 +381,9 @@ class RotationMemory:
                 (object_id, face_id),
             )
         else:
-            good = [h for h in self.hypotheses(face_id) if h.successes > h.failures]
+            # Still identified while a rotation of it succeeds as often as it fails: one
+            # appearance can be several physical faces, each right for a different rotation.
+            good = [h for h in self.hypotheses(face_id) if 0 < h.successes >= h.failures]
             if not good:
                 self.db.execute("UPDATE faces SET object_id = NULL WHERE id = ?", (face_id,))
         return row_id
