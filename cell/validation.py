@@ -39,7 +39,7 @@ import numpy as np
 
 from cell.exceptions import CellError
 
-__all__ = ["TargetImage", "Validator", "Verdict"]
+__all__ = ["Similarity", "TargetImage", "Validator", "Verdict"]
 
 SALIENT_LEVELS = 40.0  # [8-bit levels] distance from the face's ground colour of full saliency
 MARK_PERCENTILE = 85.0  # the target's pixels above this saliency percentile are its mark
@@ -66,6 +66,22 @@ class Verdict(NamedTuple):
     best_any_yaw: float
     yaw_offset_deg: float
     reason: str
+
+
+class Similarity(NamedTuple):
+    """What :meth:`Validator.measure` saw, before any threshold.
+
+    Attributes:
+        score: Best similarity near yaw 0, in [0, 1].
+        mark: Agreement of the target's mark at that yaw, in [0, 1].
+        best_other: Best similarity at any other yaw.
+        other_yaw_deg: The yaw [deg] of the part at ``best_other``, from the target yaw.
+    """
+
+    score: float
+    mark: float
+    best_other: float
+    other_yaw_deg: float
 
 
 class TargetImage(NamedTuple):
@@ -206,14 +222,14 @@ class Validator:
         reference = self.empty.rgb[far].astype(np.float64).sum(axis=0)
         return np.clip(reference / np.maximum(observed, 1.0), 0.25, 4.0)
 
-    def judge(self, part_type: str, frame) -> Verdict:
-        """Camera 2's verdict on a placement of ``part_type``."""
+    def measure(self, part_type: str, frame) -> Similarity | None:
+        """How much camera 2's frame looks like ``part_type``'s target (``None``: no part)."""
         if part_type not in self.targets:
             raise CellError(f"no target image for {part_type!r}; known: {sorted(self.targets)}")
         target = self.targets[part_type]
         mask = self.part_mask(frame)
         if mask is None:
-            return Verdict(False, self.threshold, 0.0, 0.0, 0.0, "no part on the place station")
+            return None
         gain = self._gain_to_controlled(frame, mask)
         rgb = np.clip(frame.rgb.astype(np.float32) * gain.astype(np.float32), 0, 255)
         rgb = rgb.astype(np.uint8)
@@ -227,14 +243,32 @@ class Validator:
         best_other = others[best_angle]
         # Turning the image by +a (counter-clockwise on screen) turns the part by +a about world
         # z (image up is +x, image left is +y): the part sits at -a from the target yaw.
-        offset = 0.0 if near >= best_other else float(((-best_angle + 180) % 360) - 180)
+        offset = float(((-best_angle + 180) % 360) - 180)
+        return Similarity(near, mark, best_other, offset)
+
+    def objection(self, similarity: Similarity) -> str:
+        """Why the frame is not the target whatever the threshold ("" when the score decides)."""
+        if similarity.mark < self.mark_threshold:
+            return f"the target's mark is missing ({similarity.mark:.2f} < {self.mark_threshold})"
+        if similarity.score < similarity.best_other - self.yaw_margin:
+            return f"the target face looks turned by {similarity.other_yaw_deg:.0f} deg"
+        return ""
+
+    def decide(self, similarity: Similarity | None) -> Verdict:
+        """The verdict on a measured similarity (``None``: no part on the station)."""
+        if similarity is None:
+            return Verdict(False, self.threshold, 0.0, 0.0, 0.0, "no part on the place station")
+        near, best_other = similarity.score, similarity.best_other
+        offset = 0.0 if near >= best_other else similarity.other_yaw_deg
         best = max(near, best_other)
         if near < self.threshold:
             reason = f"looks like the target at {near:.2f} (< {self.threshold})"
-        elif mark < self.mark_threshold:
-            reason = f"the target's mark is missing ({mark:.2f} < {self.mark_threshold})"
-        elif near < best_other - self.yaw_margin:
-            reason = f"the target face looks turned by {offset:.0f} deg"
         else:
-            return Verdict(True, self.threshold, near, best, 0.0, "")
+            reason = self.objection(similarity)
+            if not reason:
+                return Verdict(True, self.threshold, near, best, 0.0, "")
         return Verdict(False, self.threshold, near, best, offset, reason)
+
+    def judge(self, part_type: str, frame) -> Verdict:
+        """Camera 2's verdict on a placement of ``part_type``."""
+        return self.decide(self.measure(part_type, frame))
