@@ -48,6 +48,12 @@ class Verdict(NamedTuple):
     best_any_yaw: float
     yaw_offset_deg: float
     reason: str = ""
+    part_type: str = ""
+    no_target_up: bool = False
+
+
+def _up(R_delta):
+    return np.asarray(R_delta).T @ np.array([0.0, 0.0, 1.0])
 
 
 @pytest.fixture(scope="module")
@@ -256,3 +262,93 @@ def test_a_new_part_starts_a_new_cycle(tmp_path, describer, background, targets)
         assert learner.decide(nxt).source != "hint"
         del nxt
     assert learner.window.history() == [False, False, False]
+
+
+def test_a_face_no_target_shows_is_ruled_out_for_every_part_type(
+    tmp_path, describer, background, targets
+):
+    # Camera 2 compared the face with every target and none is up at any yaw: no hypothesis
+    # of any part type may bring that face up again in this cycle.
+    learner = _learner(tmp_path, describer, targets)
+    obs = _observe(describer, background, synth.two_tone(BLUE, YELLOW, 0.3), 0.2)
+    ruled_out = []
+    for _ in range(3):
+        c = learner.decide(obs)
+        assert all(float(_up(c.R_delta) @ u) < 0.9 for u in ruled_out)
+        learner.feedback(obs, c, False, Verdict(False, 0.5, 0.1, 0.1, 0.0, no_target_up=True))
+        ruled_out.append(_up(c.R_delta))
+    ranked = learner.candidates(obs)
+    assert ranked and {r.part_type for r in ranked} == {"A", "B"}
+    assert all(float(_up(r.R_delta) @ u) < 0.9 for r in ranked for u in ruled_out)
+
+
+def test_without_that_verdict_a_rejection_rules_out_only_its_own_part_type(
+    tmp_path, describer, background, targets
+):
+    learner = _learner(tmp_path, describer, targets)
+    obs = _observe(describer, background, synth.two_tone(BLUE, YELLOW, 0.3), 0.2)
+    c = learner.decide(obs)
+    learner.feedback(obs, c, False, Verdict(False, 0.5, 0.1, 0.1, 0.0))
+    other = [r for r in learner.candidates(obs) if r.part_type != c.part_type]
+    assert any(float(_up(r.R_delta) @ _up(c.R_delta)) > 0.99 for r in other)
+
+
+def test_rejections_under_one_type_shift_the_ranking_to_another(
+    tmp_path, describer, background, targets
+):
+    # Eq. 11 over part types: after rejections under the first type, the other type's
+    # hypotheses climb although nothing else changed.
+    learner = _learner(tmp_path, describer, targets)
+    obs = _observe(describer, background, synth.two_tone(BLUE, YELLOW, 0.3), 0.2)
+    first = learner.decide(obs).part_type
+    other = next(t.part_type for t in targets if t.part_type != first)
+
+    def rank_of_other():
+        return next(i for i, r in enumerate(learner.candidates(obs)) if r.part_type == other)
+
+    before = rank_of_other()
+    for _ in range(3):
+        c = learner.decide(obs)
+        if c.part_type == other:
+            break
+        learner.feedback(obs, c, False, Verdict(False, 0.5, 0.1, 0.1, 0.0))
+    assert learner.decide(obs).part_type == other or rank_of_other() < before
+
+
+def test_camera2_naming_another_type_teaches_that_type(tmp_path, describer, background, targets):
+    learner = _learner(tmp_path, describer, targets)
+    obs = _observe(describer, background, TARGET_PAINT, 0.4)
+    c = next(r for r in learner.candidates(obs) if r.part_type == "B")
+    learner.feedback(obs, c, True, Verdict(True, 0.5, 0.9, 0.9, 0.0, part_type="A"))
+    assert learner.memory.objects().keys() == {"A"}
+    again = learner.decide(_observe(describer, background, TARGET_PAINT, -1.0))
+    assert again.source == "memory" and again.part_type == "A"
+
+
+def test_a_turned_hint_for_another_type_is_tried_next(tmp_path, describer, background, targets):
+    learner = _learner(tmp_path, describer, targets)
+    obs = _observe(describer, background, synth.two_tone(BLUE, YELLOW, 0.3), 0.2)
+    c = next(r for r in learner.candidates(obs) if r.part_type == "B")
+    learner.feedback(obs, c, False, Verdict(False, 0.5, 0.1, 0.8, 90.0, part_type="A"))
+    hint = learner.decide(obs)
+    assert hint.source == "hint" and hint.part_type == "A"
+    assert rotation_angle_deg(hint.R_delta, rot_z(-math.pi / 2) @ c.R_delta) < 1e-6
+
+
+def test_a_rejection_under_an_ambiguous_yaw_is_not_stored(tmp_path, describer, background, targets):
+    # A plain face: its yaw is known only modulo a half turn, so a rejection cannot be placed
+    # in its frame and must not exclude the other half turn for later sightings.
+    learner = _learner(tmp_path, describer, targets)
+    plain = synth.plain(GREEN)
+    first = _observe(describer, background, plain, 0.3)
+    c = learner.decide(first)
+    learner.feedback(first, c, True, Verdict(True, 0.5, 0.9, 0.9, 0.0))
+    hypotheses_before = learner.memory.counts()
+    later = _observe(describer, background, plain, 0.3 + math.pi)
+    m = learner.decide(later)
+    assert m.source == "memory" and m.psi_ambiguous
+    learner.feedback(later, m, False, Verdict(False, 0.5, 0.1, 0.1, 0.0))
+    assert learner.memory.counts() == hypotheses_before
+    turned = learner.decide(later)
+    assert turned.source == "memory" and turned.face_id == m.face_id
+    assert rotation_angle_deg(turned.R_delta, m.R_delta) > 90

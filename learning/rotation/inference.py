@@ -54,6 +54,7 @@ hypotheses within the cycle, but nothing is written.
 from __future__ import annotations
 
 import math
+from collections import Counter
 from collections.abc import Sequence
 from typing import Any, NamedTuple
 
@@ -80,6 +81,10 @@ HINT_BASE = 2_000_000
 # sides, so a large mismatch is evidence, not proof.
 MAX_SIZE_COST = 8.0
 MEMORY_BASE = 1_000_000
+# Whole-box size error [in dims_sigma_m] beyond which a part type's known size costs no more.
+MAX_DIMS_ERR = 2.5
+# Faces a part type is assumed to have in eq. 11's per-type elimination (a box's six).
+UP_FACES = 6
 
 
 def rot_x(a: float) -> np.ndarray:
@@ -214,6 +219,9 @@ class _Cycle:
         # The descriptor itself, not its id(): a freed descriptor's id is reused by the next.
         self.descriptor = descriptor
         self.failed: list[tuple[str, np.ndarray]] = []
+        # Faces (as the world up direction in the part's frame as it arrived) that camera 2
+        # saw up and compared with every part type's target: none of them is a target face.
+        self.failed_up: list[np.ndarray] = []
         self.hints: list[Candidate] = []
         self.success = False
         self.match: tuple | None = None
@@ -352,6 +360,10 @@ class RotationLearner:
         for p, Rf in (*cycle.failed, *extra):
             if p == part_type and rotation_angle_deg(Rf, R) < self.reject_deg:
                 return True
+        if cycle.failed_up:
+            up = _up_in_arrival_frame(R)
+            cos_limit = math.cos(math.radians(self.reject_deg))
+            return any(float(up @ u) > cos_limit for u in cycle.failed_up)
         return False
 
     def _known_dims(self) -> dict[str, np.ndarray]:
@@ -466,6 +478,11 @@ class RotationLearner:
         sigma = self.size_sigma * (2.5 if prism_side or prism_cap else 1.0)
         known = self._known_dims()
         cocluster = self._object_overlap(descriptor)
+        cycle = self._cycle
+        tried = Counter(
+            p for p, _ in (cycle.failed if cycle is not None and cycle.descriptor is descriptor
+                           else ())
+        )  # fmt: skip
         out = []
         for p_index, target in enumerate(self.targets):
             colour = 0.0
@@ -478,8 +495,15 @@ class RotationLearner:
                 # the object whose faces it shares most predicates with (the co-cluster).
                 type_cost += self.object_weight * (1.0 - cocluster[target.part_type])
             if target.part_type in known:
+                # Capped: a known face's stored geometry can be off (a prism's cap), and an
+                # uncapped penalty would rule its own part type out for good.
                 err = np.abs(dims - known[target.part_type]).max() / self.dims_sigma_m
-                type_cost += min(err, 6.0) ** 2 / 2
+                type_cost += min(err, MAX_DIMS_ERR) ** 2 / 2
+            # Eq. 11 over part types: every rejection under this type in this cycle removes
+            # one of its faces, so the type's probability falls by (n - k) / n (n faces, k
+            # tried); without it one look-alike type takes all of a cycle's attempts.
+            k = min(tried.get(target.part_type, 0), UP_FACES - 1)
+            type_cost += -math.log((UP_FACES - k) / UP_FACES)
             votes = self._votes(descriptor, target, R_pick, extents)
             for t_index, tilt in enumerate(_TILTS):
                 up = tilt.up_axis
@@ -591,19 +615,25 @@ class RotationLearner:
         """Camera 2's verdict on ``candidate`` for this part (one transaction when learning)."""
         descriptor = observation.descriptor
         cycle = self._cycle_for(descriptor)
+        # Camera 2 may recognise another part type's target face than the one aimed for: the
+        # part is that type (the verdict names it), and the rotation is evidence for it.
+        seen_as = getattr(verdict, "part_type", "") or candidate.part_type
         if not success:
             cycle.failed.append((candidate.part_type, np.asarray(candidate.R_delta)))
+            if getattr(verdict, "no_target_up", False):
+                # Whatever the part's type, the face this rotation brings up is no target face:
+                # every hypothesis bringing it up (any type, any yaw) is rejected too.
+                cycle.failed_up.append(_up_in_arrival_frame(candidate.R_delta))
             offset = getattr(verdict, "yaw_offset_deg", 0.0) if verdict is not None else 0.0
             turned = verdict is not None and verdict.best_any_yaw >= verdict.threshold
             if turned and offset:
                 # Camera 2 saw the target face up, turned by the offset: turn it back.
                 R = rot_z(-math.radians(offset)) @ np.asarray(candidate.R_delta)
                 cycle.hints.insert(
-                    0,
-                    Candidate(
-                        HINT_BASE + len(cycle.failed), candidate.part_type, R, "hint", -10.0
-                    ),  # fmt: skip
+                    0, Candidate(HINT_BASE + len(cycle.failed), seen_as, R, "hint", -10.0)
                 )
+        elif seen_as != candidate.part_type:
+            candidate = candidate._replace(part_type=seen_as, source="infer", face_id=-1)
         weak = success and verdict is not None and verdict.score < self.min_success_score
         if self.learning and not weak:
             with self.memory.transaction():
@@ -655,6 +685,12 @@ def _label_shares(descriptor) -> dict[int, float] | None:
     if stats is None:
         return None
     return {int(k): float(v[0]) for k, v in stats.items()}
+
+
+def _up_in_arrival_frame(R_delta: np.ndarray) -> np.ndarray:
+    """The direction, in the part's orientation as it arrived, that ``R_delta`` turns up: two
+    rotations bring the same face up exactly when these agree (whatever their yaw)."""
+    return np.asarray(R_delta, float).T @ np.array([0.0, 0.0, 1.0])
 
 
 def _square_footprint(descriptor, tolerance: float = 0.12) -> bool:
