@@ -41,8 +41,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="first seed")
     parser.add_argument("--motion", default="placed", choices=["full", "placed"])
     parser.add_argument("--workers", type=int, default=1, help="processes in the pool")
-    parser.add_argument("--validation-threshold", type=float, default=0.55,
-                        help="camera 2's success score (the layout's is 0.52)")  # fmt: skip
+    parser.add_argument("--validation-threshold", type=float, default=None,
+                        help="camera 2's success score (default: the layout's)")  # fmt: skip
     parser.add_argument("--table", choices=["III", "IV"], default=None,
                         help="run a whole table's conditions")  # fmt: skip
     parser.add_argument("--out", default="runs/converge", help="output folder")

@@ -64,10 +64,8 @@ class ConvergeOptions:
         motion: "full" or "placed".
         seed: First seed.
         workers: Processes in the pool.
-        validation_threshold: Camera 2's success score. The layout's 0.52 lets most WP2
-            look-alikes through (they score 0.52-0.63); true placements score 0.42-0.91, and at
-            0.65 camera 2 rejected 22 of 52 correct full-motion placements. The experiments use
-            0.55 (full motion, 60 parts: 0.63 true accuracy at 0.55 against 0.30 at 0.65).
+        validation_threshold: Camera 2's success score; ``None`` (the default) uses the
+            layout's (``urdf/cell.toml``, from ``cell bench verdict``), as ``cell run`` does.
         out: Output folder.
     """
 
@@ -81,7 +79,7 @@ class ConvergeOptions:
     motion: str = "placed"
     seed: int = 0
     workers: int = 1
-    validation_threshold: float = 0.55
+    validation_threshold: float | None = None
     out: Path = Path("runs/converge")
 
     def __post_init__(self) -> None:
@@ -101,7 +99,8 @@ class ConvergeOptions:
                             ("--workers", self.workers)):  # fmt: skip
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise CellConfigError("must be an integer >= 1", field=name, value=value)
-        if not 0.0 < float(self.validation_threshold) < 1.0:
+        threshold = self.validation_threshold
+        if threshold is not None and not 0.0 < float(threshold) < 1.0:
             raise CellConfigError(
                 "must be in (0, 1)", field="--validation-threshold", value=self.validation_threshold
             )
@@ -295,9 +294,10 @@ def _run_repeat(args: tuple[dict, int]) -> dict:
     cls = CellRun if o.motion == "full" else _placed_run_class()
     t0 = time.perf_counter()
     config = load_cell_config()
-    config = replace(
-        config, cycle=replace(config.cycle, validation_threshold=o.validation_threshold)
-    )
+    if o.validation_threshold is not None:
+        config = replace(
+            config, cycle=replace(config.cycle, validation_threshold=o.validation_threshold)
+        )
     run = cls(config, run_options)
     try:
         if o.prior == "with":

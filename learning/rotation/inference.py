@@ -83,6 +83,10 @@ MAX_SIZE_COST = 8.0
 MEMORY_BASE = 1_000_000
 # Whole-box size error [in dims_sigma_m] beyond which a part type's known size costs no more.
 MAX_DIMS_ERR = 2.5
+# The top face's share of key atoms with the target descriptor from which it may be the target,
+# and the extra cost of keeping a top face that shares none.
+TOP_SHARE_LIKE_TARGET = 0.3
+TOP_NOT_TARGET_COST = 2.0
 # Faces a part type is assumed to have in eq. 11's per-type elimination (a box's six).
 UP_FACES = 6
 
@@ -520,6 +524,11 @@ class RotationLearner:
                 wrong = tilt.name in edge_up or off_axis
                 cost = type_cost + size_cost + tilt_cost[tilt.kind] + 3.0 * wrong
                 cost -= self.evidence_weight * votes["tilt"].get(tilt.name, 0.0)
+                if tilt.name == "id" and target.descriptor is not None:
+                    # Camera 1 saw the top face itself: sharing next to nothing with the
+                    # target descriptor (eq. 9), it is the least likely target face.
+                    cost += TOP_NOT_TARGET_COST * max(0.0, 1.0 - votes["tilt"].get("id", 0.0)
+                                                      / TOP_SHARE_LIKE_TARGET)  # fmt: skip
                 long_axis = sides[0] if a >= b else sides[1]
                 d = tilt.R @ np.eye(3)[long_axis]
                 alpha0 = target.yaw_rad - math.atan2(d[1], d[0])
