@@ -17,8 +17,11 @@ Figures (printed, never asserted in tests):
 * ``own``: counts (``tp``, ``fn``, ``fp``, ``tn``), the score distribution
   (``min_should_pass``, ``max_should_fail``), ``max_should_fail_not_turned`` (the highest score
   of a should-fail case that only the threshold rejects: no other yaw looks more like the
-  target), ``margin`` (``min_should_pass - max_should_fail``) and ``best_threshold`` (the middle
-  of that gap).
+  target) and ``max_should_fail_away``: the highest score of a should-fail case other than a
+  near miss (the target face up within twice the yaw tolerance, e.g. at 20 deg, which looks
+  almost like the target and which only the yaw search rejects). ``margin`` is
+  ``min_should_pass - max_should_fail_away`` and ``best_threshold`` the middle of that gap: the
+  threshold tells the target face from everything else, the yaw search tells its yaw.
 * ``turned_target``: the target face up at a wrong yaw: how often ``best_any_yaw`` reaches the
   threshold and ``yaw_offset_deg`` names the yaw within the tolerance (the learner's hint).
 * ``per_part``: each part's worst should-pass and worst should-fail case.
@@ -39,7 +42,7 @@ import numpy as np
 from cell.exceptions import CellConfigError
 
 YAWS_DEG = (0.0, 5.0, -5.0, 10.0, -10.0, 20.0, -20.0, 90.0, 180.0)
-XY_OFFSET_M = 0.003  # [m] largest random offset of a placement from the station centre, per axis
+XY_OFFSET_M = 0.006  # [m] largest offset of a placement per axis (real runs: median 1, p90 4.5 mm)
 EMPTY_FRAMES = 3
 LIGHTINGS = ("uncontrolled", "controlled")
 
@@ -72,13 +75,15 @@ def _distribution(cases: list[dict]) -> dict:
     passing = [c["score"] for c in cases if c["should_pass"]]
     failing = [c["score"] for c in cases if not c["should_pass"]]
     decided = [c["score"] for c in cases if not c["should_pass"] and c["decided_by_score"]]
+    away = [c["score"] for c in cases if not c["should_pass"] and not c.get("near_miss")]
     low = min(passing) if passing else None
-    high = max(failing) if failing else 0.0
+    high = max(away) if away else 0.0
     out = {
         "min_should_pass": low,
         "median_should_pass": round(float(np.median(passing)), 4) if passing else None,
-        "max_should_fail": high,
+        "max_should_fail": max(failing) if failing else 0.0,
         "max_should_fail_not_turned": max(decided) if decided else 0.0,
+        "max_should_fail_away": high,
         "min_should_pass_mark": min((c["mark"] for c in cases if c["should_pass"]), default=None),
     }
     if low is not None:
@@ -149,6 +154,11 @@ def run_verdict_benchmark(
                     yaw_err = yaw_error_deg(meta, target, face_yaw(meta, quat, target), 0.0)
                     should = bool(tilt < TILT_TOLERANCE_DEG and yaw_err < YAW_TOLERANCE_DEG)
                     case = _case(validator, pid, frame, should)
+                    # A near miss (the target face a little past the yaw tolerance) looks almost
+                    # like the target: only the yaw search, not the threshold, can reject it.
+                    case["near_miss"] = bool(
+                        face == target and not should and yaw_err < 2 * YAW_TOLERANCE_DEG
+                    )
                     if face == target and not should:
                         # The learner's hint: camera 2 saw the target face turned, and by how much.
                         offset = math.radians(case["yaw_offset_deg"])
