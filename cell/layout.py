@@ -92,7 +92,7 @@ class CycleConfig:
     settle_s: float = 0.3
     arrival_spacing: float = 0.012
     max_tracking_error: float = 0.15
-    validation_threshold: float = 0.62
+    validation_threshold: float = 0.72  # urdf/cell.toml gives the measured figures
 
 
 @dataclass(frozen=True)

@@ -1,13 +1,18 @@
 """Camera 2's verdict from images alone: the target face at the target yaw passes under random
-light, a turned target fails and reports its yaw offset, other faces and an empty station fail."""
+light, a turned target fails and reports its yaw offset, other faces and an empty station fail.
+A plain face in the colour of the target's mark or of its ground, the face opposite the target,
+and a look-alike without the target's mark all fail; a face turned by its own symmetry passes."""
 
 import math
+from types import SimpleNamespace
 
+import cv2
 import numpy as np
 import pytest
 
+from cell.bench.verdict import run_verdict_benchmark
 from cell.camera import Lighting, render
-from cell.exceptions import CellError
+from cell.exceptions import CellConfigError, CellError
 from cell.layout import load_cell_config
 from cell.parts import load_part_meta
 from cell.parts.stage import PartStage
@@ -15,6 +20,13 @@ from cell.validation import Validator
 from perception.segmentation import Background
 
 PARTS = ("WP3.2", "WP1.2", "WP2.4", "WP2.2")  # rich texture, corner mark, muted patterns
+# Targets whose opposite face is plain: in the target's mark colour (WP1.3: yellow with a navy
+# stripe, navy opposite; WP1.4: green with a cream stripe, cream opposite) or in its ground
+# colour (WP1.6), and a prism's opposite cap (WP3.5) and a patterned face (WP2.3).
+OPPOSITE_PARTS = ("WP1.3", "WP1.4", "WP1.6", "WP2.3", "WP3.5")
+# A hexagonal prism on a side (slanted neighbours under random light) and pale pastel faces that
+# a bright light clips: correct placements that the former score rejected.
+HARD_PARTS = ("WP3.3", "WP2.5")
 
 
 @pytest.fixture(scope="module")
@@ -26,58 +38,138 @@ def stage():
         empty = [render(s.client, config.camera2, light, rng) for _ in range(3)]
         controlled = render(s.client, config.camera2, Lighting("controlled"))
         validator = Validator(controlled, Background.fit(empty))
-        for part_id in PARTS:
+        for part_id in {*PARTS, *OPPOSITE_PARTS, *HARD_PARTS}:
             validator.add_target(part_id, load_part_meta(part_id).target_image_path)
 
-        def look(part_id, face, yaw):
+        def look(part_id, face, yaw, lighting=light):
             s.show(load_part_meta(part_id), face, yaw)
-            return render(s.client, config.camera2, light, rng)
+            return render(s.client, config.camera2, lighting, rng)
 
-        yield validator, look, empty[0]
+        yield SimpleNamespace(validator=validator, look=look, empty=empty[0], stage=s, rng=rng)
 
 
 @pytest.mark.parametrize("part_id", PARTS)
 def test_target_face_at_target_yaw_passes(stage, part_id):
-    validator, look, _ = stage
     meta = load_part_meta(part_id)
     for yaw in (0.0, math.radians(3)):
-        verdict = validator.judge(part_id, look(part_id, meta.target_face, yaw))
+        verdict = stage.validator.judge(part_id, stage.look(part_id, meta.target_face, yaw))
         assert verdict.success, verdict
-        assert verdict.score >= validator.threshold
+        assert verdict.score >= stage.validator.threshold
+
+
+@pytest.mark.parametrize("part_id", PARTS + HARD_PARTS)
+def test_small_yaw_errors_pass(stage, part_id):
+    # Placement is never perfect: 5 deg is well inside the 15 deg yaw tolerance.
+    meta = load_part_meta(part_id)
+    for yaw_deg in (5.0, -5.0):
+        frame = stage.look(part_id, meta.target_face, math.radians(yaw_deg))
+        verdict = stage.validator.judge(part_id, frame)
+        assert verdict.success, (yaw_deg, verdict)
+
+
+@pytest.mark.parametrize("part_id", HARD_PARTS)
+def test_target_under_a_clipping_light_passes(stage, part_id):
+    # A bright, steep light saturates the pale faces (a channel at 255 is only a lower bound).
+    bright = Lighting("uncontrolled", min_elevation_deg=85.0, diffuse_range=(0.9, 0.9))
+    meta = load_part_meta(part_id)
+    frame = stage.look(part_id, meta.target_face, 0.0, bright)
+    top = stage.validator.part_mask(frame)
+    assert (frame.rgb[top] >= 250).any(axis=1).mean() > 0.2  # the light does clip the face
+    verdict = stage.validator.judge(part_id, frame)
+    assert verdict.success, verdict
 
 
 @pytest.mark.parametrize("part_id", PARTS)
 def test_other_faces_fail(stage, part_id):
-    validator, look, _ = stage
     meta = load_part_meta(part_id)
     for face in range(len(meta.faces)):
         if face != meta.target_face:
-            assert not validator.judge(part_id, look(part_id, face, 0.0)).success
+            assert not stage.validator.judge(part_id, stage.look(part_id, face, 0.0)).success
+
+
+@pytest.mark.parametrize(
+    ("part_id", "face"),
+    [("WP1.3", 3), ("WP1.4", 4)],
+    ids=["WP1.3-navy", "WP1.4-cream"],
+)
+def test_a_plain_face_in_the_marks_colour_fails(stage, part_id, face):
+    # Seen in real runs: these plain faces passed for their targets at 0.55-0.61 (the mark's
+    # colour is everywhere on them, so a mark check alone passes too).
+    meta = load_part_meta(part_id)
+    assert meta.faces[face].design == "plain"
+    for yaw in (0.0, math.pi):
+        verdict = stage.validator.judge(part_id, stage.look(part_id, face, yaw))
+        assert not verdict.success, verdict
+        assert verdict.score < 0.5 * stage.validator.threshold, verdict
+
+
+@pytest.mark.parametrize("part_id", OPPOSITE_PARTS)
+def test_the_opposite_face_fails(stage, part_id):
+    meta = load_part_meta(part_id)
+    opposite = meta.opposite_face(meta.target_face)
+    assert opposite is not None
+    for yaw in (0.0, math.pi):
+        verdict = stage.validator.judge(part_id, stage.look(part_id, opposite, yaw))
+        assert not verdict.success, verdict
+        assert verdict.best_any_yaw < stage.validator.threshold, verdict
 
 
 def test_a_look_alike_without_the_mark_fails(stage):
     # WP2.5's striped face has WP2.2's target's ground and stripes but not its tan corner mark
     # (a wrong part-type guess seen in a real run scored 0.69 on the rest of the face).
-    validator, look, _ = stage
-    verdict = validator.judge("WP2.2", look("WP2.5", 0, 0.0))
+    verdict = stage.validator.judge("WP2.2", stage.look("WP2.5", 0, 0.0))
     assert not verdict.success
+    assert "mark" in verdict.reason
 
 
 def test_turned_target_fails_and_reports_its_yaw(stage):
-    validator, look, _ = stage
     meta = load_part_meta("WP3.2")  # an elongated face with an asymmetric glyph
     assert meta.target.symmetry_deg == 360
-    verdict = validator.judge("WP3.2", look("WP3.2", meta.target_face, math.pi))
+    verdict = stage.validator.judge("WP3.2", stage.look("WP3.2", meta.target_face, math.pi))
     assert not verdict.success
     assert abs(abs(verdict.yaw_offset_deg) - 180.0) <= 10.0
-    assert verdict.best_any_yaw >= validator.threshold
+    assert verdict.best_any_yaw >= stage.validator.threshold
+
+
+def test_a_yaw_past_the_tolerance_fails_and_reports_its_yaw(stage):
+    # 25 deg is past the 15 deg tolerance but close enough to look almost like the target:
+    # the yaw search, not the threshold, rejects it.
+    meta = load_part_meta("WP1.2")
+    for yaw_deg in (25.0, -25.0):
+        frame = stage.look("WP1.2", meta.target_face, math.radians(yaw_deg))
+        verdict = stage.validator.judge("WP1.2", frame)
+        assert not verdict.success, verdict
+        assert abs(verdict.yaw_offset_deg - yaw_deg) <= 10.0, verdict
+
+
+def test_a_face_turned_by_its_symmetry_passes(stage, tmp_path):
+    # A target image of a face with 180 deg symmetry (WP2.1's dots), rendered as the generator
+    # renders target.png: turned by 180 deg it is the target, turned by 90 deg it is not.
+    meta = load_part_meta("WP2.1")
+    face = 2
+    assert meta.faces[face].symmetry_deg == 180
+    frame = stage.stage.render_face(meta, face, 0.0)
+    path = tmp_path / "target.png"
+    cv2.imwrite(str(path), cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2BGR))
+    stage.validator.add_target("WP2.1-dots", path)
+    try:
+        turned = stage.validator.judge("WP2.1-dots", stage.look("WP2.1", face, math.pi))
+        assert turned.success, turned
+        quarter = stage.validator.judge("WP2.1-dots", stage.look("WP2.1", face, math.pi / 2))
+        assert not quarter.success, quarter
+    finally:
+        del stage.validator.targets["WP2.1-dots"]
 
 
 def test_empty_station_and_unknown_target(stage):
-    validator, _, empty = stage
-    verdict = validator.judge("WP3.2", empty)
+    verdict = stage.validator.judge("WP3.2", stage.empty)
     assert not verdict.success and "no part" in verdict.reason
     with pytest.raises(CellError, match="no target image"):
-        validator.judge("WP9.9", empty)
+        stage.validator.judge("WP9.9", stage.empty)
     with pytest.raises(CellError):
-        Validator(empty, None, threshold=1.5)
+        Validator(stage.empty, None, threshold=1.5)
+
+
+def test_the_calibration_bench_refuses_an_unknown_lighting():
+    with pytest.raises(CellConfigError, match="uncontrolled, controlled"):
+        run_verdict_benchmark("dim")
