@@ -680,7 +680,9 @@ class CellRun:
         self.world.wait(0.2)
         frame = self.world.render(self.config.camera2)
         part.last_frame2 = frame
-        verdict = self.validator.judge(part.decision.part_type, frame)
+        # Whose target face is up, not only whether it is the aimed-for one: camera 2 tells
+        # the learner a part's type when its guess was wrong (cell/validation.py).
+        verdict = self.validator.recognise(part.decision.part_type, frame)
         # The strip shows camera 2's verdict as a frame: green success, red failure.
         shown = frame.rgb.copy()
         shown[:3], shown[-3:], shown[:, :3], shown[:, -3:] = (
@@ -721,6 +723,7 @@ class CellRun:
             score=verdict.score,
             best_any_yaw=verdict.best_any_yaw,
             yaw_offset_deg=verdict.yaw_offset_deg,
+            seen_as=verdict.part_type or part.decision.part_type,
             truth={"success": truth.success, "face_up": truth.face_up, "tilt": truth.tilt_deg,
                    "yaw_error": truth.yaw_error_deg},
         )  # fmt: skip

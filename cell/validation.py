@@ -34,6 +34,12 @@ Method:
    looks clearly more like the target. Otherwise the best score over every yaw tells whether
    the right face is up at the wrong yaw (``best_any_yaw``, ``yaw_offset_deg``).
 
+5. **Whose target.** :meth:`Validator.recognise` (what the cell calls) measures the frame
+   against every part type's target: when another type's target face is clearly the better
+   match, the verdict is about that type (``part_type``), and when no target is up at any yaw
+   it says so (``no_target_up``). The learner learns the part's type from the first and rules
+   the face that is up out from the second.
+
 ``cell bench verdict`` measures the verdict over every part, face and yaw against ground truth;
 the threshold in ``urdf/cell.toml`` comes from it.
 """
@@ -74,6 +80,10 @@ class Verdict(NamedTuple):
         best_any_yaw: Best similarity over every yaw.
         yaw_offset_deg: The yaw [deg] at which the part looks most like the target.
         reason: Why it failed ("" on success).
+        part_type: Whose target this verdict is about when :meth:`Validator.recognise` found
+            another part type's target face up ("" : the part type that was asked about).
+        no_target_up: :meth:`Validator.recognise` compared the frame with every target and
+            none is up at any yaw.
     """
 
     success: bool
@@ -82,6 +92,8 @@ class Verdict(NamedTuple):
     best_any_yaw: float
     yaw_offset_deg: float
     reason: str
+    part_type: str = ""
+    no_target_up: bool = False
 
 
 class Similarity(NamedTuple):
@@ -173,6 +185,9 @@ class Validator:
         # A face turned by its own symmetry looks the same: yaw 0 wins unless another yaw looks
         # clearly more like the target.
         self.yaw_margin = 0.03
+        # Another part type's target must match this much better than the one asked about to
+        # be taken for the part's (correct placements' scores spread by about this much).
+        self.other_type_margin = 0.05
 
     def add_target(self, part_type: str, path: str | Path) -> TargetImage:
         """Read one ``target.png`` and prepare it."""
@@ -318,11 +333,12 @@ class Validator:
         """How much camera 2's frame looks like ``part_type``'s target (``None``: no part)."""
         if part_type not in self.targets:
             raise CellError(f"no target image for {part_type!r}; known: {sorted(self.targets)}")
-        target = self.targets[part_type]
         mask = self.part_mask(frame)
         if mask is None:
             return None
-        seen = self._seen(frame, mask)
+        return self._measure_seen(self.targets[part_type], self._seen(frame, mask))
+
+    def _measure_seen(self, target: TargetImage, seen: _Seen) -> Similarity:
         near, mark = max(self._score(target, seen, a) for a in NEAR_ANGLES_DEG)
         others = {a: self._score(target, seen, a)[0] for a in OTHER_ANGLES_DEG}
         best_angle = max(others, key=others.get)
@@ -359,3 +375,32 @@ class Validator:
     def judge(self, part_type: str, frame) -> Verdict:
         """Camera 2's verdict on a placement of ``part_type``."""
         return self.decide(self.measure(part_type, frame))
+
+    def recognise(self, part_type: str, frame) -> Verdict:
+        """The verdict on a placement of ``part_type``, after asking whose target face is up.
+
+        A part whose type was guessed wrong may show its own target face, and two part types'
+        targets can look alike turned (WP2.3's and WP2.6's at about 80 deg), so the frame is
+        measured against every target and the best match over any yaw decides:
+
+        * it is ``part_type``'s, or no other is clearly better (by ``other_type_margin``):
+          :meth:`judge`'s verdict;
+        * another type's target is clearly better: that type's verdict, naming it in
+          ``part_type`` (a success, or its face up but turned: a hint for that type);
+        * no target reaches the threshold at any yaw: the verdict says ``no_target_up``.
+        """
+        if part_type not in self.targets:
+            raise CellError(f"no target image for {part_type!r}; known: {sorted(self.targets)}")
+        mask = self.part_mask(frame)
+        if mask is None:
+            return self.decide(None)
+        seen = self._seen(frame, mask)
+        verdicts = {q: self.decide(self._measure_seen(t, seen)) for q, t in self.targets.items()}
+        own = verdicts[part_type]
+        best_type = max(verdicts, key=lambda q: verdicts[q].best_any_yaw)
+        best = verdicts[best_type]
+        if best.best_any_yaw < self.threshold:
+            return own._replace(no_target_up=True)
+        if best_type == part_type or best.best_any_yaw < own.best_any_yaw + self.other_type_margin:
+            return own
+        return best._replace(part_type=best_type)

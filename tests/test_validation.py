@@ -173,3 +173,45 @@ def test_empty_station_and_unknown_target(stage):
 def test_the_calibration_bench_refuses_an_unknown_lighting():
     with pytest.raises(CellConfigError, match="uncontrolled, controlled"):
         run_verdict_benchmark("dim")
+
+
+@pytest.fixture(scope="module")
+def every_target(stage):
+    """A validator that knows all 20 targets (recognition asks whose target face is up)."""
+    from cell.parts import part_ids
+
+    v = Validator(stage.validator.empty, stage.validator.background, stage.validator.threshold)
+    for part_id in part_ids():
+        v.add_target(part_id, load_part_meta(part_id).target_image_path)
+    return v
+
+
+def test_recognise_names_the_part_type_whose_target_is_up(stage, every_target):
+    # The learner guessed WP1.3, but the part is a WP1.2 with its target face up.
+    frame = stage.look("WP1.2", load_part_meta("WP1.2").target_face, 0.0)
+    assert not every_target.judge("WP1.3", frame).success
+    verdict = every_target.recognise("WP1.3", frame)
+    assert verdict.success and verdict.part_type == "WP1.2"
+    own = every_target.recognise("WP1.2", frame)
+    assert own.success and own.part_type == "" and not own.no_target_up
+
+
+def test_recognise_prefers_the_real_target_over_a_turned_look_alike(stage, every_target):
+    # WP2.3's target turned by about 80 deg looks like WP2.6's target: asked about WP2.6, the
+    # frame is WP2.3's target face (turned), not a WP2.6 to turn by 80 deg.
+    frame = stage.look("WP2.3", load_part_meta("WP2.3").target_face, math.radians(80))
+    look_alike = every_target.judge("WP2.6", frame)
+    assert not look_alike.success
+    verdict = every_target.recognise("WP2.6", frame)
+    assert not verdict.success and verdict.part_type == "WP2.3"
+    assert verdict.best_any_yaw >= every_target.threshold
+    assert abs(verdict.yaw_offset_deg - 80.0) <= 15.0
+
+
+def test_recognise_says_when_no_target_face_is_up(stage, every_target):
+    meta = load_part_meta("WP3.2")
+    face = next(f for f in meta.up_faces if f != meta.target_face)
+    verdict = every_target.recognise("WP3.2", stage.look("WP3.2", face, 0.4))
+    assert not verdict.success and verdict.no_target_up
+    with pytest.raises(CellError, match="no target image"):
+        every_target.recognise("WP9.9", stage.empty)
