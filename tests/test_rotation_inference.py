@@ -93,6 +93,11 @@ def targets(describer, background):
     ]
 
 
+def _two_tone_part(describer, background):
+    """A part whose top face is no target: half blue, half yellow, lying at yaw 0.2."""
+    return _observe(describer, background, synth.two_tone(BLUE, YELLOW, 0.3), 0.2)
+
+
 def _learner(tmp_path, describer, targets, **kw):
     return RotationLearner(describer, targets, RotationMemory(tmp_path / "m.sqlite"), **kw)
 
@@ -149,7 +154,7 @@ def test_rejection_is_not_retried_and_camera2_correction_comes_first(
     tmp_path, describer, background, targets
 ):
     learner = _learner(tmp_path, describer, targets)
-    obs = _observe(describer, background, synth.two_tone(BLUE, YELLOW, 0.3), 0.2)
+    obs = _two_tone_part(describer, background)
     c1 = learner.decide(obs)
     learner.feedback(obs, c1, False, Verdict(False, 0.5, 0.2, 0.8, 90.0))
     c2 = learner.decide(obs)
@@ -270,7 +275,7 @@ def test_a_face_no_target_shows_is_ruled_out_for_every_part_type(
     # Camera 2 compared the face with every target and none is up at any yaw: no hypothesis
     # of any part type may bring that face up again in this cycle.
     learner = _learner(tmp_path, describer, targets)
-    obs = _observe(describer, background, synth.two_tone(BLUE, YELLOW, 0.3), 0.2)
+    obs = _two_tone_part(describer, background)
     ruled_out = []
     for _ in range(3):
         c = learner.decide(obs)
@@ -286,7 +291,7 @@ def test_without_that_verdict_a_rejection_rules_out_only_its_own_part_type(
     tmp_path, describer, background, targets
 ):
     learner = _learner(tmp_path, describer, targets)
-    obs = _observe(describer, background, synth.two_tone(BLUE, YELLOW, 0.3), 0.2)
+    obs = _two_tone_part(describer, background)
     c = learner.decide(obs)
     learner.feedback(obs, c, False, Verdict(False, 0.5, 0.1, 0.1, 0.0))
     other = [r for r in learner.candidates(obs) if r.part_type != c.part_type]
@@ -299,7 +304,7 @@ def test_rejections_under_one_type_shift_the_ranking_to_another(
     # Eq. 11 over part types: after rejections under the first type, the other type's
     # hypotheses climb although nothing else changed.
     learner = _learner(tmp_path, describer, targets)
-    obs = _observe(describer, background, synth.two_tone(BLUE, YELLOW, 0.3), 0.2)
+    obs = _two_tone_part(describer, background)
     first = learner.decide(obs).part_type
     other = next(t.part_type for t in targets if t.part_type != first)
 
@@ -327,7 +332,7 @@ def test_camera2_naming_another_type_teaches_that_type(tmp_path, describer, back
 
 def test_a_turned_hint_for_another_type_is_tried_next(tmp_path, describer, background, targets):
     learner = _learner(tmp_path, describer, targets)
-    obs = _observe(describer, background, synth.two_tone(BLUE, YELLOW, 0.3), 0.2)
+    obs = _two_tone_part(describer, background)
     c = next(r for r in learner.candidates(obs) if r.part_type == "B")
     learner.feedback(obs, c, False, Verdict(False, 0.5, 0.1, 0.8, 90.0, part_type="A"))
     hint = learner.decide(obs)
