@@ -40,11 +40,19 @@ Decision, in order (eq. 8, 9, 11):
      arrival frames show beyond the top face, on the side facing -V^in, votes for the tilt
      that brings that side up;
    * tilt prior: tilts that put an edge up (a quarter turn about a lying prism's axis) or fit
-     only prisms when the image shows a box cost extra.
+     only prisms when the image shows a box cost extra; keeping a top face that shares next
+     to no key atoms with the target costs extra (camera 1 saw it);
+   * eq. 11 over part types: each rejection under a part type in this cycle removes one of
+     its faces, so the type's cost rises by -log((n - k) / n).
 
    The argmax of eq. 11 is the cheapest hypothesis left after removing every one that camera 2
-   rejected for this face (in this cycle, or stored with the face's D^U record), and memory
-   rotations that failed at least as often as they succeeded.
+   rejected for this face (in this cycle, or stored with the face's D^U record when its yaw
+   was measured), and every hypothesis, of any part type, that brings up a face on which
+   camera 2 found no target at all (``Verdict.no_target_up``). Memory rotations are ranked
+   by eq. 10's success rate and never dropped: one appearance can be several physical faces.
+
+4. **Camera 2 naming the type.** When camera 2 recognises another part type's target face
+   (``Verdict.part_type``), the hint or the success is that type's.
 
 Learning on/off (seed §V) is :class:`learning.rotation.window.WindowAccuracy` over camera 2's
 verdicts: when off, decisions still use memory and inference and retries still skip rejected
