@@ -330,7 +330,9 @@ class Trajectory:
         """Sample an exact evaluator on the grid ``0, dt, 2 dt, ...``, ending exactly at
         ``duration`` (the last interval is shorter than ``dt`` unless ``duration`` is a multiple
         of ``dt``)."""
-        n = max(int(math.ceil(duration / dt - 1e-9)), 0)
+        # A positive duration always gets its end sample, however short (Ruckig returns
+        # durations like 1e-244 for a start acceleration that small): the grid is then (0, T).
+        n = max(int(math.ceil(duration / dt - 1e-9)), 1 if duration > 0 else 0)
         times = np.arange(n + 1, dtype=float) * dt
         times[-1] = duration  # exact end, free of the rounding in n * dt
         state = evaluator(times)

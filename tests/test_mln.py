@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import zlib
 
 import _synthetic_faces as synth
 import numpy as np
@@ -160,7 +161,8 @@ def test_key_atoms_carry_centroids_in_pixels_and_metres(gallery):
 def test_face_at_another_yaw_distance_and_light_matches_itself_first(
     describer, backgrounds, gallery, name
 ):
-    rng = np.random.default_rng(hash(name) % 1000)
+    # A stable seed: str hashes change from one interpreter to the next (PYTHONHASHSEED).
+    rng = np.random.default_rng(zlib.crc32(name.encode()) % 1000)
     paint, size = FACES[name]
     for height in (0.27, 0.34):
         frames = synth.arrival_series(

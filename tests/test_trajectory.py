@@ -466,3 +466,15 @@ def test_bench_traj_command_prints_json_with_no_violations(capsys):
         assert figures[key] >= 0.0
     assert figures["max_violation"] == 0.0 and figures["violations"] == 0
     assert figures["max_waypoint_error"] < 1e-6
+
+
+def test_a_vanishing_duration_is_still_sampled():
+    # Ruckig gives a 1e-244 s segment for a start acceleration of 3e-243: the grid must still
+    # start at 0 and end at the duration (it used to be the single time 1e-244).
+    limits = JointLimits(np.array([0.0]), np.array([1.0]), np.array([1.0]), np.array([1.0]),
+                         np.array([5.0]))  # fmt: skip
+    zero = np.array([0.0])
+    trajectory = plan_segment(zero, zero, limits, DT, zero, np.array([2.94870321e-243]), zero)
+    assert trajectory.t[0] == 0.0 and trajectory.t[-1] == pytest.approx(0.0, abs=1e-12)
+    assert np.all(np.diff(trajectory.t) > 0.0)
+    assert not check_limits(trajectory, limits)
