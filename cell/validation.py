@@ -329,14 +329,18 @@ class Validator:
         masks = mask.astype(np.uint8) | (top.astype(np.uint8) << 1) | (marked.astype(np.uint8) << 2)
         return _Seen(lower, upper, masks, centroid, int(top.sum()), int(marked.sum()))
 
-    def measure(self, part_type: str, frame) -> Similarity | None:
-        """How much camera 2's frame looks like ``part_type``'s target (``None``: no part)."""
+    def _target(self, part_type: str) -> TargetImage:
         if part_type not in self.targets:
             raise CellError(f"no target image for {part_type!r}; known: {sorted(self.targets)}")
+        return self.targets[part_type]
+
+    def measure(self, part_type: str, frame) -> Similarity | None:
+        """How much camera 2's frame looks like ``part_type``'s target (``None``: no part)."""
+        target = self._target(part_type)
         mask = self.part_mask(frame)
         if mask is None:
             return None
-        return self._measure_seen(self.targets[part_type], self._seen(frame, mask))
+        return self._measure_seen(target, self._seen(frame, mask))
 
     def _measure_seen(self, target: TargetImage, seen: _Seen) -> Similarity:
         near, mark = max(self._score(target, seen, a) for a in NEAR_ANGLES_DEG)
@@ -389,8 +393,7 @@ class Validator:
           ``part_type`` (a success, or its face up but turned: a hint for that type);
         * no target reaches the threshold at any yaw: the verdict says ``no_target_up``.
         """
-        if part_type not in self.targets:
-            raise CellError(f"no target image for {part_type!r}; known: {sorted(self.targets)}")
+        self._target(part_type)  # an unknown part type is an error, not a "no target up"
         mask = self.part_mask(frame)
         if mask is None:
             return self.decide(None)
