@@ -77,7 +77,8 @@ class CycleConfig:
     """How the cycle runs (``[cycle]``, optional).
 
     Attributes:
-        max_attempts: Placements of one part (hypotheses tried) before it is rejected.
+        max_attempts: Hypotheses (placements) tried for one part before it is rejected; a
+            last placement that camera 2 found right but turned gets one more, turned back.
         perception: Perception service name (see :func:`cell.services.perception_names`).
         learning: Learning service name (see :func:`cell.services.learning_names`).
         settle_s: Time the part settles after spawning, before the belt starts [s].

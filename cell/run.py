@@ -101,6 +101,7 @@ class _Part:
     where: str = "camera1"  # which camera's station it lies at
     decision: Any = None
     plan: Any = None
+    verdict: Any = None  # camera 2's verdict on the last placement
     excluded: list[int] = field(default_factory=list)
     attempts: int = 0
     grip_retries: int = 0
@@ -312,7 +313,7 @@ class CellRun:
     def hypotheses_left(self) -> bool:
         part = self.part
         return (
-            part.attempts < self.config.cycle.max_attempts
+            self._placement_allowed()
             and self.learner.decide(part.observation, part.excluded) is not None
         )
 
@@ -326,7 +327,26 @@ class CellRun:
         return self.part is not None and self.part.recoveries < 2 and self._find_part() is not None
 
     def attempts_left(self) -> bool:
-        return self.part.attempts < self.config.cycle.max_attempts
+        return self._placement_allowed()
+
+    def _placement_allowed(self) -> bool:
+        """Another placement of this part is allowed: ``max_attempts`` counts hypotheses, and
+        camera 2's correction of the last one (its target face is up, turned by a yaw it names)
+        is not a new hypothesis. So a part whose target face came up only on the last attempt
+        gets one more placement, turned back, instead of being rejected with the answer known.
+        """
+        part = self.part
+        limit = self.config.cycle.max_attempts
+        if part.attempts < limit:
+            return True
+        verdict = part.verdict
+        return (
+            part.attempts == limit
+            and verdict is not None
+            and not verdict.success
+            and verdict.best_any_yaw >= verdict.threshold
+            and verdict.yaw_offset_deg != 0.0
+        )
 
     def stop_safely(self) -> None:
         """Fault: release the tool, hold the arm where it is, stop the belt."""
@@ -491,7 +511,7 @@ class CellRun:
 
     def on_decide(self) -> str:
         part = self.part
-        if part.attempts >= self.config.cycle.max_attempts:
+        if not self._placement_allowed():
             return "give_up"
         decision = self.learner.decide(part.observation, part.excluded)
         if decision is None:
@@ -724,6 +744,7 @@ class CellRun:
             best_any_yaw=verdict.best_any_yaw,
             yaw_offset_deg=verdict.yaw_offset_deg,
             seen_as=verdict.part_type or part.decision.part_type,
+            no_target_up=verdict.no_target_up,
             truth={"success": truth.success, "face_up": truth.face_up, "tilt": truth.tilt_deg,
                    "yaw_error": truth.yaw_error_deg},
         )  # fmt: skip

@@ -16,6 +16,7 @@ from cell.experiments.converge import (
     ConvergeOptions,
     _window,
     parts_to_threshold,
+    run_conditions,
     run_converge,
     summarise,
 )
@@ -92,6 +93,23 @@ def test_tiny_placed_run_writes_labelled_outputs(tmp_path):
     events = [json.loads(x) for x in (tmp_path / "c" / "repeat_0" / "events.jsonl").open()]
     planned = [e for e in events if e["event"] == "planned"]
     assert planned and all(e["data"]["motion"] == "placed" for e in planned)
+
+
+def test_a_tables_conditions_share_one_pool_and_keep_their_own_outputs(tmp_path):
+    conditions = [
+        ConvergeOptions(
+            classes="WP3", parts=1, repeats=r, seed=s, workers=2, descriptor=d, out=tmp_path / d
+        )  # fmt: skip
+        for d, r, s in (("mln", 1, 3), ("histogram", 2, 5))
+    ]
+    results = run_conditions(conditions)
+    for options, result in zip(conditions, results, strict=True):
+        s = json.loads((options.out / "converge.json").read_text())
+        assert s["condition"]["descriptor"] == options.descriptor
+        assert [p["seed"] for p in s["per_repeat"]] == [
+            options.seed + i for i in range(options.repeats)
+        ]
+        assert s == json.loads(json.dumps(result.summary))
 
 
 def test_cell_run_with_a_foreign_memory_fails_cleanly(tmp_path):

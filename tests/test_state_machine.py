@@ -173,3 +173,33 @@ def test_cell_table_names_only_known_states():
     names = {s.name for s in CELL_STATES}
     for row in CELL_TRANSITIONS:
         assert row.dest in names
+
+
+# ---------------------------------------------------------------------- the attempt budget
+
+
+def _budget(attempts: int, verdict, limit: int = 6) -> bool:
+    """CellRun's placement budget on a part with ``attempts`` placements and last ``verdict``."""
+    from types import SimpleNamespace
+
+    from cell.run import CellRun, _Part
+
+    cell = SimpleNamespace(
+        part=_Part(0, attempts=attempts, verdict=verdict),
+        config=SimpleNamespace(cycle=SimpleNamespace(max_attempts=limit)),
+    )
+    return CellRun._placement_allowed(cell)
+
+
+def test_the_budget_counts_hypotheses_and_gives_camera_2s_correction_one_more():
+    from cell.validation import Verdict
+
+    rejected = Verdict(False, 0.72, 0.05, 0.06, 40.0, "looks like the target at 0.05")
+    turned = Verdict(False, 0.72, 0.03, 0.98, -180.0, "the target face looks turned by 180 deg")
+    assert _budget(5, rejected) and _budget(5, turned)
+    assert not _budget(6, rejected)  # the hypotheses are spent
+    assert _budget(6, turned)  # the right face is up, turned: one placement turned back
+    assert not _budget(7, turned)  # only one correction beyond the budget
+    weak = turned._replace(best_any_yaw=0.70)  # below the threshold: no correction known
+    assert not _budget(6, weak)
+    assert not _budget(6, turned._replace(yaw_offset_deg=0.0))

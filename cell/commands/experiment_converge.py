@@ -59,6 +59,7 @@ def main(args: argparse.Namespace) -> int:
         PRIORS,
         ConvergeOptions,
         plot_curves,
+        run_conditions,
         run_converge,
         table_rows,
     )
@@ -83,13 +84,15 @@ def main(args: argparse.Namespace) -> int:
             )
         return 0
     columns = DESCRIPTORS if args.table == "III" else LEARNERS
-    results = {}
+    conditions = {}
     for prior in PRIORS:
         for column in columns:
             changes = {"prior": prior, "out": base.out / f"{prior}-{column}"}
             changes["descriptor" if args.table == "III" else "learner"] = column
-            options = replace(base, **changes)
-            results[(prior, column)] = run_converge(options, plot=False).summary
+            conditions[(prior, column)] = replace(base, **changes)
+    # Every condition's repeats share one pool: the table's runs are independent.
+    summaries = [r.summary for r in run_conditions(list(conditions.values()))]
+    results = dict(zip(conditions, summaries, strict=True))
     rows = table_rows(results)
     table = {
         "table": args.table,

@@ -29,8 +29,9 @@ import json
 import math
 import os
 import time
+from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -38,7 +39,14 @@ import numpy as np
 
 from cell.exceptions import CellConfigError
 
-__all__ = ["ConvergeOptions", "ConvergeResult", "run_converge", "summarise", "parts_to_threshold"]
+__all__ = [
+    "ConvergeOptions",
+    "ConvergeResult",
+    "parts_to_threshold",
+    "run_conditions",
+    "run_converge",
+    "summarise",
+]
 
 WINDOW = 100
 THRESHOLD = 0.95
@@ -386,18 +394,33 @@ def summarise(options: ConvergeOptions, repeats: list[dict]) -> ConvergeResult:
 def run_converge(options: ConvergeOptions, plot: bool = False, progress=None) -> ConvergeResult:
     """Run every repeat of one condition (a process pool when ``workers > 1``) and write
     ``converge.json``, ``curve.csv`` and (``plot``) ``curve.png`` into ``options.out``."""
-    options.out.mkdir(parents=True, exist_ok=True)
-    od = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(options).items()}
-    jobs = [(od, options.seed + i) for i in range(options.repeats)]
-    workers = min(options.workers, options.repeats, os.cpu_count() or 1)
+    return run_conditions([options], plot=plot)[0]
+
+
+def run_conditions(conditions: Sequence[ConvergeOptions], plot: bool = False
+                   ) -> list[ConvergeResult]:  # fmt: skip
+    """Run several conditions' repeats in one process pool (the first condition's
+    ``workers``): a table's conditions are independent, so the pool is kept full across them
+    instead of waiting for each condition's last repeat. Each condition's outputs are written
+    into its own ``out``."""
+    jobs = []
+    for c, options in enumerate(conditions):
+        options.out.mkdir(parents=True, exist_ok=True)
+        od = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(options).items()}
+        jobs += [(c, (od, options.seed + i)) for i in range(options.repeats)]
+    workers = min(conditions[0].workers, len(jobs), os.cpu_count() or 1)
     if workers > 1:
         with ProcessPoolExecutor(max_workers=workers) as pool:
-            repeats = list(pool.map(_run_repeat, jobs))
+            done = list(pool.map(_run_repeat, [j for _, j in jobs]))
     else:
-        repeats = [_run_repeat(j) for j in jobs]
-    result = summarise(options, repeats)
-    write_outputs(options.out, options.label, result.summary, plot)
-    return result
+        done = [_run_repeat(j) for _, j in jobs]
+    results = []
+    for c, options in enumerate(conditions):
+        repeats = [r for (k, _), r in zip(jobs, done, strict=True) if k == c]
+        result = summarise(options, repeats)
+        write_outputs(options.out, options.label, result.summary, plot)
+        results.append(result)
+    return results
 
 
 def write_outputs(out: Path, label: str, summary: dict, plot: bool) -> None:
@@ -434,14 +457,6 @@ def plot_curves(path: Path, curves: dict[str, dict]) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
-
-
-@dataclass
-class TableSpec:
-    """The conditions of Table III (descriptor x prior) or IV (learner x prior)."""
-
-    rows: list[str] = field(default_factory=list)
-    columns: list[str] = field(default_factory=list)
 
 
 def table_rows(results: dict[tuple[str, str], dict[str, Any]], key: str = "true_accuracy"
