@@ -1032,14 +1032,26 @@ class CellRun:
     def _write_strip(self) -> None:
         import cv2
 
+        # Camera 1's and camera 2's images may differ in size (each camera is configured on
+        # its own): every tile is scaled to one height, and rows are padded to one width.
+        height = max((f.shape[0] for fs in self.strip for f in fs if f is not None), default=0)
+
+        def tile(f: np.ndarray) -> np.ndarray:
+            if f.shape[0] == height:
+                return f
+            width = max(round(f.shape[1] * height / f.shape[0]), 1)
+            return cv2.resize(f, (width, height), interpolation=cv2.INTER_AREA)
+
         rows = []
         for frames in self.strip:
+            frames = [tile(f) for f in frames if f is not None][:6]
             if not frames:
                 continue
-            frames = [f for f in frames if f is not None][:6]
-            row = np.concatenate(frames + [np.zeros_like(frames[0])] * (6 - len(frames)), axis=1)
-            rows.append(row)
+            frames += [np.zeros_like(frames[0])] * (6 - len(frames))
+            rows.append(np.concatenate(frames, axis=1))
         if rows:
+            width = max(r.shape[1] for r in rows)
+            rows = [np.pad(r, ((0, 0), (0, width - r.shape[1]), (0, 0))) for r in rows]
             cv2.imwrite(
                 str(self.out / "strip.png"), cv2.cvtColor(np.vstack(rows), cv2.COLOR_RGB2BGR)
             )

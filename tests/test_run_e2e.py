@@ -6,7 +6,9 @@ learner's memory for the aborted cycle."""
 import json
 import sqlite3
 from pathlib import Path
+from types import SimpleNamespace
 
+import numpy as np
 import pytest
 
 from cell.layout import DEFAULT_CELL_CONFIG, load_cell_config
@@ -223,3 +225,16 @@ def test_gripper_tool_needs_the_pandas_fingers(tmp_path):
     # Panda has the fingers: the run builds the gripper planner and tool.
     run = CellRun(config, RunOptions(out=tmp_path / "panda", parts=1))
     assert run.planner.options.tool == "gripper"
+
+
+def test_the_strip_takes_cameras_of_different_sizes(tmp_path):
+    # Camera 1 and camera 2 are configured apart: a 224 px camera 1 next to a 160 px camera 2.
+    import cv2
+
+    cam1 = np.full((224, 224, 3), 200, np.uint8)
+    cam2 = np.full((160, 120, 3), 50, np.uint8)
+    fake = SimpleNamespace(strip=[[cam1, cam2, cam2], [cam1], []], out=tmp_path)
+    CellRun._write_strip(fake)
+    strip = cv2.imread(str(tmp_path / "strip.png"))
+    assert strip.shape == (2 * 224, 6 * 224, 3)
+    assert strip[10, 10, 0] == 200 and strip[10, 224 + 10, 0] == 50  # scaled, not cropped
