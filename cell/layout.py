@@ -87,7 +87,7 @@ class CycleConfig:
         validation_threshold: Camera 2 similarity at or above which a placement succeeds.
     """
 
-    max_attempts: int = 6
+    max_attempts: int = 8
     perception: str = "mln"
     learning: str = "mln"
     settle_s: float = 0.3

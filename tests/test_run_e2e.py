@@ -4,6 +4,7 @@ failing mid-transfer, a part out of reach) end in recovery or reject without tou
 learner's memory for the aborted cycle."""
 
 import json
+import re
 import sqlite3
 from pathlib import Path
 from types import SimpleNamespace
@@ -175,7 +176,9 @@ def test_bad_arm_and_config_give_config_errors(tmp_path, monkeypatch, capsys):
     assert main(["run", "--arm", str(tmp_path / "nope.toml"), "--out", str(tmp_path)]) == 2
     assert main(["run", "--arm", "no_such_arm", "--out", str(tmp_path)]) == 2
     bad = tmp_path / "cell.toml"
-    bad.write_text(DEFAULT_CELL_CONFIG.read_text().replace("max_attempts = 6", "max_attempts = 0"))
+    text = re.sub(r"max_attempts = \d+", "max_attempts = 0", DEFAULT_CELL_CONFIG.read_text())
+    assert "max_attempts = 0" in text
+    bad.write_text(text)
     with pytest.raises(ConfigError) as info:
         load_cell_config(bad)
     assert info.value.field == "cycle.max_attempts"
