@@ -983,21 +983,6 @@ class ReorientationPlanner:
         return abs(normal_z) < math.sqrt(0.5) and centre_z < self.options.side_grasp_min_height
 
     @staticmethod
-    def _about_level_axis(R_world_part: np.ndarray) -> bool:
-        """A prism's side rest: one of the part's axes lies level (a prism's axis stays level)
-        and the way down, about that axis, is a multiple of 30° from the box axes (the side
-        normals of a hexagonal or triangular prism, lying or laid down from standing)."""
-        down = R_world_part.T @ np.array([0.0, 0.0, -1.0])  # in the part's frame
-        for axis in range(3):
-            if abs(down[axis]) > math.sin(math.radians(3.0)):
-                continue
-            j, k = (a for a in range(3) if a != axis)
-            angle = math.degrees(math.atan2(down[k], down[j])) % 30.0
-            if min(angle, 30.0 - angle) < 3.0:
-                return True
-        return False
-
-    @staticmethod
     def _down_face(R_world_part: np.ndarray) -> str | None:
         for face, (axis, sign) in FACES.items():
             if sign * R_world_part[2, axis] < -_DOWN_COS:
@@ -1095,21 +1080,11 @@ class ReorientationPlanner:
                 goal_down = None
             else:
                 goal_down = self._down_face(R_goal)
-                if goal_down is not None:
-                    half_height = extents[FACES[goal_down][0]] / 2.0
-                elif self._about_level_axis(R_goal):
-                    # A prism turned about its lying axis by a sixth or a third turn (or a
-                    # standing prism laid on a side) rests on a side that is no face of its
-                    # estimated box: it is released at the height of its turned box, the
-                    # highest its lowest point can be, and settles onto that side by physics.
-                    half_height = float(np.abs(R_goal[2]) @ extents) / 2.0
-                else:
-                    reasons.append(
-                        "the goal rests on no face: neither a multiple of 90° tilts nor a "
-                        "prism's side (a multiple of 30° about a level part axis)"
-                    )
+                if goal_down is None:
+                    reasons.append("the goal rests on no face (not a multiple of 90° tilts)")
                     continue
-                z = self.place_site.top_z + half_height + o.place_clearance
+                axis = FACES[goal_down][0]
+                z = self.place_site.top_z + extents[axis] / 2.0 + o.place_clearance
                 T_goal = make_T(R_goal, [*self.place_site.xy, z])
             for face, (axis, sign) in FACES.items():
                 if face in (pick_down, goal_down):

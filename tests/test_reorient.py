@@ -365,19 +365,3 @@ def test_a_start_in_collision_may_be_left(panda):
     assert all(clear[first_clear:])
     home = panda.planner.plan_to_home(q_in)
     assert not panda.collision.in_collision(home.trajectory.q[-1])
-
-
-def test_a_sixth_turn_about_a_lying_axis_is_planned_and_released_at_the_turned_box_height(panda):
-    # A hexagonal prism lying on a side turns by 60 deg about its axis (x) to bring the next
-    # side up: no face of its estimated box rests on the pedestal, so it is released at the
-    # height of the turned box and settles onto the side by physics.
-    plan = panda.plan(panda.part_rotation([math.radians(60.0), 0, 0]))
-    check_plan(panda, plan, panda.model.q_home)
-    goal = plan.T_world_part_goal
-    lowest = goal[2, 3] - float(np.abs(goal[2, :3]) @ EXTENTS) / 2.0
-    assert panda.site.top_z < lowest < panda.site.top_z + 0.01
-    # A turn about no level axis (a tilt about the box's diagonal) still rests on nothing.
-    diagonal = panda.part_rotation([math.radians(45.0), math.radians(45.0), 0])
-    with pytest.raises(NoFeasiblePlanError) as info:
-        panda.plan(diagonal, allow_regrasp=False)
-    assert any("rests on no face" in r for r in info.value.reasons["R_delta[0]"])
