@@ -15,7 +15,8 @@ Motion modes (labelled in every output):
 Scoring: every part is scored twice, by ground truth (``true``: the simulator pose against the
 part's ``meta.json``, used only here) and by the cell's own verdict (``self``: camera 2). The
 window accuracy is over the last 100 parts of the final outcome of each part (a part may take
-up to the cell's ``max_attempts`` placements); the first-attempt accuracy is reported too.
+up to the cell's ``max_attempts`` hypotheses, plus one placement when camera 2 found the last
+one right but turned); the first-attempt accuracy and the mean attempts are reported too.
 
 Conditions: ``--prior with`` seeds each repeat's memory with every face relation (one reference
 arrival series per stable face, its rotation to the target known from the catalogue); ``without``
