@@ -112,6 +112,28 @@ def test_a_tables_conditions_share_one_pool_and_keep_their_own_outputs(tmp_path)
         assert s == json.loads(json.dumps(result.summary))
 
 
+def test_table_iv_writes_one_row_per_condition_with_its_figures(tmp_path, capsys):
+    from cell.cli import main
+
+    out = tmp_path / "t4"
+    args = ["experiment", "converge", "--table", "IV", "--classes", "WP3", "--parts", "1",
+            "--workers", "2", "--out", str(out), "--json"]  # fmt: skip
+    assert main(args) == 0
+    table = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    conditions = {(r["prior"], r["column"]) for r in table["rows"]}
+    assert conditions == {(p, c) for p in ("with", "without")
+                          for c in ("mln", "label-spreading", "self-training")}  # fmt: skip
+    rows = list(csv.DictReader((out / "table_IV.csv").open()))
+    assert len(rows) == 6
+    for row in rows:
+        assert 0.0 <= float(row["true_accuracy"]) <= 1.0
+        assert 0.0 <= float(row["first_attempt_accuracy"]) <= float(row["true_accuracy"])
+        assert float(row["mean_attempts"]) >= 1.0 and row["motion"] == "placed"
+        condition = out / f"{row['prior']}-{row['column']}"
+        summary = json.loads((condition / "converge.json").read_text())
+        assert summary["condition"]["learner"] == row["column"]
+
+
 def test_cell_run_with_a_foreign_memory_fails_cleanly(tmp_path):
     memory = tmp_path / "foreign.sqlite"
     db = sqlite3.connect(memory)

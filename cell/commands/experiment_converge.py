@@ -4,6 +4,7 @@ Tables III-IV)."""
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import sys
 from pathlib import Path
@@ -103,10 +104,10 @@ def main(args: argparse.Namespace) -> int:
     }
     base.out.mkdir(parents=True, exist_ok=True)
     (base.out / f"table_{args.table}.json").write_text(json.dumps(table, indent=2) + "\n")
-    with (base.out / f"table_{args.table}.csv").open("w") as f:
-        f.write("prior,column,true_accuracy,motion\n")
-        for r in rows:
-            f.write(f"{r['prior']},{r['column']},{r['true_accuracy']},{r['motion']}\n")
+    with (base.out / f"table_{args.table}.csv").open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
     if args.plot:
         plot_curves(base.out / f"table_{args.table}.png",
                     {f"{p}-{c}": s for (p, c), s in results.items()})  # fmt: skip

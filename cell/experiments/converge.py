@@ -31,7 +31,7 @@ import math
 import os
 import time
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -403,24 +403,32 @@ def run_conditions(conditions: Sequence[ConvergeOptions], plot: bool = False
     """Run several conditions' repeats in one process pool (the first condition's
     ``workers``): a table's conditions are independent, so the pool is kept full across them
     instead of waiting for each condition's last repeat. Each condition's outputs are written
-    into its own ``out``."""
+    into its own ``out`` as soon as its last repeat is in, so a long table that is stopped keeps
+    the conditions it finished."""
     jobs = []
     for c, options in enumerate(conditions):
         options.out.mkdir(parents=True, exist_ok=True)
         od = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(options).items()}
         jobs += [(c, (od, options.seed + i)) for i in range(options.repeats)]
+    done: list[list] = [[None] * o.repeats for o in conditions]
+    results: list[ConvergeResult | None] = [None] * len(conditions)
+
+    def finished(c: int, i: int, repeat: dict) -> None:
+        done[c][i] = repeat
+        if all(r is not None for r in done[c]):
+            results[c] = summarise(conditions[c], done[c])
+            write_outputs(conditions[c].out, conditions[c].label, results[c].summary, plot)
+
+    indices = [(c, seed - conditions[c].seed) for c, (_, seed) in jobs]
     workers = min(conditions[0].workers, len(jobs), os.cpu_count() or 1)
     if workers > 1:
         with ProcessPoolExecutor(max_workers=workers) as pool:
-            done = list(pool.map(_run_repeat, [j for _, j in jobs]))
+            futures = {pool.submit(_run_repeat, job): k for k, (_, job) in enumerate(jobs)}
+            for future in as_completed(futures):
+                finished(*indices[futures[future]], future.result())
     else:
-        done = [_run_repeat(j) for _, j in jobs]
-    results = []
-    for c, options in enumerate(conditions):
-        repeats = [r for (k, _), r in zip(jobs, done, strict=True) if k == c]
-        result = summarise(options, repeats)
-        write_outputs(options.out, options.label, result.summary, plot)
-        results.append(result)
+        for k, (_, job) in enumerate(jobs):
+            finished(*indices[k], _run_repeat(job))
     return results
 
 
@@ -460,14 +468,28 @@ def plot_curves(path: Path, curves: dict[str, dict]) -> None:
     plt.close(fig)
 
 
-def table_rows(results: dict[tuple[str, str], dict[str, Any]], key: str = "true_accuracy"
-               ) -> list[dict]:  # fmt: skip
-    """Flatten ``{(prior, column): summary}`` into CSV/JSON rows of accuracy per condition."""
+# A table's figures per condition: the outcome, and how the descriptor or learner shows in it
+# (the cycle's retries lift every condition's outcome; the first placement is the learner's own).
+TABLE_KEYS = (
+    "true_accuracy",
+    "accuracy_after",
+    "first_attempt_accuracy",
+    "mean_attempts",
+    "parts_to_95",
+)
+
+
+def table_rows(results: dict[tuple[str, str], dict[str, Any]]) -> list[dict]:
+    """Flatten ``{(prior, column): summary}`` into CSV/JSON rows, one per condition, with the
+    figures of :data:`TABLE_KEYS`."""
     rows = []
     for (prior, column), s in sorted(results.items()):
-        v = s.get(key)
-        rows.append({"prior": prior, "column": column, key: None if v is None else round(v, 4),
-                     "motion": s["motion"]})  # fmt: skip
+        row: dict[str, Any] = {"prior": prior, "column": column}
+        for key in TABLE_KEYS:
+            v = s.get(key)
+            row[key] = round(v, 4) if isinstance(v, float) else v
+        row["motion"] = s["motion"]
+        rows.append(row)
     return rows
 
 
