@@ -409,7 +409,7 @@ def run_conditions(conditions: Sequence[ConvergeOptions], plot: bool = False
     for c, options in enumerate(conditions):
         options.out.mkdir(parents=True, exist_ok=True)
         od = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(options).items()}
-        jobs += [(c, (od, options.seed + i)) for i in range(options.repeats)]
+        jobs += [((c, i), (od, options.seed + i)) for i in range(options.repeats)]
     done: list[list] = [[None] * o.repeats for o in conditions]
     results: list[ConvergeResult | None] = [None] * len(conditions)
 
@@ -419,16 +419,15 @@ def run_conditions(conditions: Sequence[ConvergeOptions], plot: bool = False
             results[c] = summarise(conditions[c], done[c])
             write_outputs(conditions[c].out, conditions[c].label, results[c].summary, plot)
 
-    indices = [(c, seed - conditions[c].seed) for c, (_, seed) in jobs]
     workers = min(conditions[0].workers, len(jobs), os.cpu_count() or 1)
     if workers > 1:
         with ProcessPoolExecutor(max_workers=workers) as pool:
-            futures = {pool.submit(_run_repeat, job): k for k, (_, job) in enumerate(jobs)}
+            futures = {pool.submit(_run_repeat, job): where for where, job in jobs}
             for future in as_completed(futures):
-                finished(*indices[futures[future]], future.result())
+                finished(*futures[future], future.result())
     else:
-        for k, (_, job) in enumerate(jobs):
-            finished(*indices[k], _run_repeat(job))
+        for where, job in jobs:
+            finished(*where, _run_repeat(job))
     return results
 
 
