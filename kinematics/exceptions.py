@@ -142,3 +142,11 @@ class NoFeasiblePlanError(KinematicsError):
 
 class InvalidOptionError(KinematicsError, ValueError):
     """A solver option (``IKOptions`` field, posture of the wrong size) is out of range."""
+
+
+class InfeasibleMotionError(KinematicsError):
+    """A candidate's motion fails a check (a collision, a straight move IK cannot track).
+
+    The planner catches it inside its search and turns it into one of the rejection reasons of
+    :class:`NoFeasiblePlanError`; it escapes only from the planner's building blocks.
+    """

@@ -1,0 +1,169 @@
+"""Grasp models of the reorientation planner: how a tool holds a part box.
+
+Where it sits: the leg search (:mod:`kinematics.reorient.leg`) asks its :class:`GraspModel`,
+for every face of the box, where the tool point goes (``inset`` past the face) and which rolls
+about the face normal can hold the part at the pick, then, per roll, whether it still holds at
+the goal. Everything tool-specific is here; the search has no branch on the tool's name.
+
+* :class:`SuctionGrasps`: a cup on the face (see ``PlannerOptions.press_depth``,
+  ``side_standoff``, ``roll_step_deg``).
+* :class:`GripperGrasps`: the arm's own parallel gripper, fingers entering past the face and
+  closing on the pair of faces the roll chooses (:mod:`kinematics.grasps`).
+
+New tools register in :data:`GRASP_MODELS` under the name ``PlannerOptions.tool`` gives.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Protocol
+
+import numpy as np
+
+from kinematics.grasps import ParallelGripperSpec, closing_axis, gripper_from_model
+from kinematics.model import RobotModel
+from kinematics.reorient.geometry import FACES
+from kinematics.reorient.options import PlannerOptions
+
+__all__ = ["GRASP_MODELS", "GraspModel", "GripperGrasps", "SuctionGrasps", "make_grasp_model"]
+
+
+class GraspModel(Protocol):
+    """How a tool holds a part box.
+
+    Attributes:
+        gripper: The parallel gripper's geometry, or ``None`` for a tool without fingers.
+        check_held_part: Default of ``PlannerOptions.check_held_part`` for this tool.
+        retry_other_branch: Whether a key pose that collides gets one more IK solve from the
+            seed cache (another branch of the arm).
+        approach_over_top: Whether an approach that collides is retried over the top.
+    """
+
+    gripper: ParallelGripperSpec | None
+    check_held_part: bool
+    retry_other_branch: bool
+    approach_over_top: bool
+
+    def face_grasp(
+        self, face: str, R_pick: np.ndarray, extents: np.ndarray, reasons: list[str]
+    ) -> tuple[float, list[float]] | None:
+        """The tool point's inset past ``face`` [m] (negative: short of it) and the rolls [rad]
+        that can hold the part at the pick; ``None`` (with a reason appended) when the face
+        cannot be used at all. An empty roll list means no roll fits."""
+        ...
+
+    def goal_grasp(
+        self, face: str, roll: float, R_goal: np.ndarray, extents: np.ndarray, reasons: list[str]
+    ) -> tuple[bool, float | None]:
+        """Whether the grasp (``face``, ``roll`` [rad]) still holds at the goal orientation, and
+        the part's width between the fingers [m] (``None`` without fingers)."""
+        ...
+
+
+class SuctionGrasps:
+    """A suction cup at the model's tool point, pressed on a face from above, stopped short of a
+    side face (a cup pressed sideways pushes the part along its support)."""
+
+    gripper = None
+    check_held_part = False
+    retry_other_branch = False
+    approach_over_top = False
+
+    def __init__(self, model: RobotModel, options: PlannerOptions) -> None:
+        self.options = options
+        step = options.roll_step_deg
+        self.rolls = [math.radians(k * step) for k in range(round(360 / step))]
+
+    def face_grasp(self, face, R_pick, extents, reasons):
+        axis, sign = FACES[face]
+        o = self.options
+        # A cup pressed sideways into a resting part pushes it along its support: side grasps
+        # stop short of the face (the cup seals within its attach distance).
+        from_above = sign * R_pick[2, axis] > math.sqrt(0.5)
+        inset = o.press_depth if from_above else -o.side_standoff
+        return inset, self.rolls
+
+    def goal_grasp(self, face, roll, R_goal, extents, reasons):
+        return True, None
+
+
+class GripperGrasps:
+    """The arm's own parallel gripper (Panda): antipodal grasps on box faces, the pads through
+    the part's centre when they can, the closing axis level at pick and goal."""
+
+    check_held_part = True  # a part held by friction is knocked out of the fingers by a scrape
+    # The open fingers reach wider than a cup: the branch a neighbouring pose seeds collides
+    # more often (beside the pedestal above all), and a direct approach can sweep them through
+    # the pedestal.
+    retry_other_branch = True
+    approach_over_top = True
+
+    def __init__(self, model: RobotModel, options: PlannerOptions) -> None:
+        self.options = options
+        self.gripper: ParallelGripperSpec = gripper_from_model(model)
+
+    def face_grasp(self, face, R_pick, extents, reasons):
+        axis, _ = FACES[face]
+        o, spec = self.options, self.gripper
+        # The pads close through the part's centre when they can: a grasp off the centre of
+        # mass lets the part pivot and slide out of the pads once the hand tilts (measured in
+        # PyBullet: 15 mm deep on a 40 mm part drops it in a 90° tilt, the centre holds). The
+        # tips stay short of the far face.
+        inset = min(
+            o.grasp_depth,
+            extents[axis] / 2.0,
+            extents[axis] - spec.tip_below_tcp - o.finger_support_clearance,
+        )
+        if inset < 0.0:
+            reasons.append(
+                f"grasp {face}: the part is too thin along the approach "
+                f"({extents[axis]:.3f} m) for the fingertips"
+            )
+            return None
+        return inset, self._rolls(axis, R_pick, extents, reasons, face)
+
+    def _rolls(self, axis, R_pick, extents, reasons, face) -> list[float]:
+        """The rolls [rad] (multiples of 90°: antipodal on box faces) whose gripped faces fit
+        the open fingers and are not on the support at the pick.
+
+        The width between the fingers must satisfy ``width + 2 gripper_clearance <= opening``;
+        the closing axis must be within 60° of horizontal, or a finger would go under the part.
+        """
+        o, spec = self.options, self.gripper
+        out = []
+        for k in range(4):
+            closing = closing_axis(axis, 90.0 * k)
+            width = float(extents[closing])
+            label = f"grasp {face}/{90 * k}"
+            if width + 2 * o.gripper_clearance > spec.opening:
+                reasons.append(
+                    f"{label}: width {width:.3f} m + 2 x {o.gripper_clearance} m clearance "
+                    f"exceeds the fingers' opening {spec.opening:.3f} m"
+                )
+            elif abs(R_pick[2, closing]) > 0.5:
+                reasons.append(f"{label}: a finger would go under the part at the pick")
+            else:
+                out.append(math.radians(90.0 * k))
+        return out
+
+    def goal_grasp(self, face, roll, R_goal, extents, reasons):
+        closing = closing_axis(FACES[face][0], math.degrees(roll))
+        if abs(R_goal[2, closing]) > 0.5:
+            label = f"grasp {face}/{math.degrees(roll):.0f}"
+            reasons.append(f"{label}: a finger would go under the part at the goal")
+            return False, None
+        return True, float(extents[closing])
+
+
+# Keyed like kinematics.reorient.options.TOOLS, which PlannerOptions.tool is checked against.
+GRASP_MODELS: dict[str, type] = {"suction": SuctionGrasps, "gripper": GripperGrasps}
+
+
+def make_grasp_model(model: RobotModel, options: PlannerOptions) -> GraspModel:
+    """The grasp model ``options.tool`` names, built for ``model``.
+
+    Raises:
+        ConfigError: ``"gripper"`` on an arm without a parallel gripper (from
+            :func:`kinematics.grasps.gripper_from_model`).
+    """
+    return GRASP_MODELS[options.tool](model, options)

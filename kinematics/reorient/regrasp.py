@@ -1,0 +1,104 @@
+"""The regrasp of the reorientation planner: a rotation no single pick-place can do, in two legs.
+
+Where it sits: when no candidate can be done in one pick-place (a 180° flip with a top grasp),
+:func:`plan_regrasp` splits the rotation into a 90° tilt about a horizontal axis of the part onto
+the place site (``R_first``) and the rest (``R_rest = R_delta @ R_first^T``). Both legs'
+waypoints are checked (IK and collisions); the plan returned is the *first leg* with
+trajectories, with ``needs_regrasp=True`` and a :class:`~kinematics.reorient.types.RegraspInfo`.
+The cell re-measures the part with camera 2; :func:`measured_in_predicted_frame` maps the
+measured box frame onto the predicted one (the nearest box symmetry), so the second leg is
+planned from where the part really lies, to the same final orientation.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from kinematics.reorient.geometry import BOX_SYMMETRIES, tilts
+from kinematics.reorient.leg import LegSearch
+from kinematics.reorient.types import PartBox, PickPlacePlan, RegraspInfo
+from kinematics.rotations import make_T, rotation_distance
+
+__all__ = ["measured_in_predicted_frame", "plan_regrasp"]
+
+
+def plan_regrasp(
+    leg: LegSearch,
+    box: PartBox,
+    rotations: list[np.ndarray],
+    q_start: np.ndarray,
+    rejections: dict[str, list[str]],
+    pick_cache: dict,
+) -> PickPlacePlan | None:
+    """First leg of a two-step reorientation through a 90° tilt onto the place site.
+
+    Cheap checks first: both legs' waypoints (IK, collisions) before the first leg's
+    trajectories; the second leg is only checked, since the cell re-measures the part on
+    the site and plans it then (:meth:`ReorientationPlanner.plan_second_leg`).
+    """
+    R_pick = box.T_world_part[:3, :3]
+    extents = np.asarray(box.extents_xyz, float)
+    for index, R_delta in enumerate(rotations):
+        # Both steps near 90° first: the tilt whose remainder is the smallest rotation.
+        # A tilt equal to R_delta is the one-leg problem that just failed.
+        ordered = sorted(
+            (
+                item
+                for item in tilts(R_pick).items()
+                if rotation_distance(R_delta @ item[1].T, np.eye(3)) > 1e-6
+            ),
+            key=lambda item: rotation_distance(R_delta @ item[1].T, np.eye(3)),
+        )
+        for name, R_first in ordered:
+            key = f"regrasp R_delta[{index}] via {name}"
+            first_rej: dict[str, list[str]] = {}
+            checks = leg.plan_leg(
+                box, [R_first], q_start, first_rej, build=False, pick_cache=pick_cache
+            )
+            if not checks:
+                rejections[key] = ["first leg: " + r for r in first_rej["R_delta[0]"]]
+                continue
+            # The part at rest on the site after the first leg (no release clearance).
+            T_mid = checks[0].candidate.T_goal.copy()
+            T_mid[2, 3] -= leg.options.place_clearance
+            R_rest = R_delta @ R_first.T
+            second_rej: dict[str, list[str]] = {}
+            second = leg.plan_leg(
+                PartBox(T_mid, extents), [R_rest], checks[0].waypoints[-1], second_rej,
+                build=False,
+            )  # fmt: skip
+            if not second:
+                rejections[key] = ["second leg: " + r for r in second_rej["R_delta[0]"]]
+                continue
+            first = leg.build_best(checks, q_start, False, first_rej)
+            if first is None:
+                rejections[key] = ["first leg: " + r for r in first_rej["R_delta[0]"]]
+                continue
+            info = RegraspInfo(
+                R_first=R_first,
+                R_remaining=R_rest,
+                T_world_part_intermediate=T_mid,
+                R_world_part_final=R_delta @ R_pick,
+                extents_xyz=extents,
+                second_leg_estimate=second[0].duration_estimate,
+            )
+            return first._replace(
+                candidate_index=index, regrasps=1, needs_regrasp=True, regrasp=info
+            )
+    return None
+
+
+def measured_in_predicted_frame(box: PartBox, info: RegraspInfo) -> tuple[PartBox, np.ndarray]:
+    """The measured box (z up, x along the longer side) re-expressed in the frame the first leg
+    predicted, and the rotation that remains to the final orientation.
+
+    ``R_meas = R_now @ S`` for an unknown box symmetry ``S``: the one that brings the measured
+    frame closest to the prediction is taken.
+    """
+    R_meas = box.T_world_part[:3, :3]
+    R_pred = info.T_world_part_intermediate[:3, :3]
+    S = min(BOX_SYMMETRIES, key=lambda M: rotation_distance(R_meas @ M.T, R_pred))
+    R_now = R_meas @ S.T
+    extents = np.abs(S @ np.asarray(box.extents_xyz, float))
+    T_now = make_T(R_now, box.T_world_part[:3, 3])
+    return PartBox(T_now, extents), info.R_world_part_final @ R_now.T
