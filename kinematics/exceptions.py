@@ -150,3 +150,9 @@ class InfeasibleMotionError(KinematicsError):
     The planner catches it inside its search and turns it into one of the rejection reasons of
     :class:`NoFeasiblePlanError`; it escapes only from the planner's building blocks.
     """
+
+
+class InvalidGoalError(ConfigError):
+    """A planner call's goal arguments are invalid: an unknown goal kind, a goal-kind list of
+    the wrong length, or a prism side count that is missing or below 3 (``field``, ``value``
+    and ``choices`` say which)."""

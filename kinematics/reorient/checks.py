@@ -14,13 +14,14 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from kinematics.exceptions import KinematicsError
+from kinematics.exceptions import InvalidGoalError, KinematicsError
 from kinematics.model import RobotModel
+from kinematics.reorient.goals import GOAL_KINDS
 from kinematics.reorient.options import PlannerOptions
 from kinematics.reorient.types import DEFAULT_SITE_SIZE, CollisionChecker, PartBox, PlacementSite
 from kinematics.trajectory import Trajectory
 
-__all__ = ["MotionChecks", "check_part", "check_q", "check_rotations"]
+__all__ = ["MotionChecks", "check_goal_kinds", "check_part", "check_q", "check_rotations"]
 
 
 def check_q(model: RobotModel, q: np.ndarray) -> np.ndarray:
@@ -87,6 +88,42 @@ def check_rotations(R_deltas: Sequence[np.ndarray]) -> list[np.ndarray]:
     return rotations
 
 
+def check_goal_kinds(
+    goal_kinds: str | Sequence[str] | None, n: int, prism_sides: int | None
+) -> list[str]:
+    """One goal kind per candidate rotation (a single kind applies to all; default ``"box"``),
+    checked against :data:`~kinematics.reorient.goals.GOAL_KINDS`, with ``prism_sides`` an
+    int >= 3 when any kind is ``"prism-side"``.
+
+    Raises:
+        InvalidGoalError: An unknown kind, a list of the wrong length, or bad ``prism_sides``.
+    """
+    if goal_kinds is None:
+        kinds = ["box"] * n
+    elif isinstance(goal_kinds, str):
+        kinds = [goal_kinds] * n
+    else:
+        kinds = list(goal_kinds)
+        if len(kinds) != n:
+            raise InvalidGoalError(
+                f"needs one goal kind per R_delta ({n})", field="goal_kinds", value=kinds
+            )
+    for i, kind in enumerate(kinds):
+        if kind not in GOAL_KINDS:
+            raise InvalidGoalError(
+                "unknown goal kind", field=f"goal_kinds[{i}]", value=kind, choices=GOAL_KINDS
+            )
+    wanted = prism_sides is not None or "prism-side" in kinds
+    bad = isinstance(prism_sides, bool) or not isinstance(prism_sides, int) or prism_sides < 3
+    if wanted and bad:
+        raise InvalidGoalError(
+            "a prism-side goal needs the prism's side count, an int >= 3",
+            field="prism_sides",
+            value=prism_sides,
+        )
+    return kinds
+
+
 def _checked_samples(q: np.ndarray, step: float) -> list[int]:
     """Indices of the samples checked along a joint path: one each time the joint travel (max
     over joints, summed along the samples, an upper bound of the distance moved) passes a
@@ -142,31 +179,38 @@ class MotionChecks:
         return None
 
     def held_clash(
-        self, trajectory: Trajectory, T_tool_part: np.ndarray, extents: np.ndarray
+        self,
+        trajectory: Trajectory,
+        T_tool_part: np.ndarray,
+        points_part: np.ndarray,
+        site_clearance: float | None = None,
     ) -> float | None:
-        """Time [s] of the first checked sample where the held part's box comes within
-        ``held_clearance`` of the table top or of the place site's top, or ``None``.
+        """Time [s] of the first checked sample where the held part comes within
+        ``held_clearance`` of the table top, or within ``site_clearance`` (default
+        ``held_clearance``) of the place site's top, or ``None``.
 
-        The site's top is the square ``size_xy`` (grown by the clearance) at ``top_z``: a box
-        whose xy bounds overlap it must stay above ``top_z + held_clearance``. Samples as in
-        :meth:`trajectory_collision`, and the first.
+        The part is its hull points (``points_part``, part frame: box corners, or a prism's
+        vertices). The site's top is the square ``size_xy`` (grown by ``held_clearance``) at
+        ``top_z``: a part whose xy bounds overlap it must stay above ``top_z + site_clearance``.
+        Samples as in :meth:`trajectory_collision`, and the first.
         """
         o, site = self.options, self.site
         clearance = o.held_clearance
+        above_site = clearance if site_clearance is None else site_clearance
         size = site.size_xy if site.size_xy is not None else (DEFAULT_SITE_SIZE,) * 2
         lo_site = np.asarray(site.xy) - 0.5 * np.asarray(size) - clearance
         hi_site = np.asarray(site.xy) + 0.5 * np.asarray(size) + clearance
-        signs = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], float)
-        corners = 0.5 * signs * np.asarray(extents, float)  # (8, 3) in the part frame
+        points = np.asarray(points_part, float)
         q = trajectory.q
         for i in [0, *_checked_samples(q, o.collision_step)]:
             T = self.model.fk(q[i]) @ T_tool_part
-            world = corners @ T[:3, :3].T + T[:3, 3]
+            world = points @ T[:3, :3].T + T[:3, 3]
             z_low = float(world[:, 2].min())
-            if z_low < clearance:
-                return float(trajectory.t[i])
             lo, hi = world[:, :2].min(axis=0), world[:, :2].max(axis=0)
             over_site = bool(np.all(lo < hi_site) and np.all(hi > lo_site))
-            if over_site and z_low < site.top_z + clearance:
+            if over_site:
+                if z_low < site.top_z + above_site:
+                    return float(trajectory.t[i])
+            elif z_low < clearance:
                 return float(trajectory.t[i])
         return None

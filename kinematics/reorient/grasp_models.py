@@ -65,7 +65,7 @@ class SuctionGrasps:
     side face (a cup pressed sideways pushes the part along its support)."""
 
     gripper = None
-    check_held_part = False
+    check_held_part = False  # on, it made a feasible plan of `cell run --seed 3` infeasible
     retry_other_branch = False
     approach_over_top = False
 

@@ -31,6 +31,7 @@ from kinematics.reorient.geometry import (
     roll_T,
     translate,
 )
+from kinematics.reorient.goals import GOALS, Goal, box_corners
 from kinematics.reorient.grasp_models import GraspModel
 from kinematics.reorient.options import PlannerOptions
 from kinematics.reorient.seeds import IKSeeds
@@ -52,7 +53,6 @@ from kinematics.reorient.types import (
     PickPlacePlan,
     PlacementSite,
 )
-from kinematics.rotations import make_T
 from kinematics.trajectory import JointLimits, Trajectory, plan_chain, plan_segment
 
 __all__ = ["LegSearch"]
@@ -70,7 +70,8 @@ class LegSearch:
         seeds: IK with seeds.
         straight: Straight moves and duration estimates.
         checks: Collision checks.
-        check_held: Whether the held part's box is checked along the transfer.
+        check_held: Whether the held part is checked along the transfer (at the place it
+            always is).
     """
 
     def __init__(
@@ -105,6 +106,8 @@ class LegSearch:
         *,
         build: bool = True,
         pick_cache: dict | None = None,
+        goal_kinds: list[str] | None = None,
+        prism_sides: int | None = None,
     ) -> PickPlacePlan | list[LegCheck] | None:
         """The fastest feasible pick-place of ``box`` for any of ``rotations``, or ``None``.
 
@@ -112,6 +115,8 @@ class LegSearch:
         first (:class:`LegCheck`: every waypoint solved and collision-free), for
         :meth:`build_best`.
         ``pick_cache`` shares the pick IK between calls with the same box and ``q_start``.
+        ``goal_kinds`` says per rotation what it may rest on (:mod:`kinematics.reorient.goals`;
+        default ``"box"``); ``prism_sides`` is the prism's side count for ``"prism-side"``.
         """
         o = self.options
         T_pick = box.T_world_part
@@ -119,6 +124,7 @@ class LegSearch:
         extents = np.asarray(box.extents_xyz, float)
         drop = T_goal_override is not None
         pick_down = down_face(R_pick)
+        kinds = goal_kinds if goal_kinds is not None else ["box"] * len(rotations)
         # Per face, shared by every candidate rotation: the pick IK and its collision-free rolls.
         pick_ik = {} if pick_cache is None else pick_cache
         candidates: list[Candidate] = []
@@ -126,16 +132,15 @@ class LegSearch:
             reasons = rejections.setdefault(f"R_delta[{index}]", [])
             R_goal = R_delta @ R_pick
             if drop:
-                T_goal = T_goal_override
-                goal_down = None
+                goal: Goal | str = Goal(T_goal_override, None, box_corners(extents))
             else:
-                goal_down = down_face(R_goal)
-                if goal_down is None:
-                    reasons.append("the goal rests on no face (not a multiple of 90° tilts)")
-                    continue
-                axis = FACES[goal_down][0]
-                z = self.site.top_z + extents[axis] / 2.0 + o.place_clearance
-                T_goal = make_T(R_goal, [*self.site.xy, z])
+                goal = GOALS[kinds[index]](
+                    R_pick, R_goal, extents, prism_sides, self.site, o.place_clearance
+                )
+            if isinstance(goal, str):
+                reasons.append(goal)
+                continue
+            T_goal, goal_down = goal.T_world_part, goal.down_face
             for face, (axis, sign) in FACES.items():
                 if face in (pick_down, goal_down):
                     continue
@@ -189,7 +194,7 @@ class LegSearch:
                     candidates.append(
                         Candidate(
                             index, face, roll, R_delta, T_goal, T_part_tool, q_grasp0, q_place0,
-                            qg, qp, estimate, width, extents,
+                            qg, qp, estimate, width, extents, goal.points_part,
                         )
                     )  # fmt: skip
         candidates.sort(key=lambda c: c.estimate)
@@ -322,7 +327,7 @@ class LegSearch:
     ) -> Trajectory | None:
         """A transfer that collided, retried through a via point ``transfer_via_height`` above
         the higher end (same tool orientation as the start), or ``None`` if that collides too
-        (the arm, or with ``held`` = (``T_tool_part``, extents) the held part's box)."""
+        (the arm, or with ``held`` = (``T_tool_part``, hull points) the held part)."""
         o = self.options
         T_via = T0.copy()
         T_via[:3, 3] = 0.5 * (T0[:3, 3] + T1[:3, 3])
@@ -359,8 +364,9 @@ class LegSearch:
         motions = []
         q_now, T_now = q_start, None
         held = None
-        if self.check_held and cand.extents is not None:
-            held = (np.linalg.inv(cand.T_part_tool), cand.extents)
+        T_tool_part = np.linalg.inv(cand.T_part_tool)
+        if self.check_held and cand.held_points is not None:
+            held = (T_tool_part, cand.held_points)
         for (kind, straight, action), q_goal, T_goal in zip(steps, qs, targets, strict=True):
             if straight:
                 trajectory = self.straight.straight(q_now, q_goal, T_now, T_goal)
@@ -369,6 +375,12 @@ class LegSearch:
             where = self.checks.trajectory_collision(trajectory, leaving=kind == APPROACH)
             if where is None and kind == TRANSFER and held is not None:
                 where = self.checks.held_clash(trajectory, *held)
+            if where is None and kind == PLACE and cand.held_points is not None:
+                # The part goes down onto the site: its hull (a prism's vertices, not its box)
+                # must not go into the site's top before the release.
+                where = self.checks.held_clash(
+                    trajectory, T_tool_part, cand.held_points, site_clearance=0.0
+                )
             if where is not None and kind == TRANSFER:
                 trajectory = self.transfer_via(q_now, T_now, q_goal, T_goal, held)
                 where = None if trajectory is not None else where

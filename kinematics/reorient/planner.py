@@ -26,7 +26,13 @@ from kinematics.exceptions import KinematicsError, NoFeasiblePlanError, Trajecto
 from kinematics.grasps import ParallelGripperSpec
 from kinematics.ik.base import IKSolver
 from kinematics.model import RobotModel
-from kinematics.reorient.checks import MotionChecks, check_part, check_q, check_rotations
+from kinematics.reorient.checks import (
+    MotionChecks,
+    check_goal_kinds,
+    check_part,
+    check_q,
+    check_rotations,
+)
 from kinematics.reorient.geometry import translate
 from kinematics.reorient.grasp_models import GraspModel, make_grasp_model
 from kinematics.reorient.leg import LegSearch
@@ -122,6 +128,8 @@ class ReorientationPlanner:
         *,
         pick_support_z: float | None = None,
         allow_regrasp: bool = True,
+        goal_kinds: str | Sequence[str] | None = None,
+        prism_sides: int | None = None,
     ) -> PickPlacePlan:
         """Plan the reorientation ``R_world_part_goal = R_delta @ R_world_part_pick``.
 
@@ -132,7 +140,14 @@ class ReorientationPlanner:
             q_start: The arm's configuration now.
             pick_support_z: Height of the surface the part rests on (belt top 0.02 m, pedestal
                 top); when given, the box's bottom is snapped onto it (its top stays measured).
-            allow_regrasp: Whether to fall back to a regrasp through the place site.
+            allow_regrasp: Whether to fall back to a regrasp through the place site (for
+                ``"box"`` goals).
+            goal_kinds: What each rotation may end on (:mod:`kinematics.reorient.goals`), one
+                per R_delta or one for all: ``"box"`` (default: a face of the part's box down)
+                or ``"prism-side"`` (a prism lying on a side turned about its axis by a
+                multiple of its side angle, released at its apothem).
+            prism_sides: The prism's number of sides (6 hexagonal, 3 triangular), needed by
+                ``"prism-side"`` goals.
 
         Returns:
             The plan of the fastest feasible candidate; a regrasp's first leg when no single
@@ -140,20 +155,25 @@ class ReorientationPlanner:
 
         Raises:
             NoFeasiblePlanError: No candidate, nor a regrasp, is feasible; ``reasons`` says why.
+            InvalidGoalError: Unknown goal kinds, or a prism-side goal without ``prism_sides``.
             KinematicsError: Malformed arguments.
         """
         t0 = time.perf_counter()
         box = check_part(part, pick_support_z)
         q_start = self._check_q(q_start)
         rotations = check_rotations(R_deltas)
+        kinds = check_goal_kinds(goal_kinds, len(rotations), prism_sides)
         rejections: dict[str, list[str]] = {}
         # The pick IK per face depends only on the box and q_start: shared by every leg-1 search.
         pick_cache: dict = {}
-        plan = self._leg.plan_leg(box, rotations, q_start, rejections, pick_cache=pick_cache)
+        plan = self._leg.plan_leg(
+            box, rotations, q_start, rejections, pick_cache=pick_cache, goal_kinds=kinds,
+            prism_sides=prism_sides,
+        )  # fmt: skip
         if plan is not None:
             return plan._replace(planning_time=time.perf_counter() - t0, rejections=rejections)
         if allow_regrasp:
-            plan = plan_regrasp(self._leg, box, rotations, q_start, rejections, pick_cache)
+            plan = plan_regrasp(self._leg, box, rotations, q_start, rejections, pick_cache, kinds)
             if plan is not None:
                 return plan._replace(planning_time=time.perf_counter() - t0, rejections=rejections)
         raise NoFeasiblePlanError("no feasible pick-place plan for any candidate", rejections)

@@ -29,16 +29,23 @@ def plan_regrasp(
     q_start: np.ndarray,
     rejections: dict[str, list[str]],
     pick_cache: dict,
+    goal_kinds: list[str] | None = None,
 ) -> PickPlacePlan | None:
     """First leg of a two-step reorientation through a 90° tilt onto the place site.
 
     Cheap checks first: both legs' waypoints (IK, collisions) before the first leg's
     trajectories; the second leg is only checked, since the cell re-measures the part on
-    the site and plans it then (:meth:`ReorientationPlanner.plan_second_leg`).
+    the site and plans it then (:meth:`ReorientationPlanner.plan_second_leg`). Only ``"box"``
+    goals are split: a prism's 90° tilt would rest it on an edge.
     """
     R_pick = box.T_world_part[:3, :3]
     extents = np.asarray(box.extents_xyz, float)
     for index, R_delta in enumerate(rotations):
+        if goal_kinds is not None and goal_kinds[index] != "box":
+            rejections[f"regrasp R_delta[{index}]"] = [
+                f"a {goal_kinds[index]} goal is not split into a regrasp"
+            ]
+            continue
         # Both steps near 90° first: the tilt whose remainder is the smallest rotation.
         # A tilt equal to R_delta is the one-leg problem that just failed.
         ordered = sorted(

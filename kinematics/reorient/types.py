@@ -214,7 +214,8 @@ class Candidate(NamedTuple):
     q_place_r: np.ndarray  # this roll at the place pose
     estimate: float  # [s] cheap time estimate
     width: float | None = None  # [m] gripper: the part's extent between the fingers
-    extents: np.ndarray | None = None  # [m] the part's box (held-part check)
+    extents: np.ndarray | None = None  # [m] the part's box
+    held_points: np.ndarray | None = None  # (n, 3) [m] the part's hull, part frame
 
 
 class LegCheck(NamedTuple):

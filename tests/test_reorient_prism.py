@@ -1,0 +1,194 @@
+"""Tests of prism side rests in kinematics.reorient: goal kinds, resting heights, the held hull.
+
+The prisms are the real parts' (urdf/parts/WP3.3 hexagonal, WP3.4 and WP1.5 triangular): their
+meta.json gives the circumradius and length, from which the tests build the box a camera would
+measure of the prism lying on a side (x along the prism's axis, z up). The planner itself only
+sees that box, the goal kind and the side count.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cell.collision import PyBulletCollisionChecker
+from cell.layout import load_cell_config
+from kinematics.arm_config import load_arm_config
+from kinematics.exceptions import InvalidGoalError, NoFeasiblePlanError
+from kinematics.ik.qp import QPIK
+from kinematics.model import RobotModel
+from kinematics.reorient import (
+    PLACE,
+    PartBox,
+    PlacementSite,
+    ReorientationPlanner,
+)
+from kinematics.reorient.goals import box_corners, prism_side_goal, prism_vertices
+from kinematics.rotations import make_T, rpy_to_matrix
+from kinematics.trajectory import JointLimits
+
+PARTS = Path(__file__).resolve().parents[1] / "urdf" / "parts"
+CUP_LENGTH = 0.03  # [m] the cell's default suction cup
+BELT_TOP = 0.02  # [m] urdf/cell.toml conveyor.top_z
+YAW = 0.3
+
+
+def lying_prism(part_id: str) -> tuple[np.ndarray, int, float]:
+    """(extents of the prism lying on a side: axis, across, height), sides, apothem [m]."""
+    shape = json.loads((PARTS / part_id / "meta.json").read_text())["shape"]
+    assert shape["kind"] == "prism"
+    n, r, length = shape["sides"], shape["circumradius_m"], shape["length_m"]
+    a = r * math.cos(math.pi / n)
+    height = 2 * a if n % 2 == 0 else a + r
+    angles = [math.pi / n + 2 * math.pi * k / n for k in range(n)]
+    across = max(r * math.sin(t) for t in angles) - min(r * math.sin(t) for t in angles)
+    return np.array([length, across, height]), n, a
+
+
+class Setup:
+    def __init__(self) -> None:
+        cell = load_cell_config()
+        config = load_arm_config("panda")
+        config = replace(
+            config, T_flange_tool=config.T_flange_tool @ make_T(np.eye(3), [0, 0, CUP_LENGTH])
+        )
+        self.cell = cell
+        self.model = RobotModel(config)
+        self.limits = JointLimits.from_model(self.model)
+        self.collision = PyBulletCollisionChecker.from_layout(cell, config)
+        self.site = PlacementSite(cell.place.xy, cell.place.top_z)
+        self.planner = ReorientationPlanner(
+            self.model, QPIK(self.model), self.limits, self.site, self.collision
+        )
+        self.R_pick = rpy_to_matrix([0, 0, YAW])
+
+    def box(self, extents: np.ndarray) -> PartBox:
+        x, y = self.cell.input_xy
+        return PartBox(make_T(self.R_pick, [x, y, BELT_TOP + extents[2] / 2]), extents)
+
+    def turn(self, rpy) -> np.ndarray:
+        """A rotation about the part's own axes, as the world R_delta the planner takes."""
+        return self.R_pick @ rpy_to_matrix(rpy) @ self.R_pick.T
+
+
+@pytest.fixture(scope="module")
+def panda():
+    s = Setup()
+    yield s
+    s.collision.close()
+
+
+def world_points(T: np.ndarray, points: np.ndarray) -> np.ndarray:
+    return points @ T[:3, :3].T + T[:3, 3]
+
+
+@pytest.mark.parametrize("part_id", ["WP3.3", "WP3.4", "WP1.5"])
+def test_prism_vertices_rebuild_the_measured_box_and_the_apothem(part_id):
+    extents, sides, apothem = lying_prism(part_id)
+    vertices, a, centroid = prism_vertices(extents, 0, np.array([0.0, 0.0, -1.0]), sides)
+    assert a == pytest.approx(apothem, abs=1e-9)
+    np.testing.assert_allclose(vertices.max(axis=0) - vertices.min(axis=0), extents, atol=1e-9)
+    # The centroid sits one apothem above the side the prism lies on.
+    assert centroid[2] - vertices[:, 2].min() == pytest.approx(apothem, abs=1e-9)
+
+
+@pytest.mark.parametrize(("part_id", "deg"), [("WP3.3", 60), ("WP3.3", -120), ("WP3.4", 120)])
+def test_a_side_turn_rests_the_prism_on_a_side_at_its_apothem(part_id, deg):
+    extents, sides, apothem = lying_prism(part_id)
+    site, clearance = PlacementSite((0.5, 0.0), 0.1), 0.003
+    R_pick = rpy_to_matrix([0, 0, YAW])
+    R_goal = rpy_to_matrix([0, 0, 0.7]) @ R_pick @ rpy_to_matrix([math.radians(deg), 0, 0])
+    goal = prism_side_goal(R_pick, R_goal, extents, sides, site, clearance)
+    assert not isinstance(goal, str), goal
+    world = world_points(goal.T_world_part, goal.points_part)
+    # A whole side (two vertices at each end: four) lies lowest, the release clearance above.
+    low = np.sort(world[:, 2])
+    assert low[0] == pytest.approx(site.top_z + clearance, abs=1e-9)
+    assert low[3] == pytest.approx(low[0], abs=1e-9)
+    assert low[4] > low[0] + 1e-3
+    centroid = world.mean(axis=0)
+    assert centroid[2] == pytest.approx(site.top_z + apothem + clearance, abs=1e-9)
+    np.testing.assert_allclose(centroid[:2], site.xy, atol=1e-9)
+    # The turned *box* would hang below the site's top: releasing it at the box height (the
+    # reverted attempt) drops the part from that much higher.
+    box_low = world_points(goal.T_world_part, box_corners(extents))[:, 2].min()
+    assert box_low < site.top_z - 0.005
+
+
+@pytest.mark.parametrize(("part_id", "deg"), [("WP3.3", 90), ("WP3.3", 45), ("WP3.4", 60)])
+def test_a_turn_that_is_no_side_rest_is_rejected(part_id, deg):
+    extents, sides, _ = lying_prism(part_id)
+    R_pick = rpy_to_matrix([0, 0, YAW])
+    R_goal = R_pick @ rpy_to_matrix([math.radians(deg), 0, 0])
+    goal = prism_side_goal(R_pick, R_goal, extents, sides, PlacementSite((0.5, 0), 0.1), 0.003)
+    assert isinstance(goal, str) and "multiple of" in goal
+
+
+def test_a_hexagonal_prism_is_turned_a_sixth_onto_its_next_side(panda):
+    extents, sides, apothem = lying_prism("WP3.3")
+    box = panda.box(extents)
+    R_delta = panda.turn([math.radians(60), 0, 0])
+    plan = panda.planner.plan(
+        box, [R_delta], panda.model.q_home, pick_support_z=BELT_TOP,
+        goal_kinds=["prism-side"], prism_sides=sides,
+    )  # fmt: skip
+    assert not plan.needs_regrasp
+    goal = plan.T_world_part_goal
+    np.testing.assert_allclose(goal[:3, :3], R_delta @ box.T_world_part[:3, :3], atol=1e-9)
+    # Released at the apothem (not the turned box's half height), the clearance above the top.
+    assert goal[2, 3] == pytest.approx(panda.site.top_z + apothem + 0.003, abs=1e-6)
+    # The held hull never goes into the site's top on the way down.
+    vertices = prism_vertices(extents, 0, np.array([0.0, 0.0, -1.0]), sides)[0]
+    T_tool_part = np.linalg.inv(plan.grasp.T_part_tool)
+    place = next(m for m in plan.motions if m.kind == PLACE)
+    for q in place.trajectory.q[::4]:
+        world = world_points(panda.model.fk(q) @ T_tool_part, vertices)
+        assert world[:, 2].min() >= panda.site.top_z - 1e-6
+    last = world_points(panda.model.fk(plan.motions[4].trajectory.q[-1]) @ T_tool_part, vertices)
+    assert last[:, 2].min() == pytest.approx(panda.site.top_z + 0.003, abs=5e-4)
+
+
+def test_side_rests_are_accepted_only_when_asked(panda):
+    extents, sides, _ = lying_prism("WP3.3")
+    R_delta = panda.turn([math.radians(60), 0, 0])
+    with pytest.raises(NoFeasiblePlanError) as info:
+        panda.planner.plan(
+            panda.box(extents), [R_delta], panda.model.q_home, pick_support_z=BELT_TOP,
+            allow_regrasp=False,
+        )  # fmt: skip
+    assert any("rests on no face" in r for r in info.value.reasons["R_delta[0]"])
+
+
+def test_goal_arguments_are_checked(panda):
+    extents, _, _ = lying_prism("WP3.3")
+    args = (panda.box(extents), [np.eye(3)], panda.model.q_home)
+    with pytest.raises(InvalidGoalError, match="goal_kinds\\[0\\].*valid choices: box, prism-side"):
+        panda.planner.plan(*args, goal_kinds=["cap"])
+    with pytest.raises(InvalidGoalError, match="one goal kind per R_delta"):
+        panda.planner.plan(*args, goal_kinds=["box", "box"])
+    with pytest.raises(InvalidGoalError, match="prism_sides"):
+        panda.planner.plan(*args, goal_kinds="prism-side")
+    with pytest.raises(InvalidGoalError, match="prism_sides"):
+        panda.planner.plan(*args, goal_kinds="prism-side", prism_sides=2)
+
+
+def test_the_place_check_catches_a_part_pushed_into_the_site(panda):
+    extents = np.array([0.04, 0.03, 0.035])
+    plan = panda.planner.plan(
+        panda.box(extents), [panda.turn([math.pi / 2, 0, 0])], panda.model.q_home,
+        pick_support_z=BELT_TOP,
+    )  # fmt: skip
+    place = next(m for m in plan.motions if m.kind == PLACE)
+    T_tool_part = np.linalg.inv(plan.grasp.T_part_tool)
+    checks = panda.planner._checks
+    corners = box_corners(extents)
+    assert checks.held_clash(place.trajectory, T_tool_part, corners, site_clearance=0.0) is None
+    # The same box 1 cm lower in the world at the release: its bottom goes into the top.
+    lower = corners + (plan.T_world_part_goal[:3, :3].T @ np.array([0.0, 0.0, -0.01]))
+    where = checks.held_clash(place.trajectory, T_tool_part, lower, site_clearance=0.0)
+    assert where is not None and where > 0.0
