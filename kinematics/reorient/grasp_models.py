@@ -33,6 +33,8 @@ class GraspModel(Protocol):
 
     Attributes:
         gripper: The parallel gripper's geometry, or ``None`` for a tool without fingers.
+        needs_flat_face: Whether the tool must touch a face of the part itself (a box face of
+            a prism can be one of its edges).
         check_held_part: Default of ``PlannerOptions.check_held_part`` for this tool.
         retry_other_branch: Whether a key pose that collides gets one more IK solve from the
             seed cache (another branch of the arm).
@@ -40,6 +42,7 @@ class GraspModel(Protocol):
     """
 
     gripper: ParallelGripperSpec | None
+    needs_flat_face: bool
     check_held_part: bool
     retry_other_branch: bool
     approach_over_top: bool
@@ -53,10 +56,19 @@ class GraspModel(Protocol):
         ...
 
     def goal_grasp(
-        self, face: str, roll: float, R_goal: np.ndarray, extents: np.ndarray, reasons: list[str]
+        self,
+        face: str,
+        roll: float,
+        hold: tuple[float, np.ndarray],
+        R_pick: np.ndarray,
+        R_goal: np.ndarray,
+        extents: np.ndarray,
+        reasons: list[str],
     ) -> tuple[bool, float | None]:
-        """Whether the grasp (``face``, ``roll`` [rad]) still holds at the goal orientation, and
-        the part's width between the fingers [m] (``None`` without fingers)."""
+        """Whether the grasp (``face``, ``roll`` [rad]) holds the part from the pick orientation
+        to the goal's, and the part's width between the fingers [m] (``None`` without fingers).
+        ``hold`` is (the inset of :meth:`face_grasp` [m], the part's centre of mass in its box
+        frame [m])."""
         ...
 
 
@@ -65,6 +77,7 @@ class SuctionGrasps:
     side face (a cup pressed sideways pushes the part along its support)."""
 
     gripper = None
+    needs_flat_face = True  # a cup seals on a face, not on a prism's edge
     check_held_part = False  # on, it made a feasible plan of `cell run --seed 3` infeasible
     retry_other_branch = False
     approach_over_top = False
@@ -83,7 +96,9 @@ class SuctionGrasps:
         inset = o.press_depth if from_above else -o.side_standoff
         return inset, self.rolls
 
-    def goal_grasp(self, face, roll, R_goal, extents, reasons):
+    def goal_grasp(self, face, roll, hold, R_pick, R_goal, extents, reasons):
+        # The cup holds far more than a part's weight and moment (cell.tool.SuctionSpec): the
+        # centre of mass is taken care of by centring the cup over it (the leg search).
         return True, None
 
 
@@ -91,6 +106,7 @@ class GripperGrasps:
     """The arm's own parallel gripper (Panda): antipodal grasps on box faces, the pads through
     the part's centre when they can, the closing axis level at pick and goal."""
 
+    needs_flat_face = False  # the fingers enter past the face: an edge does too
     check_held_part = True  # a part held by friction is knocked out of the fingers by a scrape
     # The open fingers reach wider than a cup: the branch a neighbouring pose seeds collides
     # more often (beside the pedestal above all), and a direct approach can sweep them through
@@ -146,11 +162,26 @@ class GripperGrasps:
                 out.append(math.radians(90.0 * k))
         return out
 
-    def goal_grasp(self, face, roll, R_goal, extents, reasons):
-        closing = closing_axis(FACES[face][0], math.degrees(roll))
+    def goal_grasp(self, face, roll, hold, R_pick, R_goal, extents, reasons):
+        axis, sign = FACES[face]
+        label = f"grasp {face}/{math.degrees(roll):.0f}"
+        closing = closing_axis(axis, math.degrees(roll))
         if abs(R_goal[2, closing]) > 0.5:
-            label = f"grasp {face}/{math.degrees(roll):.0f}"
             reasons.append(f"{label}: a finger would go under the part at the goal")
+            return False, None
+        # Held by friction off its centre of mass, a part pivots in the pads once the hand
+        # tilts and slides out (a long part gripped near its end: WP3.2, WP3.5).
+        inset, com = hold
+        offset = abs(sign * float(com[axis]) - extents[axis] / 2.0 + inset)
+        up_pick, up_goal = R_pick.T[:, 2], R_goal.T[:, 2]  # world up in the part frame
+        if offset > self.options.max_com_offset and float(up_pick @ up_goal) < math.cos(
+            math.radians(30.0)
+        ):
+            reasons.append(
+                f"{label}: the pads hold the part {1e3 * offset:.1f} mm off its centre of mass "
+                f"along the approach (max_com_offset {1e3 * self.options.max_com_offset:.1f} "
+                "mm) and the leg tilts it: it would pivot out of the fingers"
+            )
             return False, None
         return True, float(extents[closing])
 

@@ -35,6 +35,7 @@ from kinematics.reorient.goals import GOALS, Goal, box_corners
 from kinematics.reorient.grasp_models import GraspModel
 from kinematics.reorient.options import PlannerOptions
 from kinematics.reorient.seeds import IKSeeds
+from kinematics.reorient.stability import flat_faces, part_hulls
 from kinematics.reorient.straight import StraightMoves
 from kinematics.reorient.types import (
     APPROACH,
@@ -125,6 +126,11 @@ class LegSearch:
         drop = T_goal_override is not None
         pick_down = down_face(R_pick)
         kinds = goal_kinds if goal_kinds is not None else ["box"] * len(rotations)
+        # The part's hull: its box, or a prism's vertices (which box faces are real faces, and
+        # where its centre of mass is).
+        hulls = part_hulls(extents, R_pick, prism_sides)
+        flat = flat_faces(hulls, extents)
+        com = np.mean([h.com for h in hulls], axis=0)
         # Per face, shared by every candidate rotation: the pick IK and its collision-free rolls.
         pick_ik = {} if pick_cache is None else pick_cache
         candidates: list[Candidate] = []
@@ -156,11 +162,17 @@ class LegSearch:
                         f"({o.side_grasp_min_height} m): the hand would hit the table"
                     )
                     continue
+                if self.grasps.needs_flat_face and face not in flat:
+                    reasons.append(f"grasp {face}: the box face is an edge of the prism")
+                    continue
                 grasp = self.grasps.face_grasp(face, R_pick, extents, reasons)
                 if grasp is None:
                     continue
                 inset, face_rolls = grasp
                 T_part_tool = face_tool_pose(face, 0.0, extents, inset)
+                # Over the centre of mass (off the box centre on a triangular prism's cap).
+                normal = np.eye(3)[axis]
+                T_part_tool[:3, 3] += com - normal * float(com @ normal)
                 if face not in pick_ik:
                     pick_ik[face] = (
                         self.pick_rolls(T_pick @ T_part_tool, q_start, face_rolls)
@@ -175,7 +187,9 @@ class LegSearch:
                 q_place0 = self.seeds.solve(T_place, q_grasp0)
                 for roll, qg in free_rolls:
                     label = f"grasp {face}/{math.degrees(roll):.0f}"
-                    holds, width = self.grasps.goal_grasp(face, roll, R_goal, extents, reasons)
+                    holds, width = self.grasps.goal_grasp(
+                        face, roll, (inset, com), R_pick, R_goal, extents, reasons
+                    )
                     if not holds:
                         continue
                     T_place_r = T_place @ roll_T(roll)

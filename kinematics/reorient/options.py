@@ -63,6 +63,15 @@ class PlannerOptions:
             is retried through the raised via point. ``None``: on for the gripper (a part
             held by friction is knocked out of the fingers by a scrape), off for suction.
         held_clearance: Clearance of the held part's box in that check [m].
+        stability_margin: A regrasp's intermediate rest on the site is used only when the
+            part's centre of mass projects at least this far inside its support polygon (the
+            face it rests on, clipped to the site's top) [m].
+        min_tip_angle_deg: ... and its tip angle ``atan(d_edge / h_com)`` is at least this
+            [deg] (25: the rule urdf/parts' generator uses for a part's stable faces; a long
+            part standing on its end, WP3.2 or WP3.5, falls off the site).
+        max_com_offset: Gripper: in a leg that tilts the part (its up direction turns by more
+            than 30°), the pads' centre may be at most this far from the part's centre of mass
+            along the approach [m]; farther, the part pivots in the pads and slides out.
     """
 
     approach_offset: float = 0.06  # [m]
@@ -87,6 +96,9 @@ class PlannerOptions:
     finger_support_clearance: float = 0.004  # [m]
     check_held_part: bool | None = None
     held_clearance: float = 0.02  # [m]
+    stability_margin: float = 0.005  # [m]
+    min_tip_angle_deg: float = 25.0  # [deg]
+    max_com_offset: float = 0.003  # [m]
 
     def __post_init__(self) -> None:
         if self.tool not in TOOLS:
@@ -117,6 +129,8 @@ class PlannerOptions:
             "gripper_clearance",
             "finger_support_clearance",
             "held_clearance",
+            "stability_margin",
+            "max_com_offset",
         ):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
@@ -125,6 +139,11 @@ class PlannerOptions:
         if not (isinstance(step, int | float) and 0 < step <= 360 and (360 / step) % 1 < 1e-9):
             raise KinematicsError(
                 f"PlannerOptions.roll_step_deg must divide 360 (90, 180, 360, ...), got {step!r}"
+            )
+        tip = self.min_tip_angle_deg
+        if not (isinstance(tip, int | float) and 0 <= tip < 90):
+            raise KinematicsError(
+                f"PlannerOptions.min_tip_angle_deg must be in [0, 90) [deg], got {tip!r}"
             )
         if not isinstance(self.ik_restarts, int) or self.ik_restarts < 0:
             raise KinematicsError(

@@ -146,8 +146,10 @@ class ReorientationPlanner:
                 per R_delta or one for all: ``"box"`` (default: a face of the part's box down)
                 or ``"prism-side"`` (a prism lying on a side turned about its axis by a
                 multiple of its side angle, released at its apothem).
-            prism_sides: The prism's number of sides (6 hexagonal, 3 triangular), needed by
-                ``"prism-side"`` goals.
+            prism_sides: The part is a regular prism of this many sides (6 hexagonal, 3
+                triangular; ``None``: a box). Needed by ``"prism-side"`` goals; it also gives
+                the part's true hull: a cup only on box faces that are faces of the prism,
+                centred over its centroid, and a regrasp's intermediate rest checked on it.
 
         Returns:
             The plan of the fastest feasible candidate; a regrasp's first leg when no single
@@ -173,7 +175,9 @@ class ReorientationPlanner:
         if plan is not None:
             return plan._replace(planning_time=time.perf_counter() - t0, rejections=rejections)
         if allow_regrasp:
-            plan = plan_regrasp(self._leg, box, rotations, q_start, rejections, pick_cache, kinds)
+            plan = plan_regrasp(
+                self._leg, box, rotations, q_start, rejections, pick_cache, kinds, prism_sides
+            )
             if plan is not None:
                 return plan._replace(planning_time=time.perf_counter() - t0, rejections=rejections)
         raise NoFeasiblePlanError("no feasible pick-place plan for any candidate", rejections)
@@ -203,7 +207,9 @@ class ReorientationPlanner:
         box = check_part(part, self.place_site.top_z)
         now, R_rest = measured_in_predicted_frame(box, info)
         rejections: dict[str, list[str]] = {}
-        plan = self._leg.plan_leg(now, [R_rest], self._check_q(q_start), rejections)
+        plan = self._leg.plan_leg(
+            now, [R_rest], self._check_q(q_start), rejections, prism_sides=info.prism_sides
+        )
         if plan is None:
             raise NoFeasiblePlanError("the regrasp's second leg is not feasible", rejections)
         return plan._replace(

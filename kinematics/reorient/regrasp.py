@@ -15,7 +15,9 @@ from __future__ import annotations
 import numpy as np
 
 from kinematics.reorient.geometry import BOX_SYMMETRIES, tilts
+from kinematics.reorient.goals import box_goal
 from kinematics.reorient.leg import LegSearch
+from kinematics.reorient.stability import part_hulls, rest_check
 from kinematics.reorient.types import PartBox, PickPlacePlan, RegraspInfo
 from kinematics.rotations import make_T, rotation_distance
 
@@ -30,6 +32,7 @@ def plan_regrasp(
     rejections: dict[str, list[str]],
     pick_cache: dict,
     goal_kinds: list[str] | None = None,
+    prism_sides: int | None = None,
 ) -> PickPlacePlan | None:
     """First leg of a two-step reorientation through a 90° tilt onto the place site.
 
@@ -37,9 +40,15 @@ def plan_regrasp(
     trajectories; the second leg is only checked, since the cell re-measures the part on
     the site and plans it then (:meth:`ReorientationPlanner.plan_second_leg`). Only ``"box"``
     goals are split: a prism's 90° tilt would rest it on an edge.
+
+    The intermediate rest must be stable (:func:`~kinematics.reorient.stability.rest_check` on
+    the part's hull: its box, or with ``prism_sides`` a prism's vertices), checked before any
+    IK: a part released where it tips is lost off the site's small top.
     """
+    o = leg.options
     R_pick = box.T_world_part[:3, :3]
     extents = np.asarray(box.extents_xyz, float)
+    hulls = part_hulls(extents, R_pick, prism_sides)
     for index, R_delta in enumerate(rotations):
         if goal_kinds is not None and goal_kinds[index] != "box":
             rejections[f"regrasp R_delta[{index}]"] = [
@@ -58,21 +67,31 @@ def plan_regrasp(
         )
         for name, R_first in ordered:
             key = f"regrasp R_delta[{index}] via {name}"
+            rest = box_goal(R_pick, R_first @ R_pick, extents, None, leg.site, 0.0)
+            unstable = (
+                rest if isinstance(rest, str) else
+                rest_check(rest.T_world_part, hulls, leg.site, o.stability_margin,
+                           o.min_tip_angle_deg)
+            )  # fmt: skip
+            if unstable is not None:
+                rejections[key] = [f"intermediate rest on the site unstable: {unstable}"]
+                continue
             first_rej: dict[str, list[str]] = {}
             checks = leg.plan_leg(
-                box, [R_first], q_start, first_rej, build=False, pick_cache=pick_cache
-            )
+                box, [R_first], q_start, first_rej, build=False, pick_cache=pick_cache,
+                prism_sides=prism_sides,
+            )  # fmt: skip
             if not checks:
                 rejections[key] = ["first leg: " + r for r in first_rej["R_delta[0]"]]
                 continue
             # The part at rest on the site after the first leg (no release clearance).
             T_mid = checks[0].candidate.T_goal.copy()
-            T_mid[2, 3] -= leg.options.place_clearance
+            T_mid[2, 3] -= o.place_clearance
             R_rest = R_delta @ R_first.T
             second_rej: dict[str, list[str]] = {}
             second = leg.plan_leg(
                 PartBox(T_mid, extents), [R_rest], checks[0].waypoints[-1], second_rej,
-                build=False,
+                build=False, prism_sides=prism_sides,
             )  # fmt: skip
             if not second:
                 rejections[key] = ["second leg: " + r for r in second_rej["R_delta[0]"]]
@@ -88,6 +107,7 @@ def plan_regrasp(
                 R_world_part_final=R_delta @ R_pick,
                 extents_xyz=extents,
                 second_leg_estimate=second[0].duration_estimate,
+                prism_sides=prism_sides,
             )
             return first._replace(
                 candidate_index=index, regrasps=1, needs_regrasp=True, regrasp=info

@@ -157,6 +157,8 @@ class RegraspInfo(NamedTuple):
         extents_xyz: The part's box size, original frame.
         second_leg_estimate: Ruckig time [s] of the second leg's waypoint chain as checked from
             the predicted intermediate pose (IK and collisions of every waypoint pass).
+        prism_sides: The prism's side count the first leg was planned with (the second leg's
+            grasps use it too), or ``None`` for a box.
     """
 
     R_first: np.ndarray
@@ -165,6 +167,7 @@ class RegraspInfo(NamedTuple):
     R_world_part_final: np.ndarray
     extents_xyz: np.ndarray
     second_leg_estimate: float
+    prism_sides: int | None = None
 
 
 class PickPlacePlan(NamedTuple):
