@@ -1,8 +1,9 @@
 """The pick-rotate-place state machine: a declarative table of states and transitions.
 
 Where it sits: :mod:`cell.run` owns one :class:`StateMachine` built from :data:`CELL_STATES` and
-:data:`CELL_TRANSITIONS`. Each state's work (perceive, plan, execute, validate, ...) is a handler
-in the run loop that returns the name of the trigger to pull next; the machine checks that the
+:data:`CELL_TRANSITIONS`. Each state's work (perceive, plan, execute, validate, ...) is a phase
+handler bound in the state table (:mod:`cell.cycle.phases`) that returns the name of the trigger
+to pull next; the machine checks that the
 trigger is legal from the current state, evaluates the guards of the candidate transitions in
 table order, runs the exit callback of the old state and the enter callback of the new one, and
 reports every transition to its listeners (the ``events.jsonl`` writer).
@@ -21,6 +22,7 @@ from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
+from cell.cycle import phases
 from cell.exceptions import CellError, IllegalTransitionError
 
 __all__ = [
@@ -57,12 +59,15 @@ class State:
         on_enter: Names of callbacks (looked up on the machine's model) run on entering.
         on_exit: Names of callbacks run on leaving.
         terminal: No transition leaves it.
+        handler: The state's work, ``handler(env, part) -> trigger`` (the cycle runner calls it
+            after entering); ``None`` for states without work (terminal ones).
     """
 
     name: str
     on_enter: tuple[str, ...] = ()
     on_exit: tuple[str, ...] = ()
     terminal: bool = False
+    handler: Callable[..., str] | None = field(default=None, compare=False)
 
 
 @dataclass(frozen=True)
@@ -100,21 +105,22 @@ class TransitionEvent(NamedTuple):
 
 FAULT = "fault"
 
-# The cell's states. Enter callbacks are looked up on the model (the cycle runner); the run loop
-# calls the state's handler after entering.
+# The cell's states, each bound to its phase handler (cell/cycle/phases/). Enter callbacks are
+# looked up on the model (the cycle runner); the run loop calls the state's handler after
+# entering.
 CELL_STATES: tuple[State, ...] = (
-    State("await_part"),
-    State("perceive"),
-    State("decide"),
-    State("plan"),
-    State("pick"),
-    State("transfer"),
-    State("place"),
-    State("validate"),
-    State("learn"),
-    State("clear"),
-    State("recover"),
-    State("reject"),
+    State("await_part", handler=phases.on_await_part),
+    State("perceive", handler=phases.on_perceive),
+    State("decide", handler=phases.on_decide),
+    State("plan", handler=phases.on_plan),
+    State("pick", handler=phases.on_pick),
+    State("transfer", handler=phases.on_transfer),
+    State("place", handler=phases.on_place),
+    State("validate", handler=phases.on_validate),
+    State("learn", handler=phases.on_learn),
+    State("clear", handler=phases.on_clear),
+    State("recover", handler=phases.on_recover),
+    State("reject", handler=phases.on_reject),
     State("stopped", terminal=True),
     State(FAULT, on_enter=("stop_safely",), terminal=True),
 )
@@ -226,6 +232,10 @@ class StateMachine:
 
     def all_triggers(self) -> list[str]:
         return sorted({row.trigger for row in self.transitions})
+
+    def handler(self, state: str | None = None) -> Callable[..., str] | None:
+        """The handler bound to ``state`` (default: the current state)."""
+        return self._states[self.state if state is None else state].handler
 
     @property
     def is_terminal(self) -> bool:

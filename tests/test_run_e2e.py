@@ -7,11 +7,11 @@ import json
 import re
 import sqlite3
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
+from cell.cycle.recorder import write_strip
 from cell.layout import DEFAULT_CELL_CONFIG, load_cell_config
 from cell.run import CellRun, RunOptions
 from cell.state_machine import CELL_TRANSITIONS
@@ -236,8 +236,7 @@ def test_the_strip_takes_cameras_of_different_sizes(tmp_path):
 
     cam1 = np.full((224, 224, 3), 200, np.uint8)
     cam2 = np.full((160, 120, 3), 50, np.uint8)
-    fake = SimpleNamespace(strip=[[cam1, cam2, cam2], [cam1], []], out=tmp_path)
-    CellRun._write_strip(fake)
+    write_strip([[cam1, cam2, cam2], [cam1], []], tmp_path)
     strip = cv2.imread(str(tmp_path / "strip.png"))
     assert strip.shape == (2 * 224, 6 * 224, 3)
     assert strip[10, 10, 0] == 200 and strip[10, 224 + 10, 0] == 50  # scaled, not cropped

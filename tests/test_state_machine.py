@@ -179,16 +179,11 @@ def test_cell_table_names_only_known_states():
 
 
 def _budget(attempts: int, verdict, limit: int = 6) -> bool:
-    """CellRun's placement budget on a part with ``attempts`` placements and last ``verdict``."""
-    from types import SimpleNamespace
+    """The cycle's placement budget on a part with ``attempts`` placements and last ``verdict``."""
+    from cell.cycle.context import PartContext
+    from cell.cycle.phases import placement_allowed
 
-    from cell.run import CellRun, _Part
-
-    cell = SimpleNamespace(
-        part=_Part(0, attempts=attempts, verdict=verdict),
-        config=SimpleNamespace(cycle=SimpleNamespace(max_attempts=limit)),
-    )
-    return CellRun._placement_allowed(cell)
+    return placement_allowed(PartContext(0, attempts=attempts, verdict=verdict), limit)
 
 
 def test_the_budget_counts_hypotheses_and_gives_camera_2s_correction_one_more():

@@ -146,84 +146,6 @@ def _window(outcomes: list[bool]) -> list[float]:
     return out
 
 
-# ---------------------------------------------------------------------- the "placed" cell
-
-
-class _PlacedPlan(NamedTuple):
-    T_world_part_goal: np.ndarray
-    R_delta: np.ndarray
-    needs_regrasp: bool = False
-    duration: float = 0.0
-    planning_time: float = 0.0
-
-
-def _placed_run_class():
-    from cell.run import CellRun
-
-    class PlacedCellRun(CellRun):
-        """:class:`cell.run.CellRun` with the arm replaced by "put in the goal pose, settle"."""
-
-        def on_plan(self) -> str:
-            part = self.part
-            R_est = np.asarray(part.estimate.T_world_part)[:3, :3]
-            R_goal = np.asarray(part.decision.R_world_goal)
-            R_delta = R_goal @ R_est.T
-            extents = np.asarray(part.observation.estimate.extents_xyz)
-            height = float(np.abs(R_goal @ extents)[2])
-            T = np.eye(4)
-            T[:3, :3] = R_goal
-            T[:2, 3] = self.config.place.xy
-            T[2, 3] = self.config.place.top_z + height / 2
-            part.plan = _PlacedPlan(T, R_delta)
-            self._event("planned", duration=0.0, planning_ms=0.0, grasp="placed",
-                        needs_regrasp=False, motion="placed")  # fmt: skip
-            return "planned"
-
-        def on_pick(self) -> str:
-            return "gripped"
-
-        def on_transfer(self) -> str:
-            return "moved"
-
-        def on_place(self) -> str:
-            from cell._pybullet import p
-            from kinematics.rotations import matrix_to_quat_xyzw, quat_xyzw_to_matrix
-
-            part = self.part
-            client = self.world.client
-            _, quat = self.world.part_pose(part.body)
-            B = quat_xyzw_to_matrix(quat)
-            B_goal = part.plan.R_delta @ B
-            q = matrix_to_quat_xyzw(B_goal)
-            x, y = self.config.place.xy
-            p.resetBasePositionAndOrientation(part.body, (x, y, 0.5), q, physicsClientId=client)
-            lo, hi = p.getAABB(part.body, physicsClientId=client)
-            z = 0.5 - lo[2] + self.config.place.top_z + 0.002
-            p.resetBasePositionAndOrientation(part.body, (x, y, z), q, physicsClientId=client)
-            p.resetBaseVelocity(part.body, (0, 0, 0), (0, 0, 0), physicsClientId=client)
-            self.world.wait(0.6)
-            part.where = "placed"
-            return "placed"
-
-        def _remove(self) -> None:
-            if self.part.body in self.world.parts:
-                self.world.remove_part(self.part.body)
-
-        def on_clear(self) -> str:
-            self._event("cleared", into_bin=True, motion="placed")
-            self._finish_part("success")
-            self._remove()
-            return "cleared"
-
-        def on_reject(self) -> str:
-            self._event("rejected", into_bin=True, motion="placed")
-            self._finish_part("reject")
-            self._remove()
-            return "rejected"
-
-    return PlacedCellRun
-
-
 # ---------------------------------------------------------------------- the prior
 
 
@@ -283,6 +205,12 @@ def _arrival(run) -> list:
 # ---------------------------------------------------------------------- one repeat
 
 
+def _placed_executor(run):
+    from cell.experiments.placed import PlacedMotionExecutor
+
+    return PlacedMotionExecutor(run.world, run.config)
+
+
 def _run_repeat(args: tuple[dict, int]) -> dict:
     options_dict, seed = args
     import cell.services_mln  # noqa: F401 - registers the MLN learners
@@ -300,14 +228,15 @@ def _run_repeat(args: tuple[dict, int]) -> dict:
         perception=o.descriptor, learning=o.learner,
         part_ids=part_ids(None if o.classes == "all" else o.classes),
     )  # fmt: skip
-    cls = CellRun if o.motion == "full" else _placed_run_class()
+    # The experiment-only placed mode swaps the cell's motion executor (cell/experiments/placed.py).
+    motion = None if o.motion == "full" else _placed_executor
     t0 = time.perf_counter()
     config = load_cell_config()
     if o.validation_threshold is not None:
         config = replace(
             config, cycle=replace(config.cycle, validation_threshold=o.validation_threshold)
         )
-    run = cls(config, run_options)
+    run = CellRun(config, run_options, motion=motion)
     try:
         if o.prior == "with":
             from learning.rotation import seed_memory_with_prior

@@ -1,0 +1,338 @@
+"""The real motion of the cell: plans through IK and Ruckig, executed by the PyBullet motors.
+
+Where it sits: :class:`PlannedMotionExecutor` is the production
+:class:`~cell.cycle.ports.MotionExecutor`. The phases ask it to plan, pick, transfer, place and
+remove a part; every motion it runs goes through :meth:`PlannedMotionExecutor.execute_motions`,
+the one loop that switches the tool at the end of a motion (grip on ``attach``, release on
+``detach``), watches the vacuum where the part must stay held, and turns a lost track
+(:class:`~cell.exceptions.TrackingError`) or a lost part (:class:`PartDroppedError`) into a
+:class:`~cell.cycle.ports.MotionStatus`.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from cell.cycle.context import PartContext, Where
+from cell.cycle.ports import (
+    FaultInjector,
+    MotionResult,
+    MotionStatus,
+    NullFaultInjector,
+    PlanOutcome,
+    RemoveOutcome,
+)
+from cell.exceptions import CellError, TrackingError
+
+__all__ = ["ExecOutcome", "PartDroppedError", "PlannedMotionExecutor", "motions_between"]
+
+
+class PartDroppedError(CellError):
+    """The vacuum sensor lost the part during a motion."""
+
+
+class ExecOutcome(NamedTuple):
+    """What :meth:`PlannedMotionExecutor.execute_motions` did.
+
+    Attributes:
+        status: ``DONE``; ``MISSED`` (a grip at an ``attach`` found nothing; the motions
+            stopped there); ``DROPPED`` (the part was lost while watched; the tool is released,
+            the arm went home); ``ABORTED`` (tracking lost; the arm holds where it is).
+        grip: The last grip's result (``None`` when no motion attached).
+        reason: The drop's or the abort's message.
+    """
+
+    status: MotionStatus
+    grip: Any = None
+    reason: str = ""
+
+
+def motions_between(plan, first: str | None, last_action: str | None) -> list:
+    """The plan's motions from kind ``first`` up to the one whose tool action is given."""
+    out, on = [], first is None
+    for motion in plan.motions:
+        if motion.kind == first:
+            on = True
+        if on:
+            out.append(motion)
+            if last_action is not None and motion.tool_action == last_action:
+                break
+    return out
+
+
+def _never(motion) -> bool:
+    return False
+
+
+class PlannedMotionExecutor:
+    """Planned motion: the reorientation planner, the joint controller, the tool.
+
+    Args:
+        world: The :class:`cell.world.CellWorld`.
+        config: The cell layout.
+        model: The arm's kinematic model (tool point included).
+        limits: The arm's joint limits.
+        planner: The :class:`kinematics.reorient.ReorientationPlanner`.
+        controller: The :class:`cell.controller.JointController`.
+        tool: The suction cup or gripper (:mod:`cell.tool`).
+        locator: The vision-only part search (:class:`cell.cycle.locate.PartLocator`).
+        recorder: Where motion events go (``tracking_error``, ``grip``, ...).
+        faults: Fault injection (default: none).
+    """
+
+    labels: dict = {}
+
+    def __init__(
+        self,
+        world,
+        config,
+        model,
+        limits,
+        planner,
+        controller,
+        tool,
+        locator,
+        recorder,
+        faults: FaultInjector | None = None,
+    ) -> None:
+        self.world = world
+        self.config = config
+        self.model = model
+        self.limits = limits
+        self.planner = planner
+        self.controller = controller
+        self.tool = tool
+        self.locator = locator
+        self.recorder = recorder
+        self.faults = faults if faults is not None else NullFaultInjector()
+        self.labels = {}
+
+    # ------------------------------------------------------------------ the one loop
+
+    def q(self) -> np.ndarray:
+        """The measured joints, clipped into the model's limits [rad]."""
+        return np.clip(self.world.joint_state().q, self.model.q_min, self.model.q_max)
+
+    def execute_motions(
+        self,
+        motions: list,
+        *,
+        watched: Callable[[Any], bool] = _never,
+        part: PartContext | None = None,
+        contacts: bool = True,
+        record: bool = True,
+    ) -> ExecOutcome:
+        """Run ``motions`` in order, switching the tool at the end of each.
+
+        Args:
+            motions: :class:`kinematics.reorient.Motion` values.
+            watched: Which motions must keep the part held (the vacuum sensor is read after
+                every step of those; a loss raises inside and ends as ``DROPPED``).
+            part: The part whose faults apply (fault injection asks by its index); ``None``:
+                none is injected (only the transfer injects a failing vacuum).
+            contacts: Put the arm's contacts into the ``tracking_error`` event.
+            record: Write the ``tracking_error`` event at all.
+        """
+        grip = None
+        try:
+            for motion in motions:
+                watch = None
+                if watched(motion):
+                    at = self.faults.vacuum_fails_at(part, motion) if part is not None else None
+                    watch = self._watch_hold(at)
+                self.controller.execute(motion.trajectory, watch)
+                if motion.tool_action == "attach":
+                    grip = self.tool.grip(list(self.world.parts))
+                    if not grip.success:
+                        return ExecOutcome(MotionStatus.MISSED, grip)
+                elif motion.tool_action == "detach":
+                    self.tool.release()
+        except PartDroppedError as error:
+            self.tool.release()
+            self.world.wait(0.8)
+            self.home()
+            return ExecOutcome(MotionStatus.DROPPED, grip, str(error))
+        except TrackingError as error:
+            if record:
+                data = {"contacts": error.contacts} if contacts else {}
+                self.recorder.event("tracking_error", error=error.error, **data)
+            return ExecOutcome(MotionStatus.ABORTED, grip, str(error))
+        return ExecOutcome(MotionStatus.DONE, grip)
+
+    def _watch_hold(self, inject_at: int | None):
+        def watch(k: int) -> None:
+            if inject_at is not None and k == inject_at:
+                self.tool.release()  # fault injection: the vacuum fails
+            if not self.tool.holding:
+                raise PartDroppedError(f"the part was lost {k} steps into the motion")
+
+        return watch
+
+    def home(self, record: bool = True) -> ExecOutcome:
+        """Back to the home configuration (collision-checked; straight up first if needed)."""
+        from kinematics.exceptions import NoFeasiblePlanError
+        from kinematics.reorient import Motion
+
+        q = self.q()
+        if np.max(np.abs(q - self.model.q_home)) < 1e-3:
+            return ExecOutcome(MotionStatus.DONE)
+        try:
+            motion = self.planner.plan_to_home(q)
+        except NoFeasiblePlanError:
+            # Up first: a straight lift out of whatever it touches, then home.
+            from kinematics.trajectory import plan_segment
+
+            motion = Motion("home", plan_segment(q, self.model.q_home, self.limits), None, None)
+        return self.execute_motions([motion], record=record)
+
+    # ------------------------------------------------------------------ the phases' motion
+
+    def plan(self, part: PartContext) -> PlanOutcome:
+        from kinematics.exceptions import KinematicsError, NoFeasiblePlanError
+
+        R_pick = part.estimate.T_world_part[:3, :3]
+        R_delta = part.decision.R_world_goal @ R_pick.T
+        t0, c0 = time.perf_counter(), time.thread_time()
+        try:
+            plan = self.planner.plan(part.estimate, [R_delta], self.q())
+        except KinematicsError as error:
+            # NoFeasiblePlanError, or a part pose the planner cannot use (e.g. not resting on
+            # anything it knows): either way, this hypothesis cannot be tried from here.
+            cpu_ms = 1000 * (time.thread_time() - c0)
+            reasons = error.reasons if isinstance(error, NoFeasiblePlanError) else str(error)
+            return PlanOutcome(None, 1000 * (time.perf_counter() - t0), cpu_ms, reasons)
+        return PlanOutcome(plan, 1000 * plan.planning_time, 1000 * (time.thread_time() - c0))
+
+    def pick(self, part: PartContext) -> MotionResult:
+        grasp_motions = motions_between(part.plan, None, "attach")
+        if part.grip_retries > 0:
+            # Retry: back up along the grasp motion and come down again.
+            from kinematics.reorient import Motion
+            from kinematics.trajectory import plan_segment
+
+            grasp = grasp_motions[-1]
+            up = Motion("retreat", plan_segment(self.q(), grasp.trajectory.q[0], self.limits),
+                        None, None)  # fmt: skip
+            outcome = self.execute_motions([up, grasp])
+        else:
+            outcome = self.execute_motions(grasp_motions)
+        if outcome.status is MotionStatus.ABORTED:
+            return MotionResult(MotionStatus.ABORTED, outcome.reason)
+        result = outcome.grip
+        self.recorder.event(
+            "grip", success=result.success, distance=result.distance, reason=result.reason
+        )
+        return MotionResult(MotionStatus.DONE if result.success else MotionStatus.MISSED)
+
+    def transfer(self, part: PartContext) -> MotionResult:
+        motions = [m for m in motions_between(part.plan, "lift", None)
+                   if m.kind in ("lift", "transfer")]  # fmt: skip
+        self.faults.before_transfer(part, motions)
+        outcome = self.execute_motions(motions, watched=lambda m: True, part=part)
+        return MotionResult(outcome.status, outcome.reason)
+
+    def place(self, part: PartContext) -> MotionResult:
+        from kinematics.exceptions import KinematicsError
+        from perception.exceptions import PerceptionError
+
+        outcome = self.execute_motions(
+            motions_between(part.plan, "place", None),
+            watched=lambda m: m.tool_action == "detach",
+        )
+        if outcome.status is not MotionStatus.DONE:
+            return MotionResult(outcome.status, outcome.reason)
+        plan = part.plan
+        if plan.needs_regrasp:
+            # Leg 2 of a regrasp: re-measure with camera 2, plan the rest, execute it whole.
+            outcome = self.home()
+            if outcome.status is not MotionStatus.DONE:
+                return MotionResult(outcome.status, outcome.reason)
+            self.world.wait(0.2)
+            t0 = time.perf_counter()
+            try:
+                frame = self.world.render(self.config.camera2)
+                measured = self.locator.perception.locate("camera2", frame)
+                leg2 = self.planner.plan_second_leg(measured, plan, self.q())
+            except (KinematicsError, PerceptionError) as error:
+                # The regrasp cannot finish: the cycle is aborted (no verdict, nothing
+                # learned) and the part is seen afresh where it lies.
+                part.planning_ms.append(1000 * (time.perf_counter() - t0))
+                reasons = getattr(error, "reasons", str(error))
+                self.recorder.event("regrasp_infeasible", reasons=reasons)
+                part.regrasps += 1
+                return MotionResult(MotionStatus.ABORTED, "the regrasp's second leg is infeasible")
+            part.planning_ms.append(1000 * leg2.planning_time)
+            part.planned_s += leg2.duration
+            part.attempt_planned_s += leg2.duration
+            part.regrasps += 1
+            outcome = self.execute_motions(
+                leg2.motions, watched=lambda m: m.kind in ("lift", "transfer")
+            )
+            if outcome.status is MotionStatus.MISSED:
+                self.recorder.event("grip", success=False, reason=outcome.grip.reason, leg=2)
+                return MotionResult(MotionStatus.ABORTED, "the regrasp's grip missed")
+            if outcome.status is not MotionStatus.DONE:
+                return MotionResult(outcome.status, outcome.reason)
+            part.plan = plan._replace(T_world_part_goal=leg2.T_world_part_goal)
+        outcome = self.home()
+        return MotionResult(outcome.status, outcome.reason)
+
+    def _drop_to_bin(self, part: PartContext, estimate) -> ExecOutcome | None:
+        """Pick the part seen at ``estimate`` and drop it into the bin; ``None`` when no plan."""
+        from kinematics.exceptions import KinematicsError, NoFeasiblePlanError
+
+        b = self.config.reject_bin
+        try:
+            plan = self.planner.plan_reject(estimate, self.q(), b.xy, b.drop_height)
+        except KinematicsError as error:
+            reasons = error.reasons if isinstance(error, NoFeasiblePlanError) else str(error)
+            self.recorder.event("reject_infeasible", reasons=reasons)
+            return None
+        part.planning_ms.append(1000 * plan.planning_time)
+        outcome = self.execute_motions(plan.motions, contacts=False)
+        if outcome.status is MotionStatus.ABORTED:
+            return outcome
+        home = self.home()
+        if home.status is MotionStatus.ABORTED:
+            return home
+        return outcome
+
+    def remove(self, part: PartContext, reason: str) -> RemoveOutcome:
+        if reason == "clear":
+            # Camera 2's verdict frame shows the part where it still lies.
+            estimate = self.locator.locate("camera2", part.last_frame2)
+            if estimate is None:
+                return RemoveOutcome(False, left_in_view=True)
+            outcome = self._drop_to_bin(part, estimate)
+            if outcome is not None and outcome.status is MotionStatus.ABORTED:
+                return RemoveOutcome(False, aborted=True)
+            done = outcome is not None and outcome.status is MotionStatus.DONE
+            return RemoveOutcome(done, left_in_view=not done)
+        done, where = False, None
+        found = self.locator.find()
+        if found is not None:
+            where, frame, estimate = found
+            outcome = self._drop_to_bin(part, estimate)
+            if outcome is not None and outcome.status is MotionStatus.ABORTED:
+                self.tool.release()
+                self.home()
+            done = outcome is not None and outcome.status is MotionStatus.DONE
+        if not done and where == Where.CAMERA1.value:
+            # Out of reach on the belt: the belt carries it off its end.
+            self.world.run_belt()
+            self.world.wait(2.5 * self.world.belt_length / self.config.conveyor.speed)
+            self.world.stop_belt()
+        return RemoveOutcome(done, seen_by=where, left_in_view=not done)
+
+    def recover(self) -> None:
+        self.tool.release()
+        self.faults.clear()
+        self.world.wait(0.5)
+        self.home(record=False)
+
+    def part_done(self, part: PartContext) -> None:
+        return None

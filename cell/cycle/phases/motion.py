@@ -1,0 +1,75 @@
+"""``plan``, ``pick``, ``transfer``, ``place``: the decided rotation, carried out by the motion
+executor (:class:`~cell.cycle.ports.MotionExecutor`), with the cycle's bookkeeping."""
+
+from __future__ import annotations
+
+from cell.cycle.context import PartContext, Where
+from cell.cycle.env import CycleEnv
+from cell.cycle.ports import MotionStatus
+
+
+def on_plan(env: CycleEnv, part: PartContext) -> str:
+    outcome = env.motion.plan(part)
+    if outcome.planning_cpu_ms is not None:
+        part.planning_cpu_ms.append(outcome.planning_cpu_ms)
+    if outcome.planning_ms is not None:
+        part.planning_ms.append(outcome.planning_ms)
+    if outcome.plan is None:
+        part.excluded.append(part.decision.hypothesis)
+        part.reject_reason = "no feasible plan for any hypothesis"
+        env.recorder.event(
+            "infeasible", hypothesis=part.decision.hypothesis, reasons=outcome.reasons
+        )
+        return "infeasible"
+    plan = part.plan = outcome.plan
+    part.planned_s += plan.duration
+    part.attempt_planned_s += plan.duration
+    env.recorder.event(
+        "planned",
+        duration=plan.duration,
+        planning_ms=1000 * plan.planning_time,
+        grasp=plan.grasp.face,
+        needs_regrasp=plan.needs_regrasp,
+        **env.motion.labels,
+    )
+    return "planned"
+
+
+def on_pick(env: CycleEnv, part: PartContext) -> str:
+    result = env.motion.pick(part)
+    if result.status is MotionStatus.ABORTED:
+        part.where = Where.LOST
+        return "tracking_lost"
+    if result.status is MotionStatus.DONE:
+        return "gripped"
+    part.grip_retries += 1
+    if part.grip_retries > 1:
+        part.where = Where.LOST  # the recovery looks for it afresh
+    part.reject_reason = "the grip missed"
+    return "missed"
+
+
+def on_transfer(env: CycleEnv, part: PartContext) -> str:
+    result = env.motion.transfer(part)
+    if result.status is MotionStatus.DROPPED:
+        part.recoveries += 1
+        part.where = Where.LOST
+        env.recorder.event("dropped", reason=result.reason, memory=env.learner.memory_digest)
+        part.reject_reason = "dropped in transfer"
+        return "dropped"
+    if result.status is not MotionStatus.DONE:
+        part.where = Where.LOST
+        return "tracking_lost"
+    return "moved"
+
+
+def on_place(env: CycleEnv, part: PartContext) -> str:
+    result = env.motion.place(part)
+    if result.status is MotionStatus.DROPPED:
+        env.recorder.event("dropped", reason=result.reason, memory=env.learner.memory_digest)
+    if result.status is not MotionStatus.DONE:
+        part.where = Where.LOST
+        part.reject_reason = result.reason or "lost in place"
+        return "tracking_lost"
+    part.where = Where.PLACED
+    return "placed"

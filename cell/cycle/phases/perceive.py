@@ -1,0 +1,78 @@
+"""``perceive``: what the part is and where it lies (camera 1's series, or camera 2 after a
+placement, or a fresh look with either camera after the part was lost)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from cell.cycle.context import PartContext, Where
+from cell.cycle.env import CycleEnv
+
+
+def on_perceive(env: CycleEnv, part: PartContext) -> str:
+    from perception.exceptions import PerceptionError
+    from perception.pose import PartEstimate
+
+    rec = env.recorder
+    # One attempt (perceive ... verdict) is one pick-rotate-place cycle.
+    part.t_attempt = env.world.sim_time
+    part.attempt_planned_s = 0.0
+    if part.observation is None:
+        try:
+            part.observation = env.perception.observe(part.frames)
+        except PerceptionError as error:
+            rec.event("not_seen", reason=str(error))
+            part.reject_reason = f"not seen: {error}"
+            return "not_seen"
+        part.estimate = part.observation.estimate
+        part.where = Where.CAMERA1
+        part.strip = [part.frames[part.observation.genuine].rgb]
+        part.strip_labels = [f"part {part.index} camera 1"]
+        rec.event(
+            "observed",
+            genuine=part.observation.genuine,
+            xyz=part.estimate.T_world_part[:3, 3],
+            extents=part.estimate.extents_xyz,
+            yaw=part.estimate.yaw,
+        )
+        return "perceived"
+    if part.where is Where.PLACED and part.on_station:
+        # After a failed verdict: camera 2's frame (the part has not moved since) gives the
+        # position; dead reckoning keeps camera 1's part frame, so Θ stays meaningful: the
+        # orientation is the commanded goal's.
+        measured = env.locator.locate("camera2", part.last_frame2)
+        if measured is None:
+            part.where = Where.LOST
+        else:
+            place = env.config.place
+            R_goal = part.plan.T_world_part_goal[:3, :3]
+            extents = np.asarray(part.observation.estimate.extents_xyz)
+            height = float(np.abs(R_goal @ extents)[2])
+            T = np.eye(4)
+            T[:3, :3] = R_goal
+            T[:3, 3] = measured.T_world_part[:3, 3]
+            T[2, 3] = place.top_z + height / 2
+            part.estimate = PartEstimate(T, extents, place.top_z + height, measured.pixel_centroid)
+            part.where = Where.CAMERA2
+            rec.event("located", camera="camera2", xyz=T[:3, 3], dead_reckoning=True)
+            return "perceived"
+    # The part fell, was knocked or a regrasp failed: camera 1's part frame is lost, so it is
+    # seen afresh where it lies, as a new observation (the learner gets no verdict about the
+    # old frame's hypotheses from this part any more).
+    found = env.locator.find()
+    if found is None:
+        rec.event("not_seen", reason="no camera sees the part")
+        part.reject_reason = "no camera sees the part"
+        return "not_seen"
+    where, frame, _ = found
+    try:
+        part.observation = env.perception.observe([frame], camera=where)
+    except PerceptionError as error:
+        rec.event("not_seen", reason=str(error))
+        part.reject_reason = f"not seen: {error}"
+        return "not_seen"
+    part.estimate = part.observation.estimate
+    part.excluded = []
+    part.where = Where.of_camera(where)
+    rec.event("located", camera=where, xyz=part.estimate.T_world_part[:3, 3])
+    return "perceived"

@@ -1,0 +1,53 @@
+"""``clear`` and ``reject``: the part leaves the cell (into the bin, or off the belt's end),
+and its record is written."""
+
+from __future__ import annotations
+
+from cell.cycle.context import PartContext
+from cell.cycle.env import CycleEnv
+
+
+def on_clear(env: CycleEnv, part: PartContext) -> str:
+    outcome = env.motion.remove(part, "clear")
+    if outcome.aborted:
+        return "tracking_lost"
+    env.recorder.event("cleared", into_bin=outcome.into_bin, **env.motion.labels)
+    if outcome.left_in_view:
+        env.locator.absorb_debris()
+    finish_part(env, part, "success")
+    return "cleared"
+
+
+def on_reject(env: CycleEnv, part: PartContext) -> str:
+    outcome = env.motion.remove(part, "reject")
+    env.recorder.event(
+        "rejected",
+        into_bin=outcome.into_bin,
+        seen_by=outcome.seen_by,
+        memory=env.learner.memory_digest,
+        reason=part.reject_reason,
+        **env.motion.labels,
+    )
+    if outcome.left_in_view:
+        env.locator.absorb_debris()
+    finish_part(env, part, "reject")
+    return "rejected"
+
+
+def finish_part(env: CycleEnv, part: PartContext, outcome: str) -> dict:
+    """Write the part's record; a part in the bin (or fallen off the cell) leaves the world."""
+    record = env.recorder.part_done(part, outcome)
+    world = env.world
+    if part.body in world.parts:
+        xyz, _ = world.part_pose(part.body)
+        b = env.config.reject_bin
+        in_bin = (
+            abs(xyz[0] - b.xy[0]) < b.size_xyz[0] / 2
+            and abs(xyz[1] - b.xy[1]) < b.size_xyz[1] / 2
+            and xyz[2] < b.size_xyz[2]
+        )
+        if in_bin or xyz[2] < -0.1:
+            world.remove_part(part.body)
+    env.motion.part_done(part)
+    env.parts_done += 1
+    return record

@@ -1,0 +1,64 @@
+"""``validate``: camera 2's verdict on the placement (and, for scoring only, ground truth's)."""
+
+from __future__ import annotations
+
+from cell.cycle.context import PartContext
+from cell.cycle.env import CycleEnv
+
+SUCCESS_RGB = (40, 200, 60)  # the strip's frame around a success verdict
+FAILURE_RGB = (220, 40, 40)
+
+
+def camera2_verdict(env: CycleEnv, part_type: str, frame):
+    """Camera 2's feedback on a placement of ``part_type`` in ``frame``.
+
+    "recognise": whose target face is up, not only whether it is the aimed-for one (camera 2
+    tells the learner a part's type when its guess was wrong, :mod:`cell.validation`);
+    "verdict": only yes or no on ``part_type``.
+    """
+    if env.feedback == "verdict":
+        return env.validator.judge(part_type, frame)
+    return env.validator.recognise(part_type, frame)
+
+
+def on_validate(env: CycleEnv, part: PartContext) -> str:
+    from cell.scoring import rotation_kind, score_placement
+
+    world, config = env.world, env.config
+    world.wait(0.2)
+    frame = world.render(config.camera2)
+    part.last_frame2 = frame
+    verdict = camera2_verdict(env, part.decision.part_type, frame)
+    # The strip shows camera 2's verdict as a frame: green success, red failure.
+    shown = frame.rgb.copy()
+    shown[:3], shown[-3:], shown[:, :3], shown[:, -3:] = (
+        SUCCESS_RGB if verdict.success else FAILURE_RGB,
+    ) * 4
+    part.strip.append(shown)
+    part.on_station = env.locator.on_station(frame)
+    part.attempts += 1
+    part.strip_labels.append(
+        f"part {part.index} try {part.attempts} {'yes' if verdict.success else 'no'}"
+    )
+    meta = env.metas[part.truth["part_type"]]
+    truth = score_placement(world, part.body, meta, config.place.xy, config.place.top_z)
+    part.truth_outcome = truth
+    part.truth["kind"] = rotation_kind(part.truth["quat_rest"], world.part_pose(part.body)[1])
+    part.truth["kinds"] = [*part.truth.get("kinds", []), part.truth["kind"]]
+    part.t_validated = world.sim_time
+    env.recorder.cycle(part, part.truth["kind"], part.t_validated - part.t_attempt)
+    # The rotation kind of the next attempt is measured from where the part lies now.
+    part.truth["quat_rest"] = world.part_pose(part.body)[1].tolist()
+    env.recorder.event(
+        "verdict",
+        success=verdict.success,
+        score=verdict.score,
+        best_any_yaw=verdict.best_any_yaw,
+        yaw_offset_deg=verdict.yaw_offset_deg,
+        seen_as=verdict.part_type or part.decision.part_type,
+        no_target_up=verdict.no_target_up,
+        truth={"success": truth.success, "face_up": truth.face_up, "tilt": truth.tilt_deg,
+               "yaw_error": truth.yaw_error_deg},
+    )  # fmt: skip
+    part.verdict = verdict
+    return "judged"

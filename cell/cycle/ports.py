@@ -1,0 +1,148 @@
+"""The ports through which the cycle's phase handlers reach the world.
+
+Where it sits: the phase handlers (:mod:`cell.cycle.phases`) do the cycle's bookkeeping on a
+:class:`~cell.cycle.context.PartContext`; everything that moves the arm or a part goes through
+a :class:`MotionExecutor`, everything written to the run folder through a :class:`Recorder`,
+and every injected fault (tests only) through a :class:`FaultInjector`. :class:`cell.run.CellRun`
+wires the real ones (:class:`cell.cycle.motion.PlannedMotionExecutor`,
+:class:`cell.cycle.recorder.RunRecorder`); experiments swap the executor
+(:class:`cell.experiments.placed.PlacedMotionExecutor`) and unit tests use fakes.
+"""
+
+from __future__ import annotations
+
+import enum
+from typing import Any, NamedTuple, Protocol, runtime_checkable
+
+from cell.cycle.context import PartContext
+
+__all__ = [
+    "FaultInjector",
+    "MotionExecutor",
+    "MotionResult",
+    "MotionStatus",
+    "NullFaultInjector",
+    "PlanOutcome",
+    "Recorder",
+    "RemoveOutcome",
+]
+
+
+class MotionStatus(enum.Enum):
+    """How a motion phase ended."""
+
+    DONE = "done"  # the motions ran to their end (and the grip, if any, held)
+    MISSED = "missed"  # the grip at the end of the pick found nothing to hold
+    DROPPED = "dropped"  # the part was lost in a lift or transfer (the arm went home)
+    ABORTED = "aborted"  # tracking lost, a limit broken, a drop in place, a regrasp that failed
+
+
+class MotionResult(NamedTuple):
+    """How a motion phase ended, and why (a drop's or an abort's reason)."""
+
+    status: MotionStatus
+    reason: str = ""
+
+
+class PlanOutcome(NamedTuple):
+    """What :meth:`MotionExecutor.plan` found.
+
+    Attributes:
+        plan: The plan, or ``None`` when no feasible one exists.
+        planning_ms: Wall clock of the plan call [ms]; ``None`` when nothing was planned.
+        planning_cpu_ms: CPU time of the call [ms]; ``None`` likewise.
+        reasons: Why no plan exists (``plan is None``).
+    """
+
+    plan: Any
+    planning_ms: float | None
+    planning_cpu_ms: float | None
+    reasons: Any = None
+
+
+class RemoveOutcome(NamedTuple):
+    """What :meth:`MotionExecutor.remove` did.
+
+    Attributes:
+        into_bin: The part was dropped into the reject bin (or taken away).
+        aborted: Tracking was lost on the way (the recovery takes over).
+        seen_by: The camera that located the part, when one was asked.
+        left_in_view: The part may still lie in a camera's view (its background changed).
+    """
+
+    into_bin: bool
+    aborted: bool = False
+    seen_by: str | None = None
+    left_in_view: bool = False
+
+
+@runtime_checkable
+class MotionExecutor(Protocol):
+    """Moves the arm (or, in the experiment-only placed mode, the part) for the phases.
+
+    ``labels`` are added to the ``planned``, ``cleared`` and ``rejected`` events (the placed
+    mode says ``motion="placed"`` there).
+    """
+
+    labels: dict
+
+    def plan(self, part: PartContext) -> PlanOutcome:
+        """Plan the decided rotation of the part from where it lies."""
+
+    def pick(self, part: PartContext) -> MotionResult:
+        """Approach, grasp and grip (``DONE``, ``MISSED`` or ``ABORTED``)."""
+
+    def transfer(self, part: PartContext) -> MotionResult:
+        """Lift and carry the held part (``DONE``, ``DROPPED`` or ``ABORTED``)."""
+
+    def place(self, part: PartContext) -> MotionResult:
+        """Put it down, finish a regrasp, go home (``DONE`` or ``ABORTED``)."""
+
+    def remove(self, part: PartContext, reason: str) -> RemoveOutcome:
+        """Take the part out of the cell: ``reason`` is "clear" (a success, from the place
+        station) or "reject"."""
+
+    def recover(self) -> None:
+        """Let go, wait for things to settle, go home as far as possible."""
+
+    def part_done(self, part: PartContext) -> None:
+        """The part has left the cycle (its record is written)."""
+
+
+class Recorder(Protocol):
+    """Writes the run's events, the part records, the summary and the strip."""
+
+    def event(self, kind: str, **data: Any) -> None:
+        """One event of the current state and part."""
+
+    def cycle(self, part: PartContext, kind: str, cycle_s: float) -> None:
+        """One attempt's cycle time [s] of rotation kind ``kind``."""
+
+    def part_done(self, part: PartContext, outcome: str) -> dict:
+        """The part's record (written as a ``part_done`` event); returns it."""
+
+
+class FaultInjector(Protocol):
+    """Faults injected into the real motion (tests only); production uses the null one."""
+
+    def vacuum_fails_at(self, part: PartContext, motion: Any) -> int | None:
+        """The sample index of ``motion`` at which the vacuum fails, or ``None``."""
+
+    def before_transfer(self, part: PartContext, motions: list) -> None:
+        """Called before the transfer's motions run (may put an obstacle in their way)."""
+
+    def clear(self) -> None:
+        """Take away whatever was injected (the recovery)."""
+
+
+class NullFaultInjector:
+    """No faults: the production injector."""
+
+    def vacuum_fails_at(self, part: PartContext, motion: Any) -> int | None:
+        return None
+
+    def before_transfer(self, part: PartContext, motions: list) -> None:
+        return None
+
+    def clear(self) -> None:
+        return None

@@ -1,0 +1,174 @@
+"""The run's records: ``events.jsonl``, the part records behind ``summary.json``, ``strip.png``.
+
+Where it sits: the production :class:`~cell.cycle.ports.Recorder`. The phases report events and
+finished parts here; :class:`cell.run.CellRun` asks it for the summary's figures.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from cell.cycle.context import PartContext
+
+__all__ = ["STRIP_PARTS", "WINDOW", "RunRecorder", "json_default", "write_strip"]
+
+WINDOW = 100  # parts in the sliding accuracy window (seed 000, §V)
+STRIP_PARTS = 4  # parts shown in the strip
+STRIP_TILES = 6  # tiles per part in the strip
+
+
+def json_default(value):
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, set | tuple):
+        return list(value)
+    if hasattr(value, "value") and hasattr(type(value), "__members__"):  # an Enum
+        return value.value
+    return str(value)
+
+
+class RunRecorder:
+    """Writes the events of one run and keeps its per-part and per-cycle figures.
+
+    Args:
+        out: The run folder (``events.jsonl`` is opened there, truncated).
+        sim_time: Reads the world's simulated time [s].
+        state: Reads the state machine's current state.
+        part_index: Reads the index of the part in process (``None`` between parts).
+    """
+
+    def __init__(
+        self,
+        out: Path,
+        sim_time: Callable[[], float],
+        state: Callable[[], str],
+        part_index: Callable[[], int | None],
+    ) -> None:
+        self.out = Path(out)
+        self.sim_time = sim_time
+        self.state = state
+        self.part_index = part_index
+        self.events = (self.out / "events.jsonl").open("w")
+        self.t0 = time.perf_counter()
+        self.records: list[dict] = []
+        self.cycle_s: list[float] = []
+        self.cycle_by_kind: dict[str, list[float]] = {"0": [], "90": [], "180": []}
+        self.exec_over_planned: list[float] = []
+        self.attempt_cycles: list[dict] = []
+        self.planning_ms: list[float] = []
+        self.planning_cpu_ms: list[float] = []
+        self.window: list[bool] = []
+        self.window_accuracy: list[float] = []
+        self.strip: list[list[np.ndarray]] = []
+        self.strip_labels: list[list[str]] = []
+
+    def _write(self, record: dict) -> None:
+        self.events.write(json.dumps(record, default=json_default) + "\n")
+
+    def event(self, kind: str, **data) -> None:
+        self._write(
+            {
+                "t": round(self.sim_time(), 4),
+                "wall": round(time.perf_counter() - self.t0, 4),
+                "event": kind,
+                "state": self.state(),
+                "part": self.part_index(),
+                "data": data,
+            }
+        )
+
+    def transition(self, event) -> None:
+        """The state machine's listener: one ``transition`` event."""
+        self._write(
+            {
+                "t": round(self.sim_time(), 4),
+                "wall": round(time.perf_counter() - self.t0, 4),
+                "event": "transition",
+                "trigger": event.trigger,
+                "from": event.source,
+                "state": event.dest,
+                "part": self.part_index(),
+                "data": event.data,
+            }
+        )
+
+    def cycle(self, part: PartContext, kind: str, cycle_s: float) -> None:
+        self.attempt_cycles.append(
+            {"part": part.index, "kind": kind, "cycle_s": cycle_s,
+             "planned_s": part.attempt_planned_s}
+        )  # fmt: skip
+        self.cycle_s.append(cycle_s)
+        self.cycle_by_kind.setdefault(kind, []).append(cycle_s)
+        if part.attempt_planned_s > 0:
+            self.exec_over_planned.append(cycle_s / part.attempt_planned_s)
+
+    def part_done(self, part: PartContext, outcome: str) -> dict:
+        truth = part.truth_outcome
+        true_success = bool(outcome == "success" and truth is not None and truth.success)
+        record = {
+            "part": part.index,
+            "outcome": outcome,
+            "self_judged_success": outcome == "success",
+            "true_success": true_success,
+            "attempts": part.attempts,
+            "regrasps": part.regrasps,
+            "planning_ms": part.planning_ms,
+            "part_time_s": self.sim_time() - part.t_arrived,
+            "planned_s": part.planned_s,
+            "truth": part.truth,
+        }
+        self.planning_ms.extend(part.planning_ms)
+        self.planning_cpu_ms.extend(part.planning_cpu_ms)
+        self.records.append(record)
+        self.window.append(true_success)
+        recent = self.window[-WINDOW:]
+        self.window_accuracy.append(sum(recent) / len(recent))
+        if len(self.strip) < STRIP_PARTS:
+            self.strip.append(list(part.strip))
+            self.strip_labels.append(list(part.strip_labels))
+        self.event("part_done", **record)
+        self.events.flush()  # a crash loses at most the part in process
+        return record
+
+    def write_summary(self, summary: dict) -> None:
+        (self.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+
+    def write_strip(self) -> None:
+        write_strip(self.strip, self.out)
+
+    def close(self) -> None:
+        self.events.close()
+
+
+def write_strip(strip: list[list[np.ndarray]], out: Path) -> None:
+    """``strip.png``: one row per part, its tiles scaled to one height, rows padded."""
+    import cv2
+
+    # Camera 1's and camera 2's images may differ in size (each camera is configured on its
+    # own): every tile is scaled to one height, and rows are padded to one width.
+    height = max((f.shape[0] for fs in strip for f in fs if f is not None), default=0)
+
+    def tile(f: np.ndarray) -> np.ndarray:
+        if f.shape[0] == height:
+            return f
+        width = max(round(f.shape[1] * height / f.shape[0]), 1)
+        return cv2.resize(f, (width, height), interpolation=cv2.INTER_AREA)
+
+    rows = []
+    for frames in strip:
+        frames = [tile(f) for f in frames if f is not None][:STRIP_TILES]
+        if not frames:
+            continue
+        frames += [np.zeros_like(frames[0])] * (STRIP_TILES - len(frames))
+        rows.append(np.concatenate(frames, axis=1))
+    if rows:
+        width = max(r.shape[1] for r in rows)
+        rows = [np.pad(r, ((0, 0), (0, width - r.shape[1]), (0, 0))) for r in rows]
+        cv2.imwrite(str(Path(out) / "strip.png"), cv2.cvtColor(np.vstack(rows), cv2.COLOR_RGB2BGR))
