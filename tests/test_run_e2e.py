@@ -26,8 +26,9 @@ LEGAL = {(src, row.trigger, row.dest) for row in CELL_TRANSITIONS for src in
 ELIMINATE = {"perception": "histogram", "learning": "eliminate"}
 
 
-def _run(tmp_path: Path, config=None, **options):
+def _run(tmp_path: Path, config=None, hooks=(), **options):
     run = CellRun(config or load_cell_config(), RunOptions(out=tmp_path, **options))
+    run.between_parts.extend(hooks)
     try:
         summary = run.run()
     finally:
@@ -92,8 +93,15 @@ def test_panda_three_parts(tmp_path):
 
 
 def test_ur5_two_parts(tmp_path):
-    summary, events = _run(tmp_path, parts=2, seed=5, arm="ur5")
+    seen = []
+
+    def hook(run, parts_done):
+        seen.append((parts_done, len(run.records), run.machine.state))
+
+    summary, events = _run(tmp_path, parts=2, seed=5, arm="ur5", hooks=[hook])
     _check_consistent(summary, events, 2)
+    # Before each part arrives, and once after the last one.
+    assert seen == [(0, 0, "await_part"), (1, 1, "await_part"), (2, 2, "await_part")]
     _check_limits(summary, "ur5")
     assert summary["arm"] == "ur5"
 
