@@ -7,8 +7,11 @@ it to the motors one sample per physics step (240 Hz) and watches the tracking e
 it is and raises :class:`cell.exceptions.TrackingError`, which the state machine turns into the
 ``recover`` state.
 
-Every commanded sample is also checked against the arm's position limits and recorded, so tests
-and the benchmark can prove that nothing outside the limits was ever sent.
+Every trajectory is checked against the arm's position, velocity and acceleration limits before
+a sample is sent: one that breaks any of them is not started and raises
+:class:`cell.exceptions.LimitViolationError` (the cycle turns it into its recovery), and its
+offending samples are counted in ``limit_violations``, so tests and the benchmark can prove that
+nothing outside the limits was ever sent.
 """
 
 from __future__ import annotations
@@ -17,7 +20,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from cell.exceptions import CellError, TrackingError
+from cell.exceptions import CellError, LimitViolationError, TrackingError
 
 __all__ = ["ExecutionResult", "JointController"]
 
@@ -44,6 +47,8 @@ class JointController:
     Args:
         world: The :class:`cell.world.CellWorld`.
         q_min, q_max: The arm's position limits [rad], model order.
+        limits: The arm's :class:`kinematics.trajectory.JointLimits` (velocity and
+            acceleration too); default: positions only, from ``q_min`` and ``q_max``.
         max_tracking_error: Abort threshold on ``|q - q_cmd|`` [rad].
         settle_tolerance: After the last sample, wait until ``|q - q_goal|`` is below this [rad].
         settle_timeout: Longest wait for that [s].
@@ -57,6 +62,7 @@ class JointController:
         max_tracking_error: float = 0.12,
         settle_tolerance: float = 0.01,
         settle_timeout: float = 0.5,
+        limits=None,
     ) -> None:
         if not max_tracking_error > 0:
             raise CellError(f"max_tracking_error must be > 0, got {max_tracking_error!r}")
@@ -69,6 +75,11 @@ class JointController:
             raise CellError(
                 f"limits must have {len(world.joint_ids)} entries, got {self.q_min.shape}"
             )
+        if limits is not None and len(limits.q_min) != len(world.joint_ids):
+            raise CellError(
+                f"limits must have {len(world.joint_ids)} joints, got {len(limits.q_min)}"
+            )
+        self.limits = limits
         self.max_tracking_error = float(max_tracking_error)
         self.settle_tolerance = float(settle_tolerance)
         self.settle_timeout = float(settle_timeout)
@@ -77,7 +88,10 @@ class JointController:
         # Running extremes of every commanded sample, per joint [rad].
         self.q_cmd_min = np.full(len(world.joint_ids), np.inf)
         self.q_cmd_max = np.full(len(world.joint_ids), -np.inf)
-        self.limit_violations = 0  # commanded samples outside [q_min, q_max]
+        # Samples of the trajectories handed in that break a position, velocity or acceleration
+        # limit (such a trajectory is refused, so none of them was sent).
+        self.limit_violations = 0
+        self.violations_by_kind = {"position": 0, "velocity": 0, "acceleration": 0}
         self.planned_time = 0.0  # [s] sum of executed trajectories' durations
         self.executed_time = 0.0  # [s] sum of simulated time spent executing them
         self.hold()
@@ -99,6 +113,8 @@ class JointController:
         Raises:
             TrackingError: The measured joints left the commanded ones by more than
                 ``max_tracking_error``; the arm is held where it is.
+            LimitViolationError: A sample breaks a position, velocity or acceleration limit; the
+                motion is not started.
             CellError: The trajectory has another joint count or control period than the arm.
         """
         world = self.world
@@ -113,11 +129,9 @@ class JointController:
                 raise CellError(
                     f"trajectory is sampled at {dt} s but the world steps at {world.dt} s"
                 )
+        self._check_limits(trajectory, q_traj)
         start_steps = world.steps
         worst = 0.0
-        tol = 1e-9 * (self.q_max - self.q_min)
-        below = (q_traj < self.q_min - tol) | (q_traj > self.q_max + tol)
-        self.limit_violations += int(np.count_nonzero(below.any(axis=1)))
         self.commanded_samples += len(q_traj)
         self.q_cmd_min = np.minimum(self.q_cmd_min, q_traj.min(axis=0))
         self.q_cmd_max = np.maximum(self.q_cmd_max, q_traj.max(axis=0))
@@ -146,6 +160,40 @@ class JointController:
         self.executed_time += (world.steps - start_steps) * world.dt
         return ExecutionResult(
             world.steps - start_steps, (world.steps - start_steps) * world.dt, worst, final
+        )
+
+    def _check_limits(self, trajectory, q_traj: np.ndarray) -> None:
+        tol = 1e-9 * (self.q_max - self.q_min)
+        bad_q = (q_traj < self.q_min - tol) | (q_traj > self.q_max + tol)
+        bad_rows = set(np.flatnonzero(bad_q.any(axis=1)).tolist())
+        violations = []
+        if self.limits is not None:
+            from kinematics.trajectory import check_limits
+
+            violations = [
+                v
+                for v in check_limits(trajectory, self.limits)
+                if v.kind in ("velocity", "acceleration")
+            ]
+            bad_rows |= {v.index for v in violations}
+        if not bad_rows:
+            return
+        self.limit_violations += len(bad_rows)
+        self.violations_by_kind["position"] += int(np.count_nonzero(bad_q.any(axis=1)))
+        for kind in ("velocity", "acceleration"):
+            self.violations_by_kind[kind] += len({v.index for v in violations if v.kind == kind})
+        first = min(violations, key=lambda v: v.index) if violations else None
+        what = (
+            f"{first.kind} {first.value:.4g} beyond {first.limit:.4g} on joint {first.joint} "
+            f"at t={first.time:.3f} s"
+            if first is not None
+            else "a position beyond the joint limits"
+        )
+        self.hold()
+        raise LimitViolationError(
+            f"the trajectory breaks the arm's limits at {len(bad_rows)} samples ({what}); "
+            "not started",
+            violations=violations,
         )
 
     def settle(self, q_goal: np.ndarray) -> float:

@@ -54,6 +54,19 @@ class TrackingError(CellError):
         super().__init__(message)
 
 
+class LimitViolationError(CellError):
+    """A trajectory handed to the controller breaks the arm's position, velocity or
+    acceleration limits; the motion is not started (the arm holds where it is).
+
+    Attributes:
+        violations: The offending samples (:class:`kinematics.trajectory.LimitViolation`).
+    """
+
+    def __init__(self, message: str, *, violations=()) -> None:
+        self.violations = list(violations)
+        super().__init__(message)
+
+
 class IllegalTransitionError(CellError):
     """A state-machine trigger that is not allowed from the current state.
 

@@ -214,6 +214,7 @@ class CellRun:
             self.model.q_min,
             self.model.q_max,
             max_tracking_error=config.cycle.max_tracking_error,
+            limits=self.limits,
         )
         from cell.parts import parts_dir
 
@@ -413,6 +414,7 @@ class CellRun:
             "executed_over_planned": median(rec.exec_over_planned),
             "cycles": rec.attempt_cycles,
             "limit_violations": self.controller.limit_violations,
+            "limit_violations_by_kind": dict(self.controller.violations_by_kind),
             "commanded_samples": self.controller.commanded_samples,
             "commanded_q_min": self.controller.q_cmd_min.tolist(),
             "commanded_q_max": self.controller.q_cmd_max.tolist(),

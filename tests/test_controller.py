@@ -1,14 +1,12 @@
 """The joint controller: Ruckig trajectories tracked by PyBullet's motors, a blocked motion
 aborts with TrackingError, and every commanded sample is checked against the limits."""
 
-import contextlib
-
 import numpy as np
 import pytest
 from _cell_fixtures import T_down, panda_cell
 
 from cell.controller import JointController
-from cell.exceptions import CellError, TrackingError
+from cell.exceptions import CellError, LimitViolationError, TrackingError
 from kinematics.ik.base import IKOptions
 from kinematics.trajectory import JointLimits, Trajectory, plan_segment
 
@@ -78,16 +76,53 @@ def test_out_of_limit_samples_are_counted(cell):
     qs[2, 0] = model.q_max[0] + 0.01  # one sample past joint 1's limit
     t = np.arange(n) * world.dt
     bad = Trajectory(t, qs, np.zeros_like(qs), np.zeros_like(qs), np.zeros_like(qs))
-    before = controller.limit_violations
-    # The jump itself trips the tracking watch; the limit check counts before anything moves.
-    with contextlib.suppress(TrackingError):
+    before, sent = controller.limit_violations, controller.commanded_samples
+    # The limit check counts before anything moves, and the motion is not started.
+    with pytest.raises(LimitViolationError):
         controller.execute(bad)
     assert controller.limit_violations == before + 1
+    assert controller.commanded_samples == sent
     world.wait(0.5)
     home = plan_segment(
         np.clip(world.joint_state().q, model.q_min, model.q_max), model.q_home, limits
     )
     controller.execute(home)
+
+
+@pytest.mark.parametrize("kind", ["velocity", "acceleration"])
+def test_velocity_and_acceleration_beyond_the_limits_stop_the_motion(cell, kind):
+    world, model, ik, _, limits = cell
+    checked = JointController(world, model.q_min, model.q_max, limits=limits)
+    q = np.clip(world.joint_state().q, model.q_min, model.q_max)
+    n = 6
+    qs = np.repeat(q[None], n, axis=0)
+    qd, qdd = np.zeros_like(qs), np.zeros_like(qs)
+    if kind == "velocity":
+        qd[3, 1] = 1.5 * limits.v_max[1]
+    else:
+        qdd[3, 1] = -1.5 * limits.a_max[1]
+    t = np.arange(n) * world.dt
+    steps = world.steps
+    with pytest.raises(LimitViolationError) as info:
+        checked.execute(Trajectory(t, qs, qd, qdd, np.zeros_like(qs)))
+    assert world.steps == steps  # nothing was sent
+    assert checked.limit_violations == 1 and checked.violations_by_kind[kind] == 1
+    assert [(v.kind, v.joint, v.index) for v in info.value.violations] == [(kind, 1, 3)]
+    assert isinstance(info.value, CellError) and kind in str(info.value)
+    # A planned motion passes the same checks.
+    q1 = np.clip(q + 0.2, model.q_min, model.q_max)
+    checked.execute(plan_segment(q, q1, limits))
+    checked.execute(plan_segment(np.clip(world.joint_state().q, model.q_min, model.q_max), q,
+                                 limits))  # fmt: skip
+    assert checked.limit_violations == 1
+
+
+def test_limits_of_another_arm_are_refused(cell):
+    world, model, ik, _, limits = cell
+    short = JointLimits(limits.q_min[:3], limits.q_max[:3], limits.v_max[:3], limits.a_max[:3],
+                        limits.j_max[:3])  # fmt: skip
+    with pytest.raises(CellError, match="joints"):
+        JointController(world, model.q_min, model.q_max, limits=short)
 
 
 def test_wrong_shapes_are_refused(cell):

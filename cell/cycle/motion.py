@@ -5,8 +5,9 @@ Where it sits: :class:`PlannedMotionExecutor` is the production
 remove a part; every motion it runs goes through :meth:`PlannedMotionExecutor.execute_motions`,
 the one loop that switches the tool at the end of a motion (grip on ``attach``, release on
 ``detach``), watches the vacuum where the part must stay held, and turns a lost track
-(:class:`~cell.exceptions.TrackingError`) or a lost part (:class:`PartDroppedError`) into a
-:class:`~cell.cycle.ports.MotionStatus`.
+(:class:`~cell.exceptions.TrackingError`), a refused motion
+(:class:`~cell.exceptions.LimitViolationError`) or a lost part (:class:`PartDroppedError`) into
+a :class:`~cell.cycle.ports.MotionStatus`.
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from cell.cycle.ports import (
     PlanOutcome,
     RemoveOutcome,
 )
-from cell.exceptions import CellError, TrackingError
+from cell.exceptions import CellError, LimitViolationError, TrackingError
 
 __all__ = ["ExecOutcome", "PartDroppedError", "PlannedMotionExecutor", "motions_between"]
 
@@ -160,6 +161,11 @@ class PlannedMotionExecutor:
             if record:
                 data = {"contacts": error.contacts} if contacts else {}
                 self.recorder.event("tracking_error", error=error.error, **data)
+            return ExecOutcome(MotionStatus.ABORTED, grip, str(error))
+        except LimitViolationError as error:
+            # The motion was refused before it started: the arm holds where it is, and the
+            # cycle recovers as from a lost track.
+            self.recorder.event("limit_violation", reason=str(error))
             return ExecOutcome(MotionStatus.ABORTED, grip, str(error))
         return ExecOutcome(MotionStatus.DONE, grip)
 
