@@ -249,7 +249,8 @@ class CellRun:
         if motion is None:
             self.motion: MotionExecutor = PlannedMotionExecutor(
                 self.world, config, self.model, self.limits, self.planner, self.controller,
-                self.tool, self.locator, recorder, self.faults,
+                self.tool, self.locator, recorder, self.faults, ik=self.ik,
+                collision=self.collision,
             )  # fmt: skip
         else:
             self.motion = motion(self)
@@ -316,7 +317,8 @@ class CellRun:
         )
 
     def grip_retry_left(self) -> bool:
-        return self.part.grip_retries < 1
+        # on_pick has counted the miss: the first miss leaves one retry.
+        return self.part.grip_retries <= 1
 
     def dropped_part_visible(self) -> bool:
         return self.locator.find() is not None and self.part.recoveries < 2
