@@ -427,6 +427,15 @@ class CellRun:
             "cpu_time_s": cpu,
             "real_time_factor_cpu": sim / cpu if cpu > 0 else None,
             "planning_cpu_ms_median": median(rec.planning_cpu_ms),
+            # Scoring only (ground truth): of the attempts whose commanded rotation was right,
+            # the share where the part ended right (aborted attempts end wrong).
+            "execution_success": _share(
+                [p["ended_right"] for p in rec.placements if p["decided_right"]]
+            ),
+            "placements_decided_right": sum(p["decided_right"] for p in rec.placements),
+            "parts_lost": sum(r["lost"] for r in rec.records),
+            "verdict_ms_median": median(rec.verdict_ms),
+            "by_part": rec.by_part(),
             "memory": str(self.memory_path),
             "fault": self.fault,
         }
@@ -435,6 +444,10 @@ class CellRun:
         self.learner.close()
         self.world.close()
         self.collision.close()
+
+
+def _share(flags: list[bool]) -> float | None:
+    return sum(flags) / len(flags) if flags else None
 
 
 def run_cell(config_path=None, **kwargs) -> dict:

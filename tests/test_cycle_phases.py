@@ -36,9 +36,17 @@ class FakeRecorder:
     def cycle(self, part, kind, cycle_s):
         self.events.append(("cycle", {"kind": kind}))
 
-    def part_done(self, part, outcome):
+    def part_done(self, part, outcome, lost=False):
         self.done.append((part.index, outcome))
-        return {"part": part.index, "outcome": outcome}
+        return {"part": part.index, "outcome": outcome, "lost": lost}
+
+    def placement(self, part, ended_right, reason):
+        if part.decided_right is not None:
+            self.events.append(("placement", {"ended_right": ended_right, "reason": reason}))
+            part.decided_right = None
+
+    def verdict_time(self, ms):
+        pass
 
     def kinds(self):
         return [k for k, _ in self.events]

@@ -5,8 +5,15 @@ Runs the cell headless (cameras included) on a fresh memory and reports the real
 machine does not distort), the median cycle time in simulated seconds by reorientation kind (0,
 90 and 180 degrees of face change, from ground truth), the median planning time of a plan call
 (wall clock, and ``planning_cpu_ms_median`` on CPU time), the limit violations of every
-commanded joint sample, and the executed cycle time over the planned trajectory time. A cycle
-is one attempt: perceive, plan, pick, transfer, place and camera 2's verdict.
+commanded joint sample (positions, velocities, accelerations), and the executed cycle time over
+the planned trajectory time. A cycle is one attempt: perceive, plan, pick, transfer, place and
+camera 2's verdict.
+
+Scored on ground truth (never fed back): ``execution_success`` (of the attempts whose commanded
+rotation was right, the share where the part ended right), ``parts_lost`` (parts neither in the
+reject bin nor taken away at the end of their cycle), ``verdict_ms_median`` (wall time of one
+camera 2 verdict call) and ``by_part`` (per part id: parts, placements, successes, failure
+reasons).
 """
 
 from __future__ import annotations
@@ -65,6 +72,13 @@ def main(args: argparse.Namespace) -> int:
         "sim_time_s": summary["sim_time_s"],
         "wall_time_s": summary["wall_time_s"],
         "arm": summary["arm"],
+        # Scoring only (ground truth): execution given a right decision, parts lost in the
+        # cell, camera 2's verdict time, and every part id's placements and failures.
+        "execution_success": summary["execution_success"],
+        "parts_lost": summary["parts_lost"],
+        "verdict_ms_median": summary["verdict_ms_median"],
+        "by_part": summary["by_part"],
+        "limit_violations_by_kind": summary["limit_violations_by_kind"],
     }
     print(json.dumps(result))
     return 0

@@ -64,6 +64,8 @@ class PartContext:
         reject_reason: Why the part was rejected ("" while it is not).
         truth: Ground truth for scoring only (part type, faces, rest quaternion, kinds).
         truth_outcome: Ground-truth score of the last placement (scoring only).
+        decided_right: Ground truth (scoring only): the current attempt's commanded rotation
+            would bring the target face up at the target yaw; ``None`` between attempts.
         body: The part's simulator body id (ground truth; used to spawn and score).
     """
 
@@ -95,4 +97,5 @@ class PartContext:
     reject_reason: str = ""
     truth: dict = field(default_factory=dict)
     truth_outcome: Any = None
+    decided_right: bool | None = None
     body: int = -1

@@ -118,8 +118,15 @@ class Recorder(Protocol):
     def cycle(self, part: PartContext, kind: str, cycle_s: float) -> None:
         """One attempt's cycle time [s] of rotation kind ``kind``."""
 
-    def part_done(self, part: PartContext, outcome: str) -> dict:
-        """The part's record (written as a ``part_done`` event); returns it."""
+    def part_done(self, part: PartContext, outcome: str, lost: bool = False) -> dict:
+        """The part's record (written as a ``part_done`` event); returns it. ``lost``: ground
+        truth (scoring only), the part is neither in the reject bin nor taken away."""
+
+    def placement(self, part: PartContext, ended_right: bool, reason: str) -> None:
+        """Close the part's open attempt (scoring only): did the part end right?"""
+
+    def verdict_time(self, ms: float) -> None:
+        """Wall time of one camera 2 verdict call [ms]."""
 
 
 class FaultInjector(Protocol):

@@ -68,6 +68,11 @@ class RunRecorder:
         self.window_accuracy: list[float] = []
         self.strip: list[list[np.ndarray]] = []
         self.strip_labels: list[list[str]] = []
+        self.strip_reasons: list[str] = []
+        self.verdict_ms: list[float] = []  # wall clock of each camera 2 verdict call
+        # Every attempt that was planned (scoring only): was the commanded rotation right, did
+        # the part end right, and why not.
+        self.placements: list[dict] = []
 
     def _write(self, record: dict) -> None:
         self.events.write(json.dumps(record, default=json_default) + "\n")
@@ -109,7 +114,25 @@ class RunRecorder:
         if part.attempt_planned_s > 0:
             self.exec_over_planned.append(cycle_s / part.attempt_planned_s)
 
-    def part_done(self, part: PartContext, outcome: str) -> dict:
+    def verdict_time(self, ms: float) -> None:
+        self.verdict_ms.append(float(ms))
+
+    def placement(self, part: PartContext, ended_right: bool, reason: str) -> None:
+        if part.decided_right is None:
+            return
+        self.placements.append(
+            {
+                "part": part.index,
+                "part_type": part.truth.get("part_type"),
+                "decided_right": part.decided_right,
+                "ended_right": bool(ended_right),
+                "reason": reason,
+            }
+        )
+        part.decided_right = None
+
+    def part_done(self, part: PartContext, outcome: str, lost: bool = False) -> dict:
+        self.placement(part, False, "aborted: " + (part.reject_reason or "motion"))
         truth = part.truth_outcome
         true_success = bool(outcome == "success" and truth is not None and truth.success)
         record = {
@@ -123,6 +146,8 @@ class RunRecorder:
             "part_time_s": self.sim_time() - part.t_arrived,
             "planned_s": part.planned_s,
             "truth": part.truth,
+            "reason": "" if outcome == "success" else part.reject_reason,
+            "lost": bool(lost),
         }
         self.planning_ms.extend(part.planning_ms)
         self.planning_cpu_ms.extend(part.planning_cpu_ms)
@@ -133,6 +158,7 @@ class RunRecorder:
         if len(self.strip) < STRIP_PARTS:
             self.strip.append(list(part.strip))
             self.strip_labels.append(list(part.strip_labels))
+            self.strip_reasons.append(record["reason"])
         self.event("part_done", **record)
         self.events.flush()  # a crash loses at most the part in process
         return record
@@ -141,14 +167,45 @@ class RunRecorder:
         (self.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
 
     def write_strip(self) -> None:
-        write_strip(self.strip, self.out)
+        write_strip(self.strip, self.out, self.strip_labels, self.strip_reasons)
+
+    def by_part(self) -> dict:
+        """Per part id: parts, placements (camera 2 verdicts), true successes, and why the
+        others failed (scoring only)."""
+        out: dict[str, dict] = {}
+        for r in self.records:
+            pid = str(r["truth"].get("part_type"))
+            row = out.setdefault(pid, {"parts": 0, "placements": 0, "successes": 0, "failures": {}})
+            row["parts"] += 1
+            row["placements"] += int(r["attempts"])
+            row["successes"] += int(r["true_success"])
+            if not r["true_success"]:
+                why = r["reason"] or "camera 2 said yes, ground truth no"
+                row["failures"][why] = row["failures"].get(why, 0) + 1
+        for p in self.placements:
+            if not p["ended_right"] and p["reason"].startswith("aborted"):
+                row = out.setdefault(
+                    str(p["part_type"]),
+                    {"parts": 0, "placements": 0, "successes": 0, "failures": {}},
+                )
+                row["failures"][p["reason"]] = row["failures"].get(p["reason"], 0) + 1
+        return dict(sorted(out.items()))
 
     def close(self) -> None:
         self.events.close()
 
 
-def write_strip(strip: list[list[np.ndarray]], out: Path) -> None:
-    """``strip.png``: one row per part, its tiles scaled to one height, rows padded."""
+def write_strip(
+    strip: list[list[np.ndarray]],
+    out: Path,
+    labels: list[list[str]] | None = None,
+    reasons: list[str] | None = None,
+) -> None:
+    """``strip.png``: one row per part, its tiles scaled to one height, rows padded.
+
+    ``labels`` name each tile (part, attempt, verdict); ``reasons`` say, on a part's last
+    tile, why it was rejected.
+    """
     import cv2
 
     # Camera 1's and camera 2's images may differ in size (each camera is configured on its
@@ -157,17 +214,36 @@ def write_strip(strip: list[list[np.ndarray]], out: Path) -> None:
 
     def tile(f: np.ndarray) -> np.ndarray:
         if f.shape[0] == height:
-            return f
+            return f.copy()
         width = max(round(f.shape[1] * height / f.shape[0]), 1)
         return cv2.resize(f, (width, height), interpolation=cv2.INTER_AREA)
 
+    def text(img: np.ndarray, line: str, row: int) -> None:
+        scale = max(height / 480.0, 0.3)
+        y = int((row + 1) * 16 * scale / 0.5) if row >= 0 else img.shape[0] - 6
+        for colour, thick in (((0, 0, 0), 3), ((255, 255, 255), 1)):
+            cv2.putText(img, line, (4, y), cv2.FONT_HERSHEY_SIMPLEX, scale, colour, thick,
+                        cv2.LINE_AA)  # fmt: skip
+
     rows = []
-    for frames in strip:
-        frames = [tile(f) for f in frames if f is not None][:STRIP_TILES]
-        if not frames:
+    for k, frames in enumerate(strip):
+        names = labels[k] if labels is not None and k < len(labels) else []
+        tiles = []
+        for i, f in enumerate(frames):
+            if f is None:
+                continue
+            t = tile(f)
+            if i < len(names):
+                text(t, names[i], 0)
+            tiles.append(t)
+        tiles = tiles[:STRIP_TILES]
+        if not tiles:
             continue
-        frames += [np.zeros_like(frames[0])] * (STRIP_TILES - len(frames))
-        rows.append(np.concatenate(frames, axis=1))
+        reason = reasons[k] if reasons is not None and k < len(reasons) else ""
+        if reason:
+            text(tiles[-1], f"rejected: {reason}"[:48], -1)
+        tiles += [np.zeros_like(tiles[0])] * (STRIP_TILES - len(tiles))
+        rows.append(np.concatenate(tiles, axis=1))
     if rows:
         width = max(r.shape[1] for r in rows)
         rows = [np.pad(r, ((0, 0), (0, width - r.shape[1]), (0, 0))) for r in rows]

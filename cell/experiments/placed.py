@@ -83,11 +83,13 @@ class PlacedMotionExecutor:
         return MotionResult(MotionStatus.DONE)
 
     def remove(self, part: PartContext, reason: str) -> RemoveOutcome:
+        # Taken out of the cell by hand (the experiment's shortcut), so it is not lost.
+        if part.body in self.world.parts:
+            self.world.remove_part(part.body)
         return RemoveOutcome(True)
 
     def recover(self) -> None:
         return None
 
     def part_done(self, part: PartContext) -> None:
-        if part.body in self.world.parts:
-            self.world.remove_part(part.body)
+        return None

@@ -22,6 +22,7 @@ def on_plan(env: CycleEnv, part: PartContext) -> str:
         )
         return "infeasible"
     plan = part.plan = outcome.plan
+    _score_decision(env, part)
     part.planned_s += plan.duration
     part.attempt_planned_s += plan.duration
     env.recorder.event(
@@ -39,6 +40,7 @@ def on_pick(env: CycleEnv, part: PartContext) -> str:
     result = env.motion.pick(part)
     if result.status is MotionStatus.ABORTED:
         part.where = Where.LOST
+        part.reject_reason = "lost in pick"
         return "tracking_lost"
     if result.status is MotionStatus.DONE:
         return "gripped"
@@ -59,6 +61,7 @@ def on_transfer(env: CycleEnv, part: PartContext) -> str:
         return "dropped"
     if result.status is not MotionStatus.DONE:
         part.where = Where.LOST
+        part.reject_reason = "lost in transfer"
         return "tracking_lost"
     return "moved"
 
@@ -69,7 +72,24 @@ def on_place(env: CycleEnv, part: PartContext) -> str:
         env.recorder.event("dropped", reason=result.reason, memory=env.learner.memory_digest)
     if result.status is not MotionStatus.DONE:
         part.where = Where.LOST
-        part.reject_reason = result.reason or "lost in place"
+        regrasp = result.reason.startswith("the regrasp")
+        part.reject_reason = result.reason if regrasp else "lost in place"
         return "tracking_lost"
     part.where = Where.PLACED
     return "placed"
+
+
+def _score_decision(env: CycleEnv, part: PartContext) -> None:
+    """Ground truth, scoring only: is the commanded rotation right? An attempt still open
+    (aborted before camera 2 judged it) is closed as an execution failure first."""
+    from cell.cycle.phases.validate import decided_rotation_right
+
+    env.recorder.placement(part, False, "aborted: " + (part.reject_reason or "motion"))
+    world = env.world
+    if part.body not in getattr(world, "parts", ()):
+        part.decided_right = None
+        return
+    R_pick = part.estimate.T_world_part[:3, :3]
+    R_delta = part.decision.R_world_goal @ R_pick.T
+    meta = env.metas[part.truth["part_type"]]
+    part.decided_right = decided_rotation_right(meta, world.part_pose(part.body)[1], R_delta)

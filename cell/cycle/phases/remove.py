@@ -35,10 +35,15 @@ def on_reject(env: CycleEnv, part: PartContext) -> str:
 
 
 def finish_part(env: CycleEnv, part: PartContext, outcome: str) -> dict:
-    """Write the part's record; a part in the bin (or fallen off the cell) leaves the world."""
-    record = env.recorder.part_done(part, outcome)
+    """Write the part's record; a part in the bin (or fallen off the cell) leaves the world.
+
+    Ground truth, for scoring only: a part that is neither in the reject bin nor taken out of
+    the cell by the executor is counted as lost (it lies somewhere in the cell, or fell off it).
+    """
     world = env.world
-    if part.body in world.parts:
+    in_bin = fallen = False
+    present = part.body in world.parts
+    if present:
         xyz, _ = world.part_pose(part.body)
         b = env.config.reject_bin
         in_bin = (
@@ -46,8 +51,10 @@ def finish_part(env: CycleEnv, part: PartContext, outcome: str) -> dict:
             and abs(xyz[1] - b.xy[1]) < b.size_xyz[1] / 2
             and xyz[2] < b.size_xyz[2]
         )
-        if in_bin or xyz[2] < -0.1:
-            world.remove_part(part.body)
+        fallen = xyz[2] < -0.1
+    record = env.recorder.part_done(part, outcome, lost=present and not in_bin)
+    if in_bin or fallen:
+        world.remove_part(part.body)
     env.motion.part_done(part)
     env.parts_done += 1
     return record

@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import time
+
+import numpy as np
+
 from cell.cycle.context import PartContext
 from cell.cycle.env import CycleEnv
 
@@ -21,6 +25,20 @@ def camera2_verdict(env: CycleEnv, part_type: str, frame):
     return env.validator.recognise(part_type, frame)
 
 
+def decided_rotation_right(meta, quat_now, R_delta) -> bool:
+    """Ground truth, for scoring only: would ``R_delta`` (the commanded rotation, world frame)
+    turn the part from its true orientation ``quat_now`` to its target face up at the target
+    yaw (the tolerances of :func:`cell.scoring.score_placement`)?"""
+    from cell.parts import face_tilt_deg, face_yaw, yaw_error_deg
+    from cell.scoring import TILT_TOLERANCE_DEG, YAW_TOLERANCE_DEG
+    from kinematics.rotations import matrix_to_quat_xyzw, quat_xyzw_to_matrix
+
+    quat = matrix_to_quat_xyzw(np.asarray(R_delta) @ quat_xyzw_to_matrix(quat_now))
+    tilt = face_tilt_deg(meta, quat, meta.target_face)
+    yaw_err = yaw_error_deg(meta, meta.target_face, face_yaw(meta, quat, meta.target_face), 0.0)
+    return bool(tilt < TILT_TOLERANCE_DEG and yaw_err < YAW_TOLERANCE_DEG)
+
+
 def on_validate(env: CycleEnv, part: PartContext) -> str:
     from cell.scoring import rotation_kind, score_placement
 
@@ -28,7 +46,9 @@ def on_validate(env: CycleEnv, part: PartContext) -> str:
     world.wait(0.2)
     frame = world.render(config.camera2)
     part.last_frame2 = frame
+    t0 = time.perf_counter()
     verdict = camera2_verdict(env, part.decision.part_type, frame)
+    env.recorder.verdict_time(1000 * (time.perf_counter() - t0))
     # The strip shows camera 2's verdict as a frame: green success, red failure.
     shown = frame.rgb.copy()
     shown[:3], shown[-3:], shown[:, :3], shown[:, -3:] = (
@@ -47,6 +67,7 @@ def on_validate(env: CycleEnv, part: PartContext) -> str:
     part.truth["kinds"] = [*part.truth.get("kinds", []), part.truth["kind"]]
     part.t_validated = world.sim_time
     env.recorder.cycle(part, part.truth["kind"], part.t_validated - part.t_attempt)
+    env.recorder.placement(part, truth.success, "" if truth.success else _why(truth, verdict))
     # The rotation kind of the next attempt is measured from where the part lies now.
     part.truth["quat_rest"] = world.part_pose(part.body)[1].tolist()
     env.recorder.event(
@@ -62,3 +83,12 @@ def on_validate(env: CycleEnv, part: PartContext) -> str:
     )  # fmt: skip
     part.verdict = verdict
     return "judged"
+
+
+def _why(truth, verdict) -> str:
+    """A ground-truth failure's short name (scoring only)."""
+    if not truth.on_station:
+        return "off the station"
+    if truth.tilt_deg >= 15.0:
+        return f"face {truth.face_up} up"
+    return "turned" if verdict.success else "turned (camera 2 saw it)"
