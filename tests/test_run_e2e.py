@@ -7,11 +7,11 @@ import json
 import re
 import sqlite3
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
+from cell.cycle.recorder import write_strip
 from cell.layout import DEFAULT_CELL_CONFIG, load_cell_config
 from cell.run import CellRun, RunOptions
 from cell.state_machine import CELL_TRANSITIONS
@@ -26,8 +26,9 @@ LEGAL = {(src, row.trigger, row.dest) for row in CELL_TRANSITIONS for src in
 ELIMINATE = {"perception": "histogram", "learning": "eliminate"}
 
 
-def _run(tmp_path: Path, config=None, **options):
+def _run(tmp_path: Path, config=None, hooks=(), **options):
     run = CellRun(config or load_cell_config(), RunOptions(out=tmp_path, **options))
+    run.between_parts.extend(hooks)
     try:
         summary = run.run()
     finally:
@@ -92,8 +93,15 @@ def test_panda_three_parts(tmp_path):
 
 
 def test_ur5_two_parts(tmp_path):
-    summary, events = _run(tmp_path, parts=2, seed=5, arm="ur5")
+    seen = []
+
+    def hook(run, parts_done):
+        seen.append((parts_done, len(run.records), run.machine.state))
+
+    summary, events = _run(tmp_path, parts=2, seed=5, arm="ur5", hooks=[hook])
     _check_consistent(summary, events, 2)
+    # Before each part arrives, and once after the last one.
+    assert seen == [(0, 0, "await_part"), (1, 1, "await_part"), (2, 2, "await_part")]
     _check_limits(summary, "ur5")
     assert summary["arm"] == "ur5"
 
@@ -236,8 +244,7 @@ def test_the_strip_takes_cameras_of_different_sizes(tmp_path):
 
     cam1 = np.full((224, 224, 3), 200, np.uint8)
     cam2 = np.full((160, 120, 3), 50, np.uint8)
-    fake = SimpleNamespace(strip=[[cam1, cam2, cam2], [cam1], []], out=tmp_path)
-    CellRun._write_strip(fake)
+    write_strip([[cam1, cam2, cam2], [cam1], []], tmp_path)
     strip = cv2.imread(str(tmp_path / "strip.png"))
     assert strip.shape == (2 * 224, 6 * 224, 3)
     assert strip[10, 10, 0] == 200 and strip[10, 224 + 10, 0] == 50  # scaled, not cropped

@@ -1,0 +1,504 @@
+"""The real motion of the cell: plans through IK and Ruckig, executed by the PyBullet motors.
+
+Where it sits: :class:`PlannedMotionExecutor` is the production
+:class:`~cell.cycle.ports.MotionExecutor`. The phases ask it to plan, pick, transfer, place and
+remove a part; every motion it runs goes through :meth:`PlannedMotionExecutor.execute_motions`,
+the one loop that switches the tool at the end of a motion (grip on ``attach``, release on
+``detach``), watches the vacuum where the part must stay held, and turns a lost track
+(:class:`~cell.exceptions.TrackingError`), a refused motion
+(:class:`~cell.exceptions.LimitViolationError`) or a lost part (:class:`PartDroppedError`) into
+a :class:`~cell.cycle.ports.MotionStatus`.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from cell.cycle.context import PartContext, Where
+from cell.cycle.ports import (
+    FaultInjector,
+    MotionResult,
+    MotionStatus,
+    NullFaultInjector,
+    PlanOutcome,
+    RemoveOutcome,
+)
+from cell.exceptions import CellError, LimitViolationError, TrackingError
+
+__all__ = ["ExecOutcome", "PartDroppedError", "PlannedMotionExecutor", "motions_between"]
+
+
+class PartDroppedError(CellError):
+    """The vacuum sensor lost the part during a motion."""
+
+
+class ExecOutcome(NamedTuple):
+    """What :meth:`PlannedMotionExecutor.execute_motions` did.
+
+    Attributes:
+        status: ``DONE``; ``MISSED`` (a grip at an ``attach`` found nothing; the motions
+            stopped there); ``DROPPED`` (the part was lost while watched; the tool is released,
+            the arm went home); ``ABORTED`` (tracking lost; the arm holds where it is).
+        grip: The last grip's result (``None`` when no motion attached).
+        reason: The drop's or the abort's message.
+    """
+
+    status: MotionStatus
+    grip: Any = None
+    reason: str = ""
+
+
+def motions_between(plan, first: str | None, last_action: str | None) -> list:
+    """The plan's motions from kind ``first`` up to the one whose tool action is given."""
+    out, on = [], first is None
+    for motion in plan.motions:
+        if motion.kind == first:
+            on = True
+        if on:
+            out.append(motion)
+            if last_action is not None and motion.tool_action == last_action:
+                break
+    return out
+
+
+def _never(motion) -> bool:
+    return False
+
+
+def _first_hit(checker, trajectory, step: float) -> float | None:
+    """Time [s] of the first sample of ``trajectory`` that ``checker`` finds colliding."""
+    q = np.asarray(trajectory.q)
+    travel = np.concatenate([[0.0], np.cumsum(np.max(np.abs(np.diff(q, axis=0)), axis=1))])
+    picks = np.flatnonzero(np.diff(np.floor(travel / step)) > 0) + 1
+    for i in [*picks.tolist(), len(q) - 1]:
+        if checker.in_collision(q[i]):
+            return float(trajectory.t[i])
+    return None
+
+
+class PlannedMotionExecutor:
+    """Planned motion: the reorientation planner, the joint controller, the tool.
+
+    Args:
+        world: The :class:`cell.world.CellWorld`.
+        config: The cell layout.
+        model: The arm's kinematic model (tool point included).
+        limits: The arm's joint limits.
+        planner: The :class:`kinematics.reorient.ReorientationPlanner`.
+        controller: The :class:`cell.controller.JointController`.
+        tool: The suction cup or gripper (:mod:`cell.tool`).
+        locator: The vision-only part search (:class:`cell.cycle.locate.PartLocator`).
+        recorder: Where motion events go (``tracking_error``, ``grip``, ...).
+        faults: Fault injection (default: none).
+        ik: The IK solver (the recoveries' straight lifts); default: none (no lift).
+        collision: The collision checker that samples recovery motions (``in_collision(q)``);
+            default: the planner's.
+    """
+
+    labels: dict = {}
+
+    def __init__(
+        self,
+        world,
+        config,
+        model,
+        limits,
+        planner,
+        controller,
+        tool,
+        locator,
+        recorder,
+        faults: FaultInjector | None = None,
+        ik=None,
+        collision=None,
+    ) -> None:
+        self.world = world
+        self.config = config
+        self.model = model
+        self.limits = limits
+        self.planner = planner
+        self.controller = controller
+        self.tool = tool
+        self.locator = locator
+        self.recorder = recorder
+        self.faults = faults if faults is not None else NullFaultInjector()
+        self.ik = ik
+        self.collision = collision if collision is not None else getattr(planner, "collision", None)
+        self.labels = {}
+
+    # ------------------------------------------------------------------ the one loop
+
+    def q(self) -> np.ndarray:
+        """The measured joints, clipped into the model's limits [rad]."""
+        return np.clip(self.world.joint_state().q, self.model.q_min, self.model.q_max)
+
+    def execute_motions(
+        self,
+        motions: list,
+        *,
+        watched: Callable[[Any], bool] = _never,
+        part: PartContext | None = None,
+        contacts: bool = True,
+        record: bool = True,
+    ) -> ExecOutcome:
+        """Run ``motions`` in order, switching the tool at the end of each.
+
+        Args:
+            motions: :class:`kinematics.reorient.Motion` values.
+            watched: Which motions must keep the part held (the vacuum sensor is read after
+                every step of those; a loss raises inside and ends as ``DROPPED``).
+            part: The part whose faults apply (fault injection asks by its index); ``None``:
+                none is injected (only the transfer injects a failing vacuum).
+            contacts: Put the arm's contacts into the ``tracking_error`` event.
+            record: Write the ``tracking_error`` event at all.
+        """
+        grip = None
+        try:
+            for motion in motions:
+                watch = None
+                if watched(motion):
+                    at = self.faults.vacuum_fails_at(part, motion) if part is not None else None
+                    watch = self._watch_hold(at)
+                self.controller.execute(motion.trajectory, watch)
+                if motion.tool_action == "attach":
+                    grip = self.tool.grip(list(self.world.parts))
+                    if not grip.success:
+                        return ExecOutcome(MotionStatus.MISSED, grip)
+                elif motion.tool_action == "detach":
+                    self.tool.release()
+        except PartDroppedError as error:
+            self.tool.release()
+            self.world.wait(0.8)
+            self.home()
+            return ExecOutcome(MotionStatus.DROPPED, grip, str(error))
+        except TrackingError as error:
+            if record:
+                data = {"contacts": error.contacts} if contacts else {}
+                self.recorder.event("tracking_error", error=error.error, **data)
+            return ExecOutcome(MotionStatus.ABORTED, grip, str(error))
+        except LimitViolationError as error:
+            # The motion was refused before it started: the arm holds where it is, and the
+            # cycle recovers as from a lost track.
+            self.recorder.event("limit_violation", reason=str(error))
+            return ExecOutcome(MotionStatus.ABORTED, grip, str(error))
+        return ExecOutcome(MotionStatus.DONE, grip)
+
+    def _watch_hold(self, inject_at: int | None):
+        def watch(k: int) -> None:
+            if inject_at is not None and k == inject_at:
+                self.tool.release()  # fault injection: the vacuum fails
+            if not self.tool.holding:
+                raise PartDroppedError(f"the part was lost {k} steps into the motion")
+
+        return watch
+
+    def home(self, record: bool = True) -> ExecOutcome:  # noqa: C901 - one fallback chain
+        """Back to the home configuration by a collision-checked Ruckig motion.
+
+        The planner's motion home (direct, or raised first) is tried first; when both collide
+        (the arm stopped against something), the tool goes straight up by a checked segment and
+        home from there. When nothing is clear, the arm holds where it is (``ABORTED``): a bare
+        joint move would drag whatever it touches.
+        """
+        from kinematics.exceptions import KinematicsError
+
+        q = self.q()
+        if np.max(np.abs(q - self.model.q_home)) < 1e-3:
+            return ExecOutcome(MotionStatus.DONE)
+        try:
+            motion = self.planner.plan_to_home(q)
+        except KinematicsError as error:
+            lift = self.straight_up(q)
+            if lift is None:
+                if record:
+                    self.recorder.event(
+                        "home_blocked", reasons=getattr(error, "reasons", str(error))
+                    )
+                return ExecOutcome(MotionStatus.ABORTED, None, "the way home is blocked")
+            outcome = self.execute_motions([lift], record=record)
+            if outcome.status is not MotionStatus.DONE:
+                return outcome
+            try:
+                motion = self.planner.plan_to_home(self.q())
+            except KinematicsError:
+                if record:
+                    self.recorder.event("home_blocked", reasons="blocked after the lift")
+                return ExecOutcome(MotionStatus.ABORTED, None, "the way home is blocked")
+        return self.execute_motions([motion], record=record)
+
+    def first_collision(self, trajectory, leaving: bool = True) -> float | None:
+        """Time [s] of the first colliding sample of ``trajectory``, or ``None`` when clear.
+
+        Samples are checked each ``collision_step`` of joint travel (the planner's). With
+        ``leaving``, a motion that starts in collision (a recovery) may leave it: colliding
+        samples before the first clear one are allowed, any later one is not.
+        """
+        if self.collision is None:
+            return None
+        q = np.asarray(trajectory.q)
+        step = getattr(getattr(self.planner, "options", None), "collision_step", 0.05)
+        travel = np.concatenate([[0.0], np.cumsum(np.max(np.abs(np.diff(q, axis=0)), axis=1))])
+        picks = np.flatnonzero(np.diff(np.floor(travel / step)) > 0) + 1
+        escaping = leaving and self.collision.in_collision(q[0])
+        for i in [*picks.tolist(), len(q) - 1]:
+            hit = self.collision.in_collision(q[i])
+            if hit and not escaping:
+                return float(trajectory.t[i])
+            if not hit:
+                escaping = False
+        return None
+
+    def checked_segment(self, kind: str, q_start, q_goal, leaving: bool = True):
+        """A Ruckig segment ``q_start -> q_goal`` as a :class:`Motion`, or ``None`` when it
+        collides or leaves the limits."""
+        from kinematics.exceptions import KinematicsError
+        from kinematics.reorient import Motion
+        from kinematics.trajectory import plan_segment
+
+        try:
+            trajectory = plan_segment(q_start, q_goal, self.limits)
+        except KinematicsError:
+            return None
+        if self.first_collision(trajectory, leaving) is not None:
+            return None
+        return Motion(kind, trajectory, None, None)
+
+    def _part_checker(self, measured):
+        """A collision checker whose world also holds the measured part (its bounding box)."""
+        from cell.collision import ObstacleBox, PyBulletCollisionChecker
+
+        base = self.collision
+        if base is None or not hasattr(base, "obstacles"):
+            return None
+        T = np.asarray(measured.T_world_part, float)
+        half = 0.5 * np.asarray(measured.extents_xyz, float)
+        # The box's world half extents: |R| @ half (the axis-aligned box around it).
+        half_world = np.abs(T[:3, :3]) @ half
+        box = ObstacleBox("part", tuple(T[:3, 3]), tuple(2 * half_world))
+        return PyBulletCollisionChecker(base.arm, [*base.obstacles, box], margin=base.margin)
+
+    def clear_of_part(self, motions: list, measured) -> list | None:
+        """``motions`` with its first (approach) motion checked against the measured part; an
+        approach that hits it is replaced by one through the pre-grasp raised by the planner's
+        ``transfer_via_height``. ``None``: no clear approach."""
+        if not motions or motions[0].tool_action is not None:
+            return motions
+        checker = self._part_checker(measured)
+        if checker is None:
+            return motions
+        try:
+            approach = motions[0]
+            if _first_hit(checker, approach.trajectory, self._step()) is None:
+                return motions
+            from kinematics.exceptions import KinematicsError
+            from kinematics.ik.base import IKOptions
+            from kinematics.reorient import Motion
+            from kinematics.trajectory import plan_chain
+
+            q0, q_pre = approach.trajectory.q[0], approach.trajectory.q[-1]
+            height = getattr(getattr(self.planner, "options", None), "transfer_via_height", 0.12)
+            for h in (height, 2 * height):
+                T_above = self.model.fk(q_pre).copy()
+                T_above[2, 3] += h
+                result = self.ik.solve(T_above, q_pre, IKOptions(time_budget=0.05))
+                if not result.success:
+                    continue
+                try:
+                    trajectory = plan_chain(np.array([q0, result.q, q_pre]), self.limits)
+                except KinematicsError:
+                    continue
+                if _first_hit(checker, trajectory, self._step()) is None:
+                    routed = Motion(approach.kind, trajectory, None, approach.T_world_tool_goal)
+                    self.recorder.event("approach_routed", via_height=h)
+                    return [routed, *motions[1:]]
+            return None
+        finally:
+            checker.close()
+
+    def _step(self) -> float:
+        return getattr(getattr(self.planner, "options", None), "collision_step", 0.05)
+
+    def straight_up(self, q, heights=(0.06, 0.12, 0.2)):
+        """A checked segment that lifts the tool straight up from ``q`` (the lowest clear
+        height of ``heights`` [m]), or ``None``."""
+        if self.ik is None:
+            return None
+        from kinematics.ik.base import IKOptions
+
+        T = self.model.fk(q)
+        for h in heights:
+            T_up = T.copy()
+            T_up[2, 3] += h
+            result = self.ik.solve(T_up, q, IKOptions(time_budget=0.05))
+            if not result.success:
+                continue
+            lift = self.checked_segment("lift", q, result.q)
+            if lift is not None:
+                return lift
+        return None
+
+    # ------------------------------------------------------------------ the phases' motion
+
+    def plan(self, part: PartContext) -> PlanOutcome:
+        from kinematics.exceptions import KinematicsError, NoFeasiblePlanError
+
+        R_pick = part.estimate.T_world_part[:3, :3]
+        R_delta = part.decision.R_world_goal @ R_pick.T
+        t0, c0 = time.perf_counter(), time.thread_time()
+        try:
+            plan = self.planner.plan(part.estimate, [R_delta], self.q())
+        except KinematicsError as error:
+            # NoFeasiblePlanError, or a part pose the planner cannot use (e.g. not resting on
+            # anything it knows): either way, this hypothesis cannot be tried from here.
+            cpu_ms = 1000 * (time.thread_time() - c0)
+            reasons = error.reasons if isinstance(error, NoFeasiblePlanError) else str(error)
+            return PlanOutcome(None, 1000 * (time.perf_counter() - t0), cpu_ms, reasons)
+        return PlanOutcome(plan, 1000 * plan.planning_time, 1000 * (time.thread_time() - c0))
+
+    def pick(self, part: PartContext) -> MotionResult:
+        grasp_motions = motions_between(part.plan, None, "attach")
+        if part.grip_retries > 0:
+            # Retry: back up along the grasp motion (a checked Ruckig segment) and come down
+            # again.
+            grasp = grasp_motions[-1]
+            up = self.checked_segment("retreat", self.q(), grasp.trajectory.q[0])
+            if up is None:
+                self.recorder.event(
+                    "grip", success=False, reason="no clear way back up", retry=True
+                )
+                return MotionResult(MotionStatus.MISSED, "no clear way back up")
+            outcome = self.execute_motions([up, grasp])
+        else:
+            outcome = self.execute_motions(grasp_motions)
+        if outcome.status is MotionStatus.ABORTED:
+            return MotionResult(MotionStatus.ABORTED, outcome.reason)
+        result = outcome.grip
+        self.recorder.event(
+            "grip", success=result.success, distance=result.distance, reason=result.reason
+        )
+        return MotionResult(MotionStatus.DONE if result.success else MotionStatus.MISSED)
+
+    def transfer(self, part: PartContext) -> MotionResult:
+        motions = [m for m in motions_between(part.plan, "lift", None)
+                   if m.kind in ("lift", "transfer")]  # fmt: skip
+        self.faults.before_transfer(part, motions)
+        outcome = self.execute_motions(motions, watched=lambda m: True, part=part)
+        return MotionResult(outcome.status, outcome.reason)
+
+    def place(self, part: PartContext) -> MotionResult:
+        from kinematics.exceptions import KinematicsError
+        from perception.exceptions import PerceptionError
+
+        outcome = self.execute_motions(
+            motions_between(part.plan, "place", None),
+            watched=lambda m: m.tool_action == "detach",
+        )
+        if outcome.status is not MotionStatus.DONE:
+            return MotionResult(outcome.status, outcome.reason)
+        plan = part.plan
+        if plan.needs_regrasp:
+            # Leg 2 of a regrasp: re-measure with camera 2, plan the rest, execute it whole.
+            outcome = self.home()
+            if outcome.status is not MotionStatus.DONE:
+                return MotionResult(outcome.status, outcome.reason)
+            self.world.wait(0.2)
+            t0 = time.perf_counter()
+            try:
+                frame = self.world.render(self.config.camera2)
+                measured = self.locator.perception.locate("camera2", frame)
+                leg2 = self.planner.plan_second_leg(measured, plan, self.q())
+            except (KinematicsError, PerceptionError) as error:
+                # The regrasp cannot finish: the cycle is aborted (no verdict, nothing
+                # learned) and the part is seen afresh where it lies.
+                part.planning_ms.append(1000 * (time.perf_counter() - t0))
+                reasons = getattr(error, "reasons", str(error))
+                self.recorder.event("regrasp_infeasible", reasons=reasons)
+                part.regrasps += 1
+                return MotionResult(MotionStatus.ABORTED, "the regrasp's second leg is infeasible")
+            part.planning_ms.append(1000 * leg2.planning_time)
+            part.regrasps += 1
+            # The planner's world has no part in it: the approach from home to the side of the
+            # part on the pedestal can sweep through it and push it off. Checked here against
+            # the measured part, and routed from above when it does.
+            motions = self.clear_of_part(leg2.motions, measured)
+            if motions is None:
+                self.recorder.event(
+                    "regrasp_infeasible", reasons="the approach sweeps through the part"
+                )
+                return MotionResult(MotionStatus.ABORTED, "the regrasp's approach hits the part")
+            extra = sum(m.trajectory.duration for m in motions) - sum(
+                m.trajectory.duration for m in leg2.motions
+            )
+            part.planned_s += leg2.duration + extra
+            part.attempt_planned_s += leg2.duration + extra
+            outcome = self.execute_motions(
+                motions, watched=lambda m: m.kind in ("lift", "transfer")
+            )
+            if outcome.status is MotionStatus.MISSED:
+                self.recorder.event("grip", success=False, reason=outcome.grip.reason, leg=2)
+                return MotionResult(MotionStatus.ABORTED, "the regrasp's grip missed")
+            if outcome.status is not MotionStatus.DONE:
+                return MotionResult(outcome.status, outcome.reason)
+            part.plan = plan._replace(T_world_part_goal=leg2.T_world_part_goal)
+        outcome = self.home()
+        return MotionResult(outcome.status, outcome.reason)
+
+    def _drop_to_bin(self, part: PartContext, estimate) -> ExecOutcome | None:
+        """Pick the part seen at ``estimate`` and drop it into the bin; ``None`` when no plan."""
+        from kinematics.exceptions import KinematicsError, NoFeasiblePlanError
+
+        b = self.config.reject_bin
+        try:
+            plan = self.planner.plan_reject(estimate, self.q(), b.xy, b.drop_height)
+        except KinematicsError as error:
+            reasons = error.reasons if isinstance(error, NoFeasiblePlanError) else str(error)
+            self.recorder.event("reject_infeasible", reasons=reasons)
+            return None
+        part.planning_ms.append(1000 * plan.planning_time)
+        outcome = self.execute_motions(plan.motions, contacts=False)
+        if outcome.status is MotionStatus.ABORTED:
+            return outcome
+        home = self.home()
+        if home.status is MotionStatus.ABORTED:
+            return home
+        return outcome
+
+    def remove(self, part: PartContext, reason: str) -> RemoveOutcome:
+        if reason == "clear":
+            # Camera 2's verdict frame shows the part where it still lies.
+            estimate = self.locator.locate("camera2", part.last_frame2)
+            if estimate is None:
+                return RemoveOutcome(False, left_in_view=True)
+            outcome = self._drop_to_bin(part, estimate)
+            if outcome is not None and outcome.status is MotionStatus.ABORTED:
+                return RemoveOutcome(False, aborted=True)
+            done = outcome is not None and outcome.status is MotionStatus.DONE
+            return RemoveOutcome(done, left_in_view=not done)
+        done, where = False, None
+        found = self.locator.find()
+        if found is not None:
+            where, frame, estimate = found
+            outcome = self._drop_to_bin(part, estimate)
+            if outcome is not None and outcome.status is MotionStatus.ABORTED:
+                self.tool.release()
+                self.home()
+            done = outcome is not None and outcome.status is MotionStatus.DONE
+        if not done and where == Where.CAMERA1.value:
+            # Out of reach on the belt: the belt carries it off its end.
+            self.world.run_belt()
+            self.world.wait(2.5 * self.world.belt_length / self.config.conveyor.speed)
+            self.world.stop_belt()
+        return RemoveOutcome(done, seen_by=where, left_in_view=not done)
+
+    def recover(self) -> None:
+        self.tool.release()
+        self.faults.clear()
+        self.world.wait(0.5)
+        self.home(record=False)
+
+    def part_done(self, part: PartContext) -> None:
+        return None
