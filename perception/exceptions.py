@@ -66,3 +66,35 @@ class UnknownFaceDescriberError(UnknownDescriberError):
     """A face (2-D image) describer name is not registered (attributes as its base)."""
 
     kind = "face describer"
+
+
+class TargetImageError(PerceptionError, ValueError):
+    """A part type's ``target.png`` cannot be used: unreadable, of another size than camera 2's
+    frames, or showing no part against the empty station.
+
+    Attributes:
+        path: The offending file.
+    """
+
+    def __init__(self, message: str, path: object) -> None:
+        self.path = str(path)
+        super().__init__(f"{self.path}: {message}")
+
+
+class UnknownTargetError(PerceptionError, KeyError):
+    """Camera 2's validator was asked about a part type whose target image it was never given.
+
+    Attributes:
+        name: The part type asked about.
+        choices: The part types it has targets for.
+    """
+
+    def __init__(self, name: str, choices) -> None:
+        self.name = name
+        self.choices = sorted(choices)
+        super().__init__(
+            f"no target image for {name!r}; valid choices: {', '.join(self.choices) or 'none'}"
+        )
+
+    def __str__(self) -> str:  # KeyError would quote the whole message
+        return self.args[0]

@@ -24,7 +24,7 @@ from cell.services import (
     perception_names,
     register_learning,
 )
-from cell.validation import Verdict
+from perception.validation import Verdict
 
 
 @pytest.fixture(scope="module")

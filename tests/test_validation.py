@@ -12,12 +12,13 @@ import pytest
 
 from cell.bench.verdict import run_verdict_benchmark
 from cell.camera import Lighting, render
-from cell.exceptions import CellConfigError, CellError
+from cell.exceptions import CellConfigError
 from cell.layout import load_cell_config
 from cell.parts import load_part_meta
 from cell.parts.stage import PartStage
-from cell.validation import Validator
+from perception.exceptions import InvalidInputError, UnknownTargetError
 from perception.segmentation import Background
+from perception.validation import Validator
 
 PARTS = ("WP3.2", "WP1.2", "WP2.4", "WP2.2")  # rich texture, corner mark, muted patterns
 # Targets whose opposite face is plain: in the target's mark colour (WP1.3: yellow with a navy
@@ -164,9 +165,9 @@ def test_a_face_turned_by_its_symmetry_passes(stage, tmp_path):
 def test_empty_station_and_unknown_target(stage):
     verdict = stage.validator.judge("WP3.2", stage.empty)
     assert not verdict.success and "no part" in verdict.reason
-    with pytest.raises(CellError, match="no target image"):
+    with pytest.raises(UnknownTargetError, match="no target image for 'WP9.9'; valid choices: WP"):
         stage.validator.judge("WP9.9", stage.empty)
-    with pytest.raises(CellError):
+    with pytest.raises(InvalidInputError, match="1.5"):
         Validator(stage.empty, None, threshold=1.5)
 
 
@@ -213,5 +214,5 @@ def test_recognise_says_when_no_target_face_is_up(stage, every_target):
     face = next(f for f in meta.up_faces if f != meta.target_face)
     verdict = every_target.recognise("WP3.2", stage.look("WP3.2", face, 0.4))
     assert not verdict.success and verdict.no_target_up
-    with pytest.raises(CellError, match="no target image"):
+    with pytest.raises(UnknownTargetError, match="no target image"):
         every_target.recognise("WP9.9", stage.empty)

@@ -3,7 +3,7 @@
 Every part of the library is put on the place pedestal of a :class:`~cell.parts.stage.PartStage`
 with each face that can be up (``meta.up_faces``), at yaws :data:`YAWS_DEG` from the face's
 texture up, up to :data:`XY_OFFSET_M` off the station centre (placement is never perfect), and
-camera 2 renders it under the chosen light. :meth:`cell.validation.Validator.judge` decides from
+camera 2 renders it under the chosen light. :meth:`perception.validation.Validator.judge` decides from
 that frame against the part's own ``target.png``; ground truth (the part's orientation, read back
 with the scoring helpers of :mod:`cell.scoring`) labels each case: it should pass when the target
 face is up with its yaw error, modulo the face's symmetry, under ``YAW_TOLERANCE_DEG`` (15 deg;
@@ -111,8 +111,8 @@ def run_verdict_benchmark(
     from cell.parts import face_tilt_deg, face_yaw, load_part_meta, part_ids, yaw_error_deg
     from cell.parts.stage import PartStage
     from cell.scoring import TILT_TOLERANCE_DEG, YAW_TOLERANCE_DEG
-    from cell.validation import Validator
     from perception.segmentation import Background
+    from perception.validation import Validator
 
     if lighting not in LIGHTINGS:
         raise CellConfigError(

@@ -1,0 +1,410 @@
+"""Camera 2's verdict: is the target face up at the target yaw? Decided from images only.
+
+Where it sits: after a placement the arm leaves camera 2's view, camera 2 takes one frame of the
+place station, and :meth:`Validator.judge` compares it with the part type's ``target.png`` (the
+one prior image, rendered from camera 2's viewpoint with the target face up at yaw 0 under
+controlled light). The verdict is the only supervision the learner gets. Ground truth is never
+read here.
+
+Method:
+
+1. **Target.** ``target.png`` minus the cell's own empty-station image (camera 2, controlled
+   light, same scene colours) gives the target's pixels, their centroid and the face's size in
+   normalised image units (pixels divided by the focal length, so a height hypothesis turns it
+   into metres). Its pixels fall into two groups: the *ground* (near the face's dominant colour)
+   and the *salient* pixels (marks and patterns); the most salient of them are its *mark* (a
+   band, a glyph, WP2's corner triangle).
+2. **Frame.** The part's pixels are those standing above the empty station in depth, its top
+   face those within a few millimetres of its highest level. The colours are mapped onto the
+   target's controlled light by the per-channel gain between the frame's station (table and
+   pedestal around the part) and the same pixels of the empty station under controlled light
+   (a median of ratios: rejected parts lying beside the pedestal do not bias it).
+   A channel clipped at full brightness (in the frame or in ``target.png``) is only a lower
+   bound, so colours are compared as intervals.
+3. **Compare.** The frame's top face is moved onto the target's centroid and turned by small
+   angles (placement is never perfect). Colour agreement is measured per pixel (pixels in only
+   one mask disagree; surfaces other than the top face, such as a prism's slanted sides, are
+   lit by an unknown light and are not compared) and averaged within each group apart: the
+   target's ground, its salient pixels, its mark, and the frame's own marks. The score is the
+   lowest of them, so a plain face in the ground's colour (no marks), a plain face in a mark's
+   colour (no ground), a look-alike without the mark, and a face with marks where the target
+   has none all fail. Rotational symmetry of the face needs no special case: a face turned by
+   its symmetry looks like the target, so it scores like it.
+4. **Verdict.** Success when the best score near yaw 0 reaches ``threshold`` and no other yaw
+   looks clearly more like the target. Otherwise the best score over every yaw tells whether
+   the right face is up at the wrong yaw (``best_any_yaw``, ``yaw_offset_deg``).
+
+5. **Whose target.** :meth:`Validator.recognise` (what the cell calls) measures the frame
+   against every part type's target: when another type's target face is clearly the better
+   match, the verdict is about that type (``part_type``), and when no target is up at any yaw
+   it says so (``no_target_up``). The learner learns the part's type from the first and rules
+   the face that is up out from the second.
+
+``cell bench verdict`` measures the verdict over every part, face and yaw against ground truth;
+the threshold in ``urdf/cell.toml`` comes from it.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import NamedTuple
+
+import cv2
+import numpy as np
+
+from perception.exceptions import InvalidInputError, TargetImageError, UnknownTargetError
+
+__all__ = ["Similarity", "TargetImage", "Validator", "Verdict"]
+
+SALIENT_LEVELS = 40.0  # [8-bit levels] distance from the face's ground colour of full saliency
+SALIENT_MIN = 0.5  # saliency from which a target pixel is salient (20 levels off the ground)
+MARK_PERCENTILE = 85.0  # the target's pixels above this saliency percentile are its mark
+COLOUR_SCALE = 25.0  # [8-bit levels] mean colour gap at which agreement falls to 1/e
+TARGET_CLIPPED = 250  # [8-bit levels] a target.png channel this bright may be clipped
+FRAME_CLIPPED = 240  # [8-bit levels] the same for a frame (its sensor noise comes after clipping)
+UNBOUNDED = 1.0e4  # upper bound of a clipped channel (finite: it is interpolated)
+NEAR_ANGLES_DEG = range(-12, 13, 3)  # [deg] turns tried near the target yaw (placement error)
+OTHER_ANGLES_DEG = range(20, 341, 10)  # [deg] turns tried for a part placed at a wrong yaw
+BOX_MARGIN_PX = 3  # the target's box reaches this far beyond its pixels (the dilations' reach)
+TOP_BAND_M = 0.003  # [m] depth below the part's highest level that still is its top face
+
+
+class Verdict(NamedTuple):
+    """Camera 2's verdict.
+
+    Attributes:
+        success: The target face is up at the target yaw (modulo its symmetry).
+        threshold: The score a success needs.
+        score: Best similarity near yaw 0, in [0, 1].
+        best_any_yaw: Best similarity over every yaw.
+        yaw_offset_deg: The yaw [deg] at which the part looks most like the target.
+        reason: Why it failed ("" on success).
+        part_type: Whose target this verdict is about when :meth:`Validator.recognise` found
+            another part type's target face up ("" : the part type that was asked about).
+        no_target_up: :meth:`Validator.recognise` compared the frame with every target and
+            none is up at any yaw.
+    """
+
+    success: bool
+    threshold: float
+    score: float
+    best_any_yaw: float
+    yaw_offset_deg: float
+    reason: str
+    part_type: str = ""
+    no_target_up: bool = False
+
+
+class Similarity(NamedTuple):
+    """What :meth:`Validator.measure` saw, before any threshold.
+
+    Attributes:
+        score: Best similarity near yaw 0, in [0, 1] (the lowest of its groups' agreements).
+        mark: Agreement of the target's mark at that yaw, in [0, 1] (>= ``score``).
+        best_other: Best similarity at any other yaw.
+        other_yaw_deg: The yaw [deg] of the part at ``best_other``, from the target yaw.
+    """
+
+    score: float
+    mark: float
+    best_other: float
+    other_yaw_deg: float
+
+
+class TargetImage(NamedTuple):
+    """A target image prepared for comparison."""
+
+    part_type: str
+    rgb: np.ndarray
+    mask: np.ndarray
+    centroid: tuple[float, float]
+    size_norm: tuple[float, float]  # (long, short) side / focal length
+    yaw_rad: float  # long side's direction from world +x, in [-pi/2, pi/2)
+    square: bool
+    raw_rgb: np.ndarray  # the image as read, unblurred
+    ground: np.ndarray  # (H, W) bool: the target's pixels near the face's dominant colour
+    salient: np.ndarray  # (H, W) bool: the target's other pixels (marks, patterns)
+    mark: np.ndarray  # (H, W) bool: the target's most salient pixels
+    lower: np.ndarray  # (H, W, 3) float32: the blurred image
+    upper: np.ndarray  # (H, W, 3) float32: upper bound of each blurred channel (clipping)
+    box: tuple[int, int, int, int]  # (u0, v0, u1, v1): the part's pixels with a margin
+
+
+def _largest(mask: np.ndarray, min_px: int = 30) -> np.ndarray | None:
+    mask = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    if n <= 1:
+        return None
+    best = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    if stats[best, cv2.CC_STAT_AREA] < min_px:
+        return None
+    return labels == best
+
+
+class _Seen(NamedTuple):
+    """A camera 2 frame prepared for comparison, on the target's light."""
+
+    lower: np.ndarray  # (H, W, 3) float32: each blurred channel's value
+    upper: np.ndarray  # (H, W, 3) float32: its upper bound (UNBOUNDED where clipped)
+    masks: np.ndarray  # (H, W) uint8 bits: 1 the part, 2 its top face, 4 its marks
+    centroid: tuple[float, float]
+    top_px: int  # pixels of the part's top face
+    marked_px: int  # pixels of its marks
+
+
+def _dominant_colour(pixels: np.ndarray) -> np.ndarray:
+    """The most frequent colour of (N, 3) pixels: the median of the fullest 32-level colour bin
+    (a per-channel median of a two-colour face is a colour that no pixel has)."""
+    bins = pixels.astype(np.int32) // 32
+    keys = (bins[:, 0] * 8 + bins[:, 1]) * 8 + bins[:, 2]
+    fullest = np.bincount(keys).argmax()
+    return np.median(pixels[keys == fullest].astype(np.float32), axis=0)
+
+
+class Validator:
+    """Judges camera 2 frames against target images.
+
+    Args:
+        empty_controlled: Camera 2's frame of the empty station under controlled light.
+        background: Camera 2's :class:`perception.segmentation.Background` (for the colour
+            gain and the empty-scene depth).
+        threshold: Score at or above which the placement is a success.
+        min_height: Height above the empty station that counts as part [m].
+    """
+
+    def __init__(self, empty_controlled, background, threshold: float = 0.72,
+                 min_height: float = 0.004) -> None:  # fmt: skip
+        if not 0.0 < threshold < 1.0:
+            raise InvalidInputError(f"validation threshold must be in (0, 1), got {threshold!r}")
+        self.empty = empty_controlled
+        self.background = background
+        self.threshold = float(threshold)
+        self.min_height = float(min_height)
+        self.targets: dict[str, TargetImage] = {}
+        # A face turned by its own symmetry looks the same: yaw 0 wins unless another yaw looks
+        # clearly more like the target.
+        self.yaw_margin = 0.03
+        # Another part type's target must match this much better than the one asked about to
+        # be taken for the part's (correct placements' scores spread by about this much).
+        self.other_type_margin = 0.05
+
+    def add_target(self, part_type: str, path: str | Path) -> TargetImage:
+        """Read one ``target.png`` and prepare it."""
+        image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        if image is None:
+            raise TargetImageError("cannot read the target image", path)
+        rgb = cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+        if rgb.shape != self.empty.rgb.shape:
+            raise TargetImageError(
+                f"the target image is {rgb.shape[:2]}, camera 2 gives {self.empty.rgb.shape[:2]}",
+                path,
+            )
+        diff = np.abs(rgb.astype(np.int16) - self.empty.rgb.astype(np.int16)).max(axis=2)
+        mask = _largest(diff > 20)
+        if mask is None:
+            raise TargetImageError("the target image shows no part against the empty station", path)
+        v, u = np.nonzero(mask)
+        pts = np.stack([u, v], axis=1).astype(np.float32)
+        (_, _), (w, h), angle = cv2.minAreaRect(pts)
+        # minAreaRect's angle is of the side of length w, measured in image axes (u right,
+        # v down). Image up (-v) is world +x and image right (+u) is world -y.
+        theta = math.radians(angle)
+        if h > w:
+            w, h, theta = h, w, theta + math.pi / 2
+        du, dv = math.cos(theta), math.sin(theta)
+        yaw = math.atan2(-du, -dv)  # world (x, y) = (-dv, -du)
+        yaw = (yaw + math.pi / 2) % math.pi - math.pi / 2
+        f = float(self.empty.K[0, 0])
+        blurred = cv2.GaussianBlur(rgb, (5, 5), 0)
+        # Saliency: how far a pixel's colour is from the face's dominant colour.
+        ground = _dominant_colour(blurred[mask])
+        salient = np.abs(blurred.astype(np.float32) - ground).mean(axis=2) / SALIENT_LEVELS
+        salient_px = mask & (salient >= SALIENT_MIN)
+        mark = mask & (salient >= max(np.percentile(salient[mask], MARK_PERCENTILE), 0.25))
+        lower = blurred.astype(np.float32)
+        upper = np.where(lower >= TARGET_CLIPPED, UNBOUNDED, lower).astype(np.float32)
+        target = TargetImage(
+            part_type,
+            blurred,
+            mask,
+            (float(u.mean()), float(v.mean())),
+            ((w + 1.0) / f, (h + 1.0) / f),
+            yaw,
+            abs(w - h) <= 0.12 * w,
+            rgb,
+            mask & ~salient_px,
+            salient_px,
+            mark,
+            lower,
+            upper,
+            (
+                max(u.min() - BOX_MARGIN_PX, 0),
+                max(v.min() - BOX_MARGIN_PX, 0),
+                min(u.max() + 1 + BOX_MARGIN_PX, rgb.shape[1]),
+                min(v.max() + 1 + BOX_MARGIN_PX, rgb.shape[0]),
+            ),
+        )
+        self.targets[part_type] = target
+        return target
+
+    def part_mask(self, frame) -> np.ndarray | None:
+        """The part's pixels in a camera 2 frame (depth above the empty station)."""
+        height = self.background.depth_m - frame.depth_m
+        return _largest(np.isfinite(height) & (height > self.min_height))
+
+    def _score(self, target: TargetImage, seen: _Seen, angle_deg: float) -> tuple[float, float]:
+        """(score, mark agreement) of the frame turned by ``angle_deg`` onto the target."""
+        # The frame is warped onto the target's box only (its pixels outside the box are counted
+        # from the frame's totals): a few times faster than the whole image.
+        x0, y0, x1, y1 = target.box
+        M = cv2.getRotationMatrix2D(seen.centroid, angle_deg, 1.0)
+        M[:, 2] += np.asarray(target.centroid) - np.asarray(seen.centroid) - (x0, y0)
+        size = (x1 - x0, y1 - y0)
+        lower = cv2.warpAffine(seen.lower, M, size, flags=cv2.INTER_LINEAR)
+        upper = cv2.warpAffine(seen.upper, M, size, flags=cv2.INTER_LINEAR, borderValue=UNBOUNDED)
+        masks = cv2.warpAffine(seen.masks, M, size, flags=cv2.INTER_NEAREST)
+        mask, top, marked = masks > 0, (masks & 2) > 0, (masks & 4) > 0
+        box = (slice(y0, y1), slice(x0, x1))
+        t_mask, t_lower, t_upper = target.mask[box], target.lower[box], target.upper[box]
+        # Both colours are intervals (a clipped channel is only a lower bound): the gap is the
+        # distance between the intervals, channel by channel.
+        gap = np.maximum(np.maximum(lower - t_upper, t_lower - upper), 0.0).mean(axis=2)
+        both = mask & t_mask
+        agree = np.where(both, np.exp(-((gap / COLOUR_SCALE) ** 2)), 0.0).astype(np.float32)
+        # A placement a few millimetres off shifts edges by a pixel: each target pixel takes the
+        # best agreement of its neighbours.
+        near = cv2.dilate(agree, np.ones((3, 3), np.uint8))
+        # Target pixels the frame's part does not cover, and pixels of the frame's top face
+        # beyond the target, disagree. Target pixels on or next to the frame's other surfaces (a
+        # prism's slanted sides, a sliver of side that perspective shows off the optical axis)
+        # are not compared: the light on them is unknown and their outline moves with the
+        # placement. Those surfaces beyond the target do not count either.
+        extra = max(seen.top_px - int((top & t_mask).sum()), 0)
+        sides = cv2.dilate((mask & ~top).astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+        compared = ~(t_mask & sides & ~top)
+        ground = target.ground[box] & compared
+        salient = target.salient[box] & compared
+        score = float(near[ground].sum() / max(ground.sum() + extra, 1))
+        if salient.any():
+            score = min(score, float(near[salient].mean()))
+        if seen.marked_px:
+            score = min(score, float(near[marked].sum()) / seen.marked_px)
+        # The mark: the target's most salient pixels (a band, a glyph, the tan mark of WP2) must
+        # be there too, however much else agrees; each mark pixel takes the best agreement
+        # within two pixels (a small mark shifts by a pixel or two).
+        wide = cv2.dilate(agree, np.ones((5, 5), np.uint8))
+        mark_px = target.mark[box] & compared
+        mark = float(wide[mark_px].mean()) if mark_px.any() else 0.0
+        return min(score, mark), mark
+
+    def _gain_to_controlled(self, frame, mask: np.ndarray) -> np.ndarray:
+        """Per-channel gain that maps the frame's light onto the target images' controlled
+        light: the station around the part (table and pedestal top) is seen under both. It is
+        the median of the pixels' ratios, so that whatever is in view now but not in the empty
+        image (rejected parts beside the pedestal, the arm) does not bias it."""
+        far = ~cv2.dilate(mask.astype(np.uint8), np.ones((7, 7), np.uint8)).astype(bool)
+        observed = np.maximum(frame.rgb[far].astype(np.float32), 1.0)
+        reference = self.empty.rgb[far].astype(np.float32)
+        return np.clip(np.median(reference / observed, axis=0), 0.25, 4.0)
+
+    def _seen(self, frame, mask: np.ndarray) -> _Seen:
+        """The frame prepared once for every turn :meth:`_score` tries."""
+        gain = self._gain_to_controlled(frame, mask).astype(np.float32)
+        # The frame's colours on the target's light: a channel that the frame's light clipped
+        # says only that the colour is at least that bright.
+        blurred = cv2.GaussianBlur(frame.rgb, (5, 5), 0).astype(np.float32)
+        lower = blurred * gain
+        upper = np.where(blurred >= FRAME_CLIPPED, UNBOUNDED, lower).astype(np.float32)
+        # The top face: within TOP_BAND_M of the part's nearest level (camera 2 looks straight
+        # down, so depth is height; a median keeps the edges and takes out the depth noise).
+        depth = cv2.medianBlur(frame.depth_m.astype(np.float32), 5)
+        top = mask & (depth <= np.percentile(depth[mask], 1.0) + TOP_BAND_M)
+        # The frame's own marks: top-face pixels far from its dominant colour.
+        ground = _dominant_colour(lower[top])
+        marked = top & (np.abs(lower - ground).mean(axis=2) >= SALIENT_MIN * SALIENT_LEVELS)
+        # The top face is registered on the target's centroid: off the optical axis, perspective
+        # shows more of one side, which moves the whole part's centroid but not its top face's.
+        v, u = np.nonzero(top)
+        centroid = (float(u.mean()), float(v.mean()))
+        masks = mask.astype(np.uint8) | (top.astype(np.uint8) << 1) | (marked.astype(np.uint8) << 2)
+        return _Seen(lower, upper, masks, centroid, int(top.sum()), int(marked.sum()))
+
+    def _target(self, part_type: str) -> TargetImage:
+        if part_type not in self.targets:
+            raise UnknownTargetError(part_type, sorted(self.targets))
+        return self.targets[part_type]
+
+    def measure(self, part_type: str, frame) -> Similarity | None:
+        """How much camera 2's frame looks like ``part_type``'s target (``None``: no part)."""
+        target = self._target(part_type)
+        mask = self.part_mask(frame)
+        if mask is None:
+            return None
+        return self._measure_seen(target, self._seen(frame, mask))
+
+    def _measure_seen(self, target: TargetImage, seen: _Seen) -> Similarity:
+        near, mark = max(self._score(target, seen, a) for a in NEAR_ANGLES_DEG)
+        others = {a: self._score(target, seen, a)[0] for a in OTHER_ANGLES_DEG}
+        best_angle = max(others, key=others.get)
+        best_other = others[best_angle]
+        # Turning the image by +a (counter-clockwise on screen) turns the part by +a about world
+        # z (image up is +x, image left is +y): the part sits at -a from the target yaw.
+        offset = float(((-best_angle + 180) % 360) - 180)
+        return Similarity(near, mark, best_other, offset)
+
+    def objection(self, similarity: Similarity) -> str:
+        """Why the frame is not the target whatever the threshold ("" when the score decides):
+        another yaw looks clearly more like the target."""
+        if similarity.score < similarity.best_other - self.yaw_margin:
+            return f"the target face looks turned by {similarity.other_yaw_deg:.0f} deg"
+        return ""
+
+    def decide(self, similarity: Similarity | None) -> Verdict:
+        """The verdict on a measured similarity (``None``: no part on the station)."""
+        if similarity is None:
+            return Verdict(False, self.threshold, 0.0, 0.0, 0.0, "no part on the place station")
+        near, best_other = similarity.score, similarity.best_other
+        offset = 0.0 if near >= best_other else similarity.other_yaw_deg
+        best = max(near, best_other)
+        if near < self.threshold:
+            reason = f"looks like the target at {near:.2f} (< {self.threshold})"
+            if similarity.mark <= near:
+                reason += ": the target's mark is missing"
+        else:
+            reason = self.objection(similarity)
+            if not reason:
+                return Verdict(True, self.threshold, near, best, 0.0, "")
+        return Verdict(False, self.threshold, near, best, offset, reason)
+
+    def judge(self, part_type: str, frame) -> Verdict:
+        """Camera 2's verdict on a placement of ``part_type``."""
+        return self.decide(self.measure(part_type, frame))
+
+    def recognise(self, part_type: str, frame) -> Verdict:
+        """The verdict on a placement of ``part_type``, after asking whose target face is up.
+
+        A part whose type was guessed wrong may show its own target face, and two part types'
+        targets can look alike turned (WP2.3's and WP2.6's at about 80 deg), so the frame is
+        measured against every target and the best match over any yaw decides:
+
+        * it is ``part_type``'s, or no other is clearly better (by ``other_type_margin``):
+          :meth:`judge`'s verdict;
+        * another type's target is clearly better: that type's verdict, naming it in
+          ``part_type`` (a success, or its face up but turned: a hint for that type);
+        * no target reaches the threshold at any yaw: the verdict says ``no_target_up``.
+        """
+        self._target(part_type)  # an unknown part type is an error, not a "no target up"
+        mask = self.part_mask(frame)
+        if mask is None:
+            return self.decide(None)
+        seen = self._seen(frame, mask)
+        verdicts = {q: self.decide(self._measure_seen(t, seen)) for q, t in self.targets.items()}
+        own = verdicts[part_type]
+        best_type = max(verdicts, key=lambda q: verdicts[q].best_any_yaw)
+        best = verdicts[best_type]
+        if best.best_any_yaw < self.threshold:
+            return own._replace(no_target_up=True)
+        if best_type == part_type or best.best_any_yaw < own.best_any_yaw + self.other_type_margin:
+            return own
+        return best._replace(part_type=best_type)
