@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from kinematics.exceptions import ConfigError
+from learning.exceptions import MemoryFileError as _LearningMemoryFileError
 
 
 class CellError(Exception):
@@ -91,5 +92,5 @@ class UnknownServiceError(CellError):
         )
 
 
-class MemoryFileError(CellError):
-    """The learner's SQLite memory file is corrupt, foreign or cannot be opened."""
+# One MemoryFileError in the project: the learners' memory files are learning's.
+MemoryFileError = _LearningMemoryFileError

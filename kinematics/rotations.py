@@ -29,6 +29,7 @@ from numpy.typing import ArrayLike, NDArray
 from kinematics.exceptions import RotationError
 
 __all__ = [
+    "box_rotations",
     "exp3",
     "invert_T",
     "log3",
@@ -318,3 +319,35 @@ def slerp_matrix(R_start: ArrayLike, R_goal: ArrayLike, s: float) -> NDArray[np.
         raise RotationError("slerp parameter s must be finite", value=s)
     R_start = _as_rotation(R_start, "R_start")
     return R_start @ exp3(s * log3(R_start.T @ _as_rotation(R_goal, "R_goal")))
+
+
+def box_rotations() -> list[NDArray[np.float64]]:
+    """The 24 proper rotations mapping an axis-aligned box frame onto itself, identity first.
+
+    They are the signed permutation matrices of determinant +1 (the rotation group of the cube).
+    Ordered by which box axis ends up on world +z (+z, -z, +x, -x, +y, -y), then by a yaw of 0,
+    90, 180, 270 degrees about world z: ``R = Rz(k * pi / 2) @ R_up``. Hypothesis indices of
+    the rotation learners are positions in this list, so the order is part of the contract.
+
+    Returns:
+        A new list of (3, 3) float arrays with entries in {-1, 0, 1}.
+    """
+    ups = (
+        ((1, 0, 0), (0, 1, 0), (0, 0, 1)),  # +z up
+        ((1, 0, 0), (0, -1, 0), (0, 0, -1)),  # half turn about x: -z up
+        ((0, 0, -1), (0, 1, 0), (1, 0, 0)),  # +x up
+        ((0, 0, 1), (0, 1, 0), (-1, 0, 0)),  # -x up
+        ((1, 0, 0), (0, 0, -1), (0, 1, 0)),  # +y up
+        ((1, 0, 0), (0, 0, 1), (0, -1, 0)),  # -y up
+    )
+    quarter_turns = (
+        ((1, 0, 0), (0, 1, 0), (0, 0, 1)),
+        ((0, -1, 0), (1, 0, 0), (0, 0, 1)),
+        ((-1, 0, 0), (0, -1, 0), (0, 0, 1)),
+        ((0, 1, 0), (-1, 0, 0), (0, 0, 1)),
+    )
+    return [
+        np.array(Rz, dtype=float) @ np.array(R_up, dtype=float)
+        for R_up in ups
+        for Rz in quarter_turns
+    ]

@@ -16,6 +16,7 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from kinematics.exceptions import KinematicsError, RotationError
 from kinematics.rotations import (
+    box_rotations,
     exp3,
     invert_T,
     log3,
@@ -253,3 +254,53 @@ def test_bad_inputs_raise_rotation_error(call, message):
     with pytest.raises(RotationError, match=message) as info:
         call()
     assert isinstance(info.value, KinematicsError) and isinstance(info.value, ValueError)
+
+
+# ---------------------------------------------------------------------- the box rotation group
+
+
+def test_box_rotations_are_the_24_proper_signed_permutations():
+    rotations = box_rotations()
+    assert len(rotations) == 24
+    np.testing.assert_array_equal(rotations[0], np.eye(3))
+    # Independent reference: every signed permutation matrix of determinant +1.
+    reference = set()
+    for perm in ((0, 1, 2), (1, 2, 0), (2, 0, 1), (0, 2, 1), (2, 1, 0), (1, 0, 2)):
+        for signs in np.ndindex(2, 2, 2):
+            M = np.zeros((3, 3))
+            for row, col in enumerate(perm):
+                M[row, col] = -1.0 if signs[row] else 1.0
+            if np.linalg.det(M) > 0:
+                reference.add(M.tobytes())
+    assert {R.tobytes() for R in rotations} == reference
+    for R in rotations:
+        np.testing.assert_allclose(R.T @ R, np.eye(3), atol=0)
+        assert np.linalg.det(R) == pytest.approx(1.0)
+
+
+def test_box_rotations_form_a_group():
+    keys = {R.tobytes() for R in box_rotations()}
+    for A in box_rotations():
+        assert A.T.tobytes() in keys  # inverse
+        for B in box_rotations():
+            assert (A @ B).tobytes() in keys  # closure
+
+
+def test_box_rotations_order_up_axis_then_yaw():
+    # Hypothesis indices are positions in this list: +z, -z, +x, -x, +y, -y up, 4 yaws each.
+    z = np.array([0.0, 0.0, 1.0])
+    ups = [(2, 1.0), (2, -1.0), (0, 1.0), (0, -1.0), (1, 1.0), (1, -1.0)]
+    for index, R in enumerate(box_rotations()):
+        axis, sign = ups[index // 4]
+        box_axis_up = R.T @ z  # the box axis that R maps onto world +z
+        np.testing.assert_array_equal(box_axis_up, sign * np.eye(3)[axis])
+        first = box_rotations()[4 * (index // 4)]
+        yaw = math.atan2(*(R @ np.linalg.inv(first))[[1, 0], 0])
+        assert yaw == pytest.approx(
+            (index % 4) * math.pi / 2 - (2 * math.pi if index % 4 == 3 else 0)
+        )
+
+
+def test_box_rotations_are_fresh_arrays():
+    box_rotations()[0][0, 0] = 5.0
+    assert box_rotations()[0][0, 0] == 1.0

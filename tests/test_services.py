@@ -10,20 +10,22 @@ import numpy as np
 import pytest
 
 from cell.camera import Lighting, render
-from cell.exceptions import MemoryFileError, UnknownServiceError
+from cell.exceptions import UnknownServiceError
 from cell.layout import load_cell_config
 from cell.parts import load_part_meta
 from cell.parts.stage import PartStage
 from cell.services import (
+    LearningService,
     TargetInfo,
-    box_rotations,
-    chroma_histogram,
     learning_names,
     make_learning,
     make_perception,
     perception_names,
     register_learning,
 )
+from kinematics.rotations import box_rotations
+from learning.exceptions import MemoryFileError, RotationInputError
+from learning.rotation.eliminate import EliminateLearner
 from perception.validation import Verdict
 
 
@@ -103,26 +105,10 @@ def test_entry_point_group_adds_a_learner(tmp_path, monkeypatch):
     sys.modules.pop("plugin_learner", None)
 
 
-def test_box_rotations_are_the_24_proper_symmetries():
-    rotations = box_rotations()
-    assert len(rotations) == 24
-    np.testing.assert_allclose(rotations[0], np.eye(3))
-    for R in rotations:
-        np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
-        assert np.linalg.det(R) == pytest.approx(1.0)
-        assert set(np.abs(R).ravel()) == {0.0, 1.0}
-    keys = {tuple(np.rint(R).astype(int).ravel()) for R in rotations}
-    assert len(keys) == 24
-
-
-def test_chroma_histogram_is_normalised():
-    rgb = np.zeros((4, 4, 3), np.uint8)
-    rgb[..., 0] = 200
-    mask = np.ones((4, 4), bool)
-    h = chroma_histogram(rgb, mask)
-    assert h.sum() == pytest.approx(1.0)
-    assert h.max() == pytest.approx(1.0)  # one colour, one bin
-    assert chroma_histogram(rgb, np.zeros((4, 4), bool)).sum() == 0.0
+def test_eliminate_is_a_learning_service_of_learning():
+    # The learner lives in learning/ (no cell import); the cell registers it as its service.
+    assert issubclass(EliminateLearner, LearningService)
+    assert not any(m.startswith("cell") for m in EliminateLearner.__module__.split("."))
 
 
 def _fail(success=False, best=0.1, offset=0.0):
@@ -171,15 +157,16 @@ def test_foreign_or_corrupt_memory_is_refused(tmp_path, scene):
     perception, observations, targets = scene
     garbage = tmp_path / "garbage.sqlite"
     garbage.write_bytes(b"this is not a database at all" * 100)
-    with pytest.raises(MemoryFileError):
+    with pytest.raises(MemoryFileError, match="garbage.sqlite") as info:
         make_learning("eliminate", perception, targets, garbage)
+    assert info.value.path == garbage
     foreign = tmp_path / "foreign.sqlite"
     with sqlite3.connect(foreign) as db:
         db.execute("CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL)")
         db.execute("INSERT INTO meta VALUES ('learner', 'somebody else v9')")
     with pytest.raises(MemoryFileError, match="somebody else"):
         make_learning("eliminate", perception, targets, foreign)
-    with pytest.raises(MemoryFileError):
+    with pytest.raises(RotationInputError, match="at least one target"):
         make_learning("eliminate", perception, [], tmp_path / "none.sqlite")
 
 

@@ -3,11 +3,11 @@
 Every part of the library is put on the place pedestal of a :class:`~cell.parts.stage.PartStage`
 with each face that can be up (``meta.up_faces``), at yaws :data:`YAWS_DEG` from the face's
 texture up, up to :data:`XY_OFFSET_M` off the station centre (placement is never perfect), and
-camera 2 renders it under the chosen light. :meth:`perception.validation.Validator.judge` decides from
-that frame against the part's own ``target.png``; ground truth (the part's orientation, read back
-with the scoring helpers of :mod:`cell.scoring`) labels each case: it should pass when the target
-face is up with its yaw error, modulo the face's symmetry, under ``YAW_TOLERANCE_DEG`` (15 deg;
-the yaws of +-20 deg test that edge).
+camera 2 renders it under the chosen light. :meth:`perception.validation.Validator.judge`
+decides from that frame against the part's own ``target.png``; ground truth (the part's
+orientation, read back with the scoring helpers of :mod:`cell.scoring`) labels each case: it
+should pass when the target face is up with its yaw error, modulo the face's symmetry, under
+``YAW_TOLERANCE_DEG`` (15 deg; the yaws of +-20 deg test that edge).
 
 Cross-type: each part's target face at yaw 0 is judged against every *other* part type's target
 too; all of those should fail.
