@@ -27,7 +27,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
-from importlib.metadata import entry_points
+from importlib.metadata import EntryPoint, entry_points
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -227,14 +227,24 @@ def _eliminate(perception, targets, memory_path) -> EliminateLearner:
 
 # ---------------------------------------------------------------------- registries
 
-_PERCEPTION: dict[str, Any] = {
-    "histogram": lambda **kw: DescriberPerception("histogram", **kw),
-    "mln": lambda **kw: DescriberPerception("mln", **kw),
+# The shipped services are declared like a third-party package's entry points ("module:object"
+# per group) and go through the same loader, so a built-in and a plug-in are one kind of thing
+# and this module never imports the modules that implement them (cell.services_mln imports
+# this one, not the other way round). Perception's face describers (histogram, mln, sift,
+# brisk, orb, zernike, and any from a plug-in) are perception services too
+# (:func:`perception_names`).
+_BUILTIN: dict[str, dict[str, str]] = {
+    PERCEPTION_GROUP: {},
+    LEARNING_GROUP: {
+        "eliminate": "cell.services:_eliminate",
+        "mln": "cell.services_mln:mln_learning",
+        "label-spreading": "cell.services_mln:label_spreading_learning",
+        "self-training": "cell.services_mln:self_training_learning",
+    },
 }
-_LEARNING: dict[str, Any] = {
-    "eliminate": _eliminate,
-    "mln": lambda *a: __import__("cell.services_mln").services_mln.MLNLearningService(*a),
-}
+
+_PERCEPTION: dict[str, Any] = {}
+_LEARNING: dict[str, Any] = {}
 
 
 def register_perception(name: str, factory) -> None:
@@ -247,8 +257,15 @@ def register_learning(name: str, factory) -> None:
     _LEARNING[name] = factory
 
 
+def _builtin(group: str) -> list[EntryPoint]:
+    """The shipped services of ``group`` as entry points."""
+    return [EntryPoint(name, value, group) for name, value in _BUILTIN[group].items()]
+
+
 def _entry_points(group: str, registry: dict) -> None:
-    for ep in entry_points(group=group):
+    """Load the built-ins, then the installed packages' entry points, into ``registry``; a name
+    already there (built-in, or registered in code) wins."""
+    for ep in (*_builtin(group), *entry_points(group=group)):
         if ep.name in registry:
             continue
         obj = ep.load()
@@ -281,6 +298,8 @@ def perception_names() -> list[str]:
 
 
 def learning_names() -> list[str]:
+    """Known learning services: the shipped ones (``eliminate``, ``mln``, ``label-spreading``,
+    ``self-training``), those of installed packages' entry points, and those registered here."""
     _entry_points(LEARNING_GROUP, _LEARNING)
     return sorted(_LEARNING)
 

@@ -14,12 +14,13 @@ facts (:class:`cell.services.TargetInfo`) and a memory path. This adapter turns 
   frame, ``R_world_goal = R_delta @ R_world_part`` (camera 1's estimate: the cell keeps that frame
   by dead reckoning across retries).
 
-Registered names (importing this module registers them): ``mln`` (without prior; meant to be the
-default of ``cell run``) and the Table IV learners ``label-spreading`` and ``self-training``
-(:mod:`learning.rotation.baselines`); and, for Table III, the perception services ``sift``,
-``brisk``, ``orb`` and ``zernike`` (perception's baseline describers in the cell's
-:class:`cell.services.DescriberPerception`). The "with prior" learner needs the face relations,
-which only an experiment can give (:mod:`cell.experiments.converge` builds it).
+Its factories are the shipped learning services ``mln`` (without prior; meant to be the default
+of ``cell run``) and the Table IV learners ``label-spreading`` and ``self-training``
+(:mod:`learning.rotation.baselines`), declared in :mod:`cell.services`' built-in table like a
+plug-in's entry points (importing this module registers nothing). Table III's perception
+services ``sift``, ``brisk``, ``orb`` and ``zernike`` are perception's describers, which every
+describer is. The "with prior" learner needs the face relations, which only an experiment can
+give (:mod:`cell.experiments.converge` builds it).
 """
 
 from __future__ import annotations
@@ -30,17 +31,16 @@ from pathlib import Path
 
 import numpy as np
 
-from cell.services import (
-    Decision,
-    DescriberPerception,
-    LearningService,
-    Observation,
-    perception_names,
-    register_learning,
-    register_perception,
-)
+from cell.services import Decision, LearningService, Observation
 
-__all__ = ["MLNLearningService", "describe_target", "target_faces"]
+__all__ = [
+    "MLNLearningService",
+    "describe_target",
+    "label_spreading_learning",
+    "mln_learning",
+    "self_training_learning",
+    "target_faces",
+]
 
 MAX_INFEASIBLE = 8  # infeasible rotations in one cycle before the part is given up
 _NOMINAL_HEIGHT = 0.035  # [m] lift of the target's pixels above the empty station's depth
@@ -186,26 +186,16 @@ class MLNLearningService(LearningService):
         self.learner.close()
 
 
-def _factory(learner: str):
-    def make(perception, targets, memory_path):
-        return MLNLearningService(perception, targets, memory_path, learner)
-
-    return make
+def mln_learning(perception, targets, memory_path) -> MLNLearningService:
+    """The learning service ``mln`` (seed 000's learner without prior)."""
+    return MLNLearningService(perception, targets, memory_path, "mln")
 
 
-for _name in ("mln", "label-spreading", "self-training"):
-    register_learning(_name, _factory(_name))
+def label_spreading_learning(perception, targets, memory_path) -> MLNLearningService:
+    """The learning service ``label-spreading`` (a Table IV baseline)."""
+    return MLNLearningService(perception, targets, memory_path, "label-spreading")
 
 
-def _perception(describer: str):
-    def make(**kwargs):
-        return DescriberPerception(describer, **kwargs)
-
-    return make
-
-
-# Table III compares the 2-D descriptors inside the same cell: each baseline describer becomes
-# a perception service of that name (the cell ships "histogram" and "mln").
-for _name in ("sift", "brisk", "orb", "zernike"):
-    if _name not in perception_names():
-        register_perception(_name, _perception(_name))
+def self_training_learning(perception, targets, memory_path) -> MLNLearningService:
+    """The learning service ``self-training`` (a Table IV baseline)."""
+    return MLNLearningService(perception, targets, memory_path, "self-training")

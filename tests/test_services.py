@@ -3,6 +3,7 @@
 foreign files refused, nothing written without a verdict)."""
 
 import sqlite3
+import subprocess
 import sys
 import textwrap
 
@@ -62,6 +63,35 @@ def test_registries_list_the_defaults_and_refuse_unknown_names():
     assert "histogram" in info.value.choices
     with pytest.raises(UnknownServiceError):
         make_learning("no_such_learner", None, [], "x.sqlite")
+
+
+def test_builtin_learners_are_listed_without_importing_their_modules():
+    # Built-ins are declared like entry points: cell.services imports no implementation module
+    # (no services <-> services_mln cycle), and every shipped learner is a valid name at once.
+    code = (
+        "import sys, cell.services as s; assert 'cell.services_mln' not in sys.modules; "
+        "print(','.join(s.learning_names()))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split()[-1].split(",") == [
+        "eliminate",
+        "label-spreading",
+        "mln",
+        "self-training",
+    ]
+
+
+@pytest.mark.parametrize(
+    ("option", "choices"),
+    [("--perception", "brisk, histogram, mln"), ("--learning", "eliminate, label-spreading")],
+)
+def test_cell_run_names_the_valid_services(option, choices):
+    cli = "import sys; from cell.cli import main; sys.exit(main(sys.argv[1:]))"
+    out = subprocess.run(
+        [sys.executable, "-c", cli, "run", option, "nope"], capture_output=True, text=True
+    )
+    assert out.returncode == 2
+    assert f"field '{option}'" in out.stderr and "'nope'" in out.stderr and choices in out.stderr
 
 
 def test_register_learning_by_name(tmp_path, scene):
