@@ -92,5 +92,10 @@ class UnknownServiceError(CellError):
         )
 
 
+class PeerUnavailableError(CellError):
+    """A peer IK solver of ``cell bench ik`` cannot run here (not installed, or the arm's tool
+    frame is not a link it can reach); the message says why and the benchmark skips it."""
+
+
 # One MemoryFileError in the project: the learners' memory files are learning's.
 MemoryFileError = _LearningMemoryFileError

@@ -42,6 +42,7 @@ import numpy as np
 import pinocchio as pin
 
 from cell._fds import redirected_fds
+from cell.exceptions import PeerUnavailableError
 from kinematics.arm_config import urdf_root_link, urdf_with_absolute_meshes
 from kinematics.ik import IKOptions, make_ik
 from kinematics.model import RobotModel
@@ -126,10 +127,6 @@ def skipped(note: str) -> dict:
 
 
 # ---------------------------------------------------------------------------------- solvers
-class PeerUnavailableError(Exception):
-    """A peer that cannot run here; the message says why."""
-
-
 @dataclass
 class Contender:
     """One solver in the run: ``solve(T_world_tool) -> (q or None, iterations or None,

@@ -8,6 +8,7 @@ whether learning goes on.
 
 from learning.exceptions import RotationInputError
 from learning.rotation.baselines import BASELINE_NAMES, SemiSupervisedLearner, descriptor_features
+from learning.rotation.eliminate import Decision, EliminateLearner, rotation_hypotheses
 from learning.rotation.inference import (
     Candidate,
     RotationLearner,
@@ -52,6 +53,8 @@ __all__ = [
     "APPLICATION_ID",
     "BASELINE_NAMES",
     "Candidate",
+    "Decision",
+    "EliminateLearner",
     "FaceRecord",
     "HypothesisRecord",
     "LEARNER_NAMES",
@@ -72,6 +75,7 @@ __all__ = [
     "rot_y",
     "rot_z",
     "rotation_angle_deg",
+    "rotation_hypotheses",
     "seed_memory_with_prior",
     "tilts",
 ]
