@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from kinematics.exceptions import ConfigError
+from learning.exceptions import MemoryFileError as _LearningMemoryFileError
 
 
 class CellError(Exception):
@@ -104,5 +105,10 @@ class UnknownServiceError(CellError):
         )
 
 
-class MemoryFileError(CellError):
-    """The learner's SQLite memory file is corrupt, foreign or cannot be opened."""
+class PeerUnavailableError(CellError):
+    """A peer IK solver of ``cell bench ik`` cannot run here (not installed, or the arm's tool
+    frame is not a link it can reach); the message says why and the benchmark skips it."""
+
+
+# One MemoryFileError in the project: the learners' memory files are learning's.
+MemoryFileError = _LearningMemoryFileError
