@@ -3,7 +3,10 @@
 Where it sits: camera frames -> a :class:`FaceDescriber` -> a :class:`FaceDescriptor` (JSON-able,
 stored by learning's memory in SQLite) -> :meth:`FaceDescriber.match` against stored
 descriptors -> ranked :class:`Match` results. Learning uses perception only through this module's
-names and the descriptors' public fields.
+names: the :class:`FaceDescriber` / :class:`FaceDescriptor` bases, and the Protocols below for
+what only some describers offer (key atoms with positions, label alignment, a measured yaw).
+A learner tests a describer or descriptor against a Protocol (``isinstance``, the Protocols are
+runtime-checkable), never by probing for single attributes.
 
 Describers are chosen by name: :func:`make_describer` knows the built-ins (``mln``, ``sift``,
 ``brisk``, ``orb``, ``zernike``, ``histogram``) and every class that third-party packages
@@ -19,7 +22,7 @@ from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
 from importlib import import_module
 from importlib.metadata import entry_points
-from typing import ClassVar, NamedTuple
+from typing import ClassVar, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -32,8 +35,14 @@ __all__ = [
     "ENTRY_POINT_GROUP",
     "FaceDescriber",
     "FaceDescriptor",
+    "KeyAtom",
+    "KeyAtomDescriptor",
+    "KeyFormula",
+    "LabelAligner",
     "Match",
     "SharedAtom",
+    "YawEstimate",
+    "YawEstimator",
     "describer_names",
     "descriptor_from_dict",
     "make_describer",
@@ -75,6 +84,22 @@ class SharedAtom(NamedTuple):
     centroid_candidate_px: tuple[float, float]
     centroid_query_m: tuple[float, float]
     centroid_candidate_m: tuple[float, float]
+
+
+class YawEstimate(NamedTuple):
+    """In-plane rotation that takes the query's key atoms onto the reference's.
+
+    Attributes:
+        yaw_rad: Angle about world +z with R(yaw) c_query ~ c_reference, in (-pi, pi] [rad].
+        n_pairs: Shared key atoms used (0 for the footprint fallback).
+        residual_m: RMS distance of the rotated query centroids to the reference's [m].
+        ambiguous: True for the fallback from the footprints' long axes (known modulo pi).
+    """
+
+    yaw_rad: float
+    n_pairs: int
+    residual_m: float
+    ambiguous: bool
 
 
 class Match(NamedTuple):
@@ -163,6 +188,95 @@ class FaceDescriber(ABC):
 
     def descriptor_from_dict(self, d: dict) -> FaceDescriptor:
         return self.descriptor_type.from_dict(d)
+
+
+@runtime_checkable
+class KeyAtom(Protocol):
+    """A key atom of one frame: a colour segment with its place on the object.
+
+    Attributes:
+        label: Colour label.
+        area_px: Area [px].
+        centroid_m: Centroid relative to the object centre on the table plane, world (x, y) [m].
+        rgb: Mean colour [8-bit levels].
+    """
+
+    @property
+    def label(self) -> int: ...
+
+    @property
+    def area_px(self) -> int: ...
+
+    @property
+    def centroid_m(self) -> tuple[float, float]: ...
+
+    @property
+    def rgb(self) -> tuple[float, float, float]: ...
+
+
+@runtime_checkable
+class KeyFormula(Protocol):
+    """A weighted formula of a descriptor and its representative key atom.
+
+    Attributes:
+        label: The key atom's colour label.
+        weight: The formula's learned weight (its reliability, seed 000 §IV).
+        atom: The representative key atom (genuine frame if seen there).
+    """
+
+    @property
+    def label(self) -> int: ...
+
+    @property
+    def weight(self) -> float: ...
+
+    @property
+    def atom(self) -> KeyAtom: ...
+
+
+@runtime_checkable
+class KeyAtomDescriptor(Protocol):
+    """A descriptor that keeps its key atoms per frame (the MLN descriptor): what learning's
+    eq. 9 displacement vectors and colour-layout evidence read.
+
+    Attributes:
+        geometry: The object's geometry in the genuine frame.
+        formulas: Weighted formulas, each with its representative key atom.
+        frames: Key atoms of every frame used, in frame order; the frames other than the
+            genuine one are the serial (oblique) arrival views and may show side faces.
+        genuine: Index into ``frames`` of the genuine frame.
+        label_stats: Per label, (area share, ...) over the series; only the share (index 0) is
+            part of this contract.
+    """
+
+    @property
+    def geometry(self) -> ObjectGeometry: ...
+
+    @property
+    def formulas(self) -> Sequence[KeyFormula]: ...
+
+    @property
+    def frames(self) -> Sequence[Sequence[KeyAtom]]: ...
+
+    @property
+    def genuine(self) -> int: ...
+
+    @property
+    def label_stats(self) -> dict[int, tuple[float, ...]]: ...
+
+
+@runtime_checkable
+class LabelAligner(Protocol):
+    """A describer that maps a query's colour labels onto a candidate's (soft grounding)."""
+
+    def align(self, query: FaceDescriptor, candidate: FaceDescriptor) -> dict[int, int]: ...
+
+
+@runtime_checkable
+class YawEstimator(Protocol):
+    """A describer that measures the in-plane yaw between two of its descriptors."""
+
+    def relative_yaw(self, query: FaceDescriptor, reference: FaceDescriptor) -> YawEstimate: ...
 
 
 def register_describer(name: str) -> Callable[[type[FaceDescriber]], type[FaceDescriber]]:

@@ -66,6 +66,7 @@ from perception.base import (
     FaceDescriptor,
     Match,
     SharedAtom,
+    YawEstimate,
     register_describer,
 )
 from perception.exceptions import InvalidInputError
@@ -193,22 +194,6 @@ class CoCluster(NamedTuple):
 
     index: int
     kl: float
-
-
-class YawEstimate(NamedTuple):
-    """In-plane rotation that takes the query's key atoms onto the reference's.
-
-    Attributes:
-        yaw_rad: Angle about world +z with R(yaw) c_query ~ c_reference, in (-pi, pi] [rad].
-        n_pairs: Shared key atoms used (0 for the footprint fallback).
-        residual_m: RMS distance of the rotated query centroids to the reference's [m].
-        ambiguous: True for the fallback from the footprints' long axes (known modulo pi).
-    """
-
-    yaw_rad: float
-    n_pairs: int
-    residual_m: float
-    ambiguous: bool
 
 
 def _pair(a: int, b: int) -> tuple[int, int]:
@@ -964,6 +949,13 @@ class MLNDescriber(FaceDescriber):
         """Rank candidates by similarity (eq. 8), with the shared key atoms of each."""
         ranked = super().match(query, candidates)
         return [m._replace(shared=self.shared_atoms(query, candidates[m.index])) for m in ranked]
+
+    def relative_yaw(self, query: MLNDescriptor, reference: MLNDescriptor) -> YawEstimate:
+        """In-plane yaw between two descriptors (:func:`relative_yaw`; the
+        :class:`perception.base.YawEstimator` interface)."""
+        self._check(query, "query")
+        self._check(reference, "reference")
+        return relative_yaw(query, reference)
 
     def co_clusters(
         self,

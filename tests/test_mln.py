@@ -269,3 +269,29 @@ def test_yaw_against_a_prior_image_without_depth(describer, backgrounds):
     seen = describer.describe([synth.render_face(paint, size, yaw=0.7)], backgrounds[0.3])
     est = relative_yaw(seen, prior)
     assert abs(est.yaw_rad + 0.7) < 0.05
+
+
+def test_mln_meets_the_protocols_learning_reads(describer, gallery):
+    from perception.base import (
+        KeyAtom,
+        KeyAtomDescriptor,
+        KeyFormula,
+        LabelAligner,
+        YawEstimator,
+        make_describer,
+    )
+
+    d = gallery["bars"]
+    assert isinstance(d, KeyAtomDescriptor)
+    assert all(isinstance(f, KeyFormula) and isinstance(f.atom, KeyAtom) for f in d.formulas)
+    assert all(isinstance(a, KeyAtom) for atoms in d.frames for a in atoms)
+    assert isinstance(describer, LabelAligner) and isinstance(describer, YawEstimator)
+    turned = gallery["bars"]
+    assert describer.relative_yaw(d, turned) == relative_yaw(d, turned)
+    histogram = make_describer("histogram")
+    assert not isinstance(histogram, LabelAligner) and not isinstance(histogram, YawEstimator)
+
+
+def test_relative_yaw_method_refuses_other_descriptors(describer, gallery):
+    with pytest.raises(InvalidInputError, match="reference"):
+        describer.relative_yaw(gallery["bars"], object())

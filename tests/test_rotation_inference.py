@@ -21,7 +21,7 @@ from learning.rotation import (
     rotation_angle_deg,
     tilts,
 )
-from learning.rotation.inference import _tilt_bringing_up
+from learning.rotation.evidence import tilt_bringing_up
 from perception.base import make_describer
 from perception.pose import PartEstimate
 from perception.segmentation import Background
@@ -117,7 +117,7 @@ def test_tilts_are_rotations_and_bring_the_named_axis_up():
             assert abs(up[t.up_axis]) == pytest.approx(1.0)
     for axis in (0, 1):
         for sign in (1, -1):
-            tilt = next(t for t in tilts() if t.name == _tilt_bringing_up(axis, sign))
+            tilt = next(t for t in tilts() if t.name == tilt_bringing_up(axis, sign))
             e = np.zeros(3)
             e[axis] = sign
             assert np.allclose(tilt.R @ e, [0.0, 0.0, 1.0])

@@ -8,9 +8,10 @@ whether learning goes on.
 
 from learning.exceptions import RotationInputError
 from learning.rotation.baselines import BASELINE_NAMES, SemiSupervisedLearner, descriptor_features
-from learning.rotation.inference import (
+from learning.rotation.costs import CostWeights
+from learning.rotation.hypotheses import (
     Candidate,
-    RotationLearner,
+    HypothesisId,
     TargetFace,
     Tilt,
     in_plane_yaws,
@@ -19,6 +20,7 @@ from learning.rotation.inference import (
     rot_z,
     tilts,
 )
+from learning.rotation.inference import RotationLearner
 from learning.rotation.memory import (
     APPLICATION_ID,
     SCHEMA_VERSION,
@@ -52,7 +54,9 @@ __all__ = [
     "APPLICATION_ID",
     "BASELINE_NAMES",
     "Candidate",
+    "CostWeights",
     "FaceRecord",
+    "HypothesisId",
     "HypothesisRecord",
     "LEARNER_NAMES",
     "PriorFace",

@@ -1,0 +1,165 @@
+"""The cost terms of the rotation learner's inference, with every weight in one place.
+
+Where it sits: :meth:`learning.rotation.inference.RotationLearner.infer` adds these terms for each
+(part type, tilt, yaw) hypothesis of an unknown face; the eq. 9 evidence that also enters the cost
+is :mod:`learning.rotation.evidence`'s. Lower cost is better. The terms:
+
+* size: the new top face against the target face's size at the new height; once a part type has
+  a known face, also the whole box (:func:`size_cost`, :func:`known_dims_cost`);
+* object and colour: colour-label overlap with a part type's target and known faces, and the
+  chromaticity-histogram distance to the target image;
+* tilt prior: tilts that fit only prisms when the image shows a box, or that put an edge up;
+* eq. 11 over part types: each rejection under a part type in this cycle removes one face.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from learning.exceptions import RotationInputError
+
+__all__ = [
+    "CostWeights",
+    "box_from_views",
+    "elimination_cost",
+    "known_dims_cost",
+    "size_cost",
+    "square_footprint",
+    "tilt_kind_costs",
+]
+
+
+@dataclass(frozen=True)
+class CostWeights:
+    """Every weight and cap of the inference's cost (one hypothesis' cost is their sum).
+
+    Attributes:
+        size_sigma: Relative size error of the new top face that costs 1/2.
+        dims_sigma_m: Whole-box size error that costs 1/2 once a part type has a known face [m].
+        colour_weight: Weight of the chromaticity-histogram distance to the target image.
+        object_weight: Weight of the co-cluster evidence (colour-label overlap with a part
+            type's target and known faces, seed 000 §II).
+        evidence_weight: Weight of the eq. 9 votes of shared key atoms.
+        yaw_cost: Extra cost of each further yaw variant of a tilt: camera 2 tells "right face,
+            turned" from "wrong face", so the other yaws come after every tilt's first.
+        max_size_cost: Cap of the size term: target silhouettes of prisms lose their shaded
+            slanted sides, so a large mismatch is evidence, not proof.
+        max_dims_err: Whole-box error [in ``dims_sigma_m``] beyond which a known size costs no
+            more (a known face's stored geometry can be off: a prism's cap).
+        prism_size_factor: ``size_sigma`` is this much looser for prisms.
+        prism_side_cost: Extra cost of a lying prism's sixth turns when the image shows no prism.
+        prism_cap_cost: Extra cost of a standing prism's tilts when the image shows no prism.
+        prism_cap_seen_cost: The same when the image shows a standing prism.
+        wrong_tilt_cost: A tilt that puts an edge up (it rolls on release) or turns a lying
+            prism off its axis.
+        top_share_like_target: Share of key atoms with the target descriptor from which the top
+            face may be the target face.
+        top_not_target_cost: Extra cost of keeping a top face that shares none.
+        measured_yaw_bonus: The target face is up and the shared atoms measured its yaw: that
+            hypothesis comes before the tilt's footprint yaws.
+        up_faces: Faces a part type is assumed to have in eq. 11's per-type elimination.
+
+    Raises:
+        RotationInputError: A sigma <= 0, a negative weight or cap, or ``up_faces < 2``.
+    """
+
+    size_sigma: float = 0.05
+    dims_sigma_m: float = 0.002
+    colour_weight: float = 0.5
+    object_weight: float = 2.0
+    evidence_weight: float = 2.0
+    yaw_cost: float = 3.0
+    max_size_cost: float = 8.0
+    max_dims_err: float = 2.5
+    prism_size_factor: float = 2.5
+    prism_side_cost: float = 3.0
+    prism_cap_cost: float = 3.5
+    prism_cap_seen_cost: float = 0.5
+    wrong_tilt_cost: float = 3.0
+    top_share_like_target: float = 0.3
+    top_not_target_cost: float = 2.0
+    measured_yaw_bonus: float = 0.5
+    up_faces: int = 6
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.name == "up_faces":
+                if not isinstance(v, int) or isinstance(v, bool) or v < 2:
+                    raise RotationInputError(f"up_faces must be an integer >= 2, got {v!r}")
+                continue
+            if not isinstance(v, int | float) or isinstance(v, bool) or not math.isfinite(v):
+                raise RotationInputError(f"{f.name} must be a finite number, got {v!r}")
+            positive = f.name in ("size_sigma", "dims_sigma_m", "prism_size_factor",
+                                  "top_share_like_target")  # fmt: skip
+            if positive and not v > 0:
+                raise RotationInputError(f"{f.name} must be > 0, got {v!r}")
+            if not v >= 0:
+                raise RotationInputError(f"{f.name} must be >= 0, got {v!r}")
+
+
+def tilt_kind_costs(w: CostWeights, prism_side: bool, prism_cap: bool) -> dict[str, float]:
+    """Extra cost per tilt kind, given what the image says the part is."""
+    return {
+        "box": 0.0,
+        "prism-side": 0.0 if prism_side else w.prism_side_cost,
+        "prism-cap": w.prism_cap_seen_cost if prism_cap else w.prism_cap_cost,
+    }
+
+
+def size_cost(w: CostWeights, sides: tuple[float, float], want: tuple[float, float],
+              prism: bool) -> float:  # fmt: skip
+    """The new top face's (a, b) sides [m] against the target's (long, short) at its height."""
+    a, b = sides
+    sigma = w.size_sigma * (w.prism_size_factor if prism else 1.0)
+    err = max(abs(max(a, b) - want[0]) / want[0], abs(min(a, b) - want[1]) / want[1])
+    return min((err / sigma) ** 2 / 2, w.max_size_cost)
+
+
+def known_dims_cost(w: CostWeights, dims_sorted: np.ndarray, known_sorted: np.ndarray) -> float:
+    """Whole-box size against a part type's known box (both sorted) [m], capped."""
+    err = float(np.abs(dims_sorted - known_sorted).max()) / w.dims_sigma_m
+    return min(err, w.max_dims_err) ** 2 / 2
+
+
+def elimination_cost(w: CostWeights, rejected: int) -> float:
+    """Eq. 11 over part types: ``rejected`` faces of ``up_faces`` ruled out, -log((n - k) / n)."""
+    k = min(rejected, w.up_faces - 1)
+    return -math.log((w.up_faces - k) / w.up_faces)
+
+
+def square_footprint(descriptor, tolerance: float = 0.12) -> bool:
+    """The descriptor's footprint has sides within ``tolerance`` of each other."""
+    if descriptor is None:
+        return False
+    length, width = float(descriptor.geometry.size_m[0]), float(descriptor.geometry.size_m[1])
+    return abs(length - width) <= tolerance * max(length, width)
+
+
+def box_from_views(top: np.ndarray, R_pick: np.ndarray, descriptor) -> tuple:
+    """The part's box in the estimated frame, and whether it looks like a prism.
+
+    The estimate measures the top face; the descriptor's footprint (every part pixel on the
+    table plane) is wider when slanted sides show (a prism lying on a side: its top is a ridge
+    or a narrow flat). A footprint that fills its rectangle poorly (hexagon 0.75, triangle 0.5)
+    is a prism standing on a cap.
+
+    Returns:
+        (extents, prism_side, prism_cap).
+    """
+    extents = np.array(top, float)
+    if descriptor is None:
+        return extents, False, False
+    g = descriptor.geometry
+    length, width = float(g.size_m[0]), float(g.size_m[1])
+    est_yaw = math.atan2(R_pick[1, 0], R_pick[0, 0])
+    along = abs(math.cos(float(g.yaw_rad) - est_yaw)) >= math.sqrt(0.5)
+    fx, fy = (length, width) if along else (width, length)
+    extents[0], extents[1] = max(extents[0], fx), max(extents[1], fy)
+    prism_side = top[0] * top[1] < 0.75 * extents[0] * extents[1]
+    fill = float(g.area_m2) / max(length * width, 1e-12)
+    prism_cap = not prism_side and fill < 0.85
+    return extents, bool(prism_side), bool(prism_cap)

@@ -1,0 +1,160 @@
+"""Evidence from camera 1's descriptor for the rotation learner (seed 000 §II, §IV eq. 9).
+
+Where it sits: :mod:`learning.rotation.inference` asks this module what the query descriptor
+says about a hypothesis: the in-plane yaw between two descriptors, the eq. 9 votes of the key
+atoms shared with a part type's target descriptor, and the colour-label overlap (co-cluster)
+with a part type's known faces. It reads perception only through the Protocols of
+:mod:`perception.base` (:class:`~perception.base.KeyAtomDescriptor`,
+:class:`~perception.base.LabelAligner`, :class:`~perception.base.YawEstimator`); a describer or
+descriptor without them gives no such evidence, and the footprint still gives a yaw.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+
+import numpy as np
+
+from perception.base import FaceDescriber, KeyAtomDescriptor, LabelAligner, YawEstimator
+
+__all__ = [
+    "descriptor_yaw",
+    "eq9_votes",
+    "label_mapping",
+    "label_shares",
+    "object_overlap",
+    "tilt_bringing_up",
+]
+
+
+def label_mapping(describer, query, reference) -> dict[int, int]:
+    """The describer's map of the query's colour labels onto the reference's ({} without one)."""
+    return describer.align(query, reference) if isinstance(describer, LabelAligner) else {}
+
+
+def descriptor_yaw(describer, query, stored) -> tuple[float, bool]:
+    """In-plane yaw taking ``query``'s view onto ``stored``'s [rad], and whether it is known
+    only modulo a half turn (the footprints' long axes)."""
+    if (
+        isinstance(describer, FaceDescriber)
+        and isinstance(describer, YawEstimator)
+        and isinstance(query, describer.descriptor_type)
+        and isinstance(stored, describer.descriptor_type)
+    ):
+        est = describer.relative_yaw(query, stored)
+        return float(est.yaw_rad), bool(est.ambiguous)
+    yaw = float(stored.geometry.yaw_rad - query.geometry.yaw_rad)
+    return (yaw + math.pi / 2) % math.pi - math.pi / 2, True
+
+
+def label_shares(descriptor) -> dict[int, float] | None:
+    """Each colour label's share of the object's area over the series (None without atoms)."""
+    if not isinstance(descriptor, KeyAtomDescriptor):
+        return None
+    return {int(k): float(v[0]) for k, v in descriptor.label_stats.items()}
+
+
+def object_overlap(describer, descriptor, references: dict[str, Iterable]) -> dict[str, float]:
+    """Per part type, the best colour-label overlap of ``descriptor`` with its references (the
+    target descriptor and the identified faces O^C): sum over labels of min(area shares), after
+    mapping the query's labels onto each reference's."""
+    share_q = label_shares(descriptor)
+    if share_q is None:
+        return {}
+    out = {}
+    for part_type, ds in references.items():
+        best = 0.0
+        for d in ds:
+            share_r = label_shares(d)
+            if share_r is None:
+                continue
+            mapping = label_mapping(describer, descriptor, d)
+            mapped: dict[int, float] = {}
+            for label, v in share_q.items():
+                m = mapping.get(label, label)
+                mapped[m] = mapped.get(m, 0.0) + v
+            best = max(best, sum(min(v, share_r.get(k, 0.0)) for k, v in mapped.items()))
+        out[part_type] = best
+    return out
+
+
+def tilt_bringing_up(axis: int, sign: int) -> str:
+    """Name of the quarter-turn tilt that brings estimated axis ``sign * e_axis`` up."""
+    # rot_y(-90) takes +x to +z, rot_y(+90) takes -x up; rot_x(a) e_y = (0, cos a, sin a):
+    # a = +90 puts +y on +z.
+    if axis == 0:
+        return "y-90" if sign > 0 else "y+90"
+    return "x+90" if sign > 0 else "x-90"
+
+
+def eq9_votes(describer, descriptor, target_descriptor, R_pick: np.ndarray, extents) -> dict:
+    """Eq. 9 votes of the key atoms shared with the target descriptor.
+
+    Atoms of the genuine frame shared with the target vote for "the target face is up" (by
+    their area share) and, when they carry it, their Procrustes angle is the yaw. An atom that
+    an oblique arrival frame shows beyond the top face, with a target colour the top face
+    lacks, votes for the quarter-turn tilt that brings that side up (the side facing -V^in).
+
+    Returns:
+        ``{"tilt": {tilt name: vote}, "psi": yaw or None, "vectors": (...)}``; the vectors are
+        (label, weight, V = V^T - V^in) of the heaviest shared atoms, for the logs.
+    """
+    votes: dict[str, float] = {}
+    out = {"tilt": votes, "psi": None, "vectors": ()}
+    T = target_descriptor
+    if (
+        T is None
+        or not isinstance(descriptor, KeyAtomDescriptor)
+        or type(T) is not type(descriptor)
+    ):
+        return out
+    frames = descriptor.frames
+    target_labels = {f.label: f for f in T.formulas}
+    if not target_labels:
+        return out
+    mapping = label_mapping(describer, descriptor, T)
+    genuine = descriptor.genuine
+    half = extents[:2] / 2
+    top_area = 0.0
+    shared_area = 0.0
+    vectors = []
+    t_area = sum(f.atom.area_px for f in T.formulas) or 1.0
+    for k, atoms in enumerate(frames):
+        for a in sorted(atoms, key=lambda a: -a.area_px):
+            label = mapping.get(a.label, a.label)
+            uv = R_pick[:2, :2].T @ np.asarray(a.centroid_m)  # estimated-frame (x, y)
+            beyond = np.abs(uv) / np.maximum(half, 1e-3)
+            on_side = bool(beyond.max() > 0.8) and k != genuine
+            if k == genuine:
+                top_area += a.area_px
+                if label in target_labels:
+                    f = target_labels[label]
+                    shared_area += min(a.area_px, f.atom.area_px * 1.0)
+                    V = np.asarray(f.atom.centroid_m) - np.asarray(a.centroid_m)  # eq. 9
+                    vectors.append((label, float(f.weight), tuple(np.round(V, 4))))
+            elif (
+                on_side
+                and label in target_labels
+                and label not in {mapping.get(b.label, b.label) for b in frames[genuine]}
+            ):
+                # A side face shows a target colour the top face lacks: the side facing
+                # -V^in (away from the centre) is a candidate target face.
+                axis = int(np.argmax(beyond))
+                sign = 1 if uv[axis] > 0 else -1
+                name = tilt_bringing_up(axis, sign)
+                w = a.area_px / t_area
+                votes[name] = votes.get(name, 0.0) + min(w * 4, 1.0)
+                f = target_labels[label]
+                V = np.asarray(f.atom.centroid_m) - np.asarray(a.centroid_m)
+                vectors.append((label, float(f.weight), tuple(np.round(V, 4))))
+    if top_area > 0:
+        top_share = min(shared_area / max(top_area, 1.0), shared_area / t_area)
+        votes["id"] = votes.get("id", 0.0) + top_share
+        if top_share > 0.5:
+            psi, ambiguous = descriptor_yaw(describer, descriptor, T)
+            if not ambiguous:
+                out["psi"] = psi
+    vectors.sort(key=lambda v: -v[1])
+    out["vectors"] = tuple(vectors[:6])
+    return out
