@@ -8,10 +8,11 @@ whether learning goes on.
 
 from learning.exceptions import RotationInputError
 from learning.rotation.baselines import BASELINE_NAMES, SemiSupervisedLearner, descriptor_features
+from learning.rotation.costs import CostWeights
 from learning.rotation.eliminate import Decision, EliminateLearner, rotation_hypotheses
-from learning.rotation.inference import (
+from learning.rotation.hypotheses import (
     Candidate,
-    RotationLearner,
+    HypothesisId,
     TargetFace,
     Tilt,
     in_plane_yaws,
@@ -20,6 +21,7 @@ from learning.rotation.inference import (
     rot_z,
     tilts,
 )
+from learning.rotation.inference import RotationLearner
 from learning.rotation.memory import (
     APPLICATION_ID,
     SCHEMA_VERSION,
@@ -53,9 +55,11 @@ __all__ = [
     "APPLICATION_ID",
     "BASELINE_NAMES",
     "Candidate",
+    "CostWeights",
     "Decision",
     "EliminateLearner",
     "FaceRecord",
+    "HypothesisId",
     "HypothesisRecord",
     "LEARNER_NAMES",
     "PriorFace",
