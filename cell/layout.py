@@ -97,6 +97,27 @@ class CycleConfig:
 
 
 @dataclass(frozen=True)
+class ArrivalView:
+    """One more camera that takes camera 1's arrival series with it (``[arrival_views.NAME]``).
+
+    Camera 1 (straight down) sees the top face; these views see the sides (oblique cameras) and
+    the underside (a camera below the belt, looking up through a window in the belt at the
+    input station).
+
+    Attributes:
+        spec: The camera.
+        frames: It takes the last ``frames`` frames of the arrival series (the belt marks
+            nearest the station, where the part is in its field of view).
+        below_belt: The camera looks up from under the belt: the belt and the table are a
+            window to it (see :meth:`cell.world.CellWorld.render_view`).
+    """
+
+    spec: CameraSpec
+    frames: int
+    below_belt: bool = False
+
+
+@dataclass(frozen=True)
 class CellConfig:
     file: Path | None
     arm: ArmPlacement
@@ -112,6 +133,7 @@ class CellConfig:
     timestep: float  # [s]
     suction: SuctionConfig = SuctionConfig()
     cycle: CycleConfig = CycleConfig()
+    arrival_views: tuple[ArrivalView, ...] = ()
 
     def with_lighting(self, mode: str) -> CellConfig:
         if mode not in LIGHTING_MODES:
@@ -143,6 +165,27 @@ def _camera(f: Fields, name: str) -> CameraSpec:
     )
 
 
+VIEW_KEYS = (
+    "eye_xyz", "target_xyz", "up_xyz", "fov_deg", "width", "height", "near", "far", "frames",
+    "below_belt",
+)  # fmt: skip
+
+
+def _arrival_views(f: Fields, camera1_frames: int) -> tuple[ArrivalView, ...]:
+    views = []
+    for name in f.table:
+        v = f.sub(name)
+        v.unknown_keys(VIEW_KEYS)
+        frames = v.integer("frames", camera1_frames, minimum=1)
+        if frames > camera1_frames:
+            v.fail("frames", f"must be <= camera1.frames ({camera1_frames})", frames)
+        below = v.raw("below_belt", False)
+        if not isinstance(below, bool):
+            v.fail("below_belt", "must be true or false", below, choices=(True, False))
+        views.append(ArrivalView(_camera(v, name), frames, below))
+    return tuple(views)
+
+
 def load_cell_config(path: str | Path | None = None) -> CellConfig:
     """Load and validate a cell layout file (default ``urdf/cell.toml``)."""
     file = Path(path) if path is not None else DEFAULT_CELL_CONFIG
@@ -160,6 +203,7 @@ def load_cell_config(path: str | Path | None = None) -> CellConfig:
         "physics",
         "suction",
         "cycle",
+        "arrival_views",
     )
     top.unknown_keys(sections)
 
@@ -192,6 +236,7 @@ def load_cell_config(path: str | Path | None = None) -> CellConfig:
         r.number("drop_height", positive=True),
     )
     c1 = top.sub("camera1")
+    camera1_frames = c1.integer("frames", 6, minimum=1)
     light = top.sub("lighting")
     diffuse = light.vector("diffuse_range", 2, (0.5, 0.9))
     if not 0.0 <= diffuse[0] <= diffuse[1]:
@@ -240,10 +285,11 @@ def load_cell_config(path: str | Path | None = None) -> CellConfig:
         place=place,
         reject_bin=reject,
         camera1=_camera(c1, "camera1"),
-        camera1_frames=c1.integer("frames", 6, minimum=1),
+        camera1_frames=camera1_frames,
         camera2=_camera(top.sub("camera2"), "camera2"),
         lighting=lighting,
         timestep=physics.number("timestep", 1.0 / 240.0, positive=True),
         suction=suction,
         cycle=cycle,
+        arrival_views=_arrival_views(top.sub("arrival_views", required=False), camera1_frames),
     )

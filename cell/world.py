@@ -31,11 +31,11 @@ import numpy as np
 from cell._pybullet import p, pybullet_data
 from cell.camera import CameraSpec, Frame, render
 from cell.exceptions import CellConfigError, CellError
-from cell.layout import CellConfig
+from cell.layout import ArrivalView, CellConfig
 from kinematics.arm_config import ArmConfig
 from kinematics.rotations import matrix_to_quat_xyzw, rpy_to_matrix
 
-__all__ = ["BELT_THICKNESS", "CUP_LINK", "CellWorld", "JointState"]
+__all__ = ["BELT_THICKNESS", "CUP_LINK", "CellWorld", "JointState", "render_arrival_views"]
 
 CUP_LINK = "cell_suction_cup"  # the cup's link, added to the arm's URDF (lip at its origin)
 
@@ -477,6 +477,31 @@ class CellWorld:
             for link, rgba in self._arm_colours.items():
                 p.changeVisualShape(self.robot_id, link, rgbaColor=list(rgba), physicsClientId=c)
 
+    def render_view(self, view: ArrivalView) -> Frame:
+        """One frame of an arrival view (``[arrival_views.NAME]`` of the layout).
+
+        A camera below the belt looks up through a window in the belt and the table at the
+        input station. TinyRenderer has no transparency, so the window is modelled by hiding
+        the belt slab and the table for that camera's frame only (restored right after); the
+        part rests on the belt as before, by physics.
+        """
+        if not view.below_belt:
+            return self.render(view.spec)
+        c = self.client
+        hidden = [(self.belt_id, 0), (self.table_id, -1)]
+        colours = {}
+        for body, link in hidden:
+            for d in p.getVisualShapeData(body, physicsClientId=c):
+                if d[1] == link:
+                    colours[(body, link)] = tuple(d[7])
+            rgba = colours.get((body, link), (0.0, 0.0, 0.0, 1.0))
+            p.changeVisualShape(body, link, rgbaColor=[*rgba[:3], 0.0], physicsClientId=c)
+        try:
+            return self.render(view.spec)
+        finally:
+            for (body, link), rgba in colours.items():
+                p.changeVisualShape(body, link, rgbaColor=list(rgba), physicsClientId=c)
+
     def _arm_in_view(self, spec: CameraSpec) -> bool:
         """Conservative frustum test of the arm links' axis-aligned bounding boxes."""
         T = spec.T_world_camera
@@ -516,3 +541,14 @@ class CellWorld:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def render_arrival_views(world: CellWorld, config: CellConfig, mark: int) -> list[Frame]:
+    """The arrival views' frames at mark ``mark`` of camera 1's series (0 .. frames - 1).
+
+    Camera 1 itself is rendered by the caller; every ``[arrival_views.NAME]`` camera takes the
+    last ``frames`` marks of the series (where the part is in its field of view), in the
+    layout's order.
+    """
+    n = config.camera1_frames
+    return [world.render_view(v) for v in config.arrival_views if mark >= n - v.frames]

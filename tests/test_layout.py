@@ -50,3 +50,65 @@ def test_missing_section(tmp_path):
 def test_missing_file(tmp_path):
     with pytest.raises(CellConfigError, match="does not exist"):
         load_cell_config(tmp_path / "nope.toml")
+
+
+_VIEWS = """
+[arrival_views.side]
+eye_xyz = [0.45, -0.51, 0.19]
+target_xyz = [0.45, -0.30, 0.04]
+up_xyz = [0.0, 0.0, 1.0]
+fov_deg = 25.0
+width = 160
+height = 160
+near = 0.05
+far = 1.0
+frames = 3
+
+[arrival_views.under]
+eye_xyz = [0.45, -0.30, -0.26]
+target_xyz = [0.45, -0.30, 0.02]
+up_xyz = [1.0, 0.0, 0.0]
+fov_deg = 25.0
+width = 160
+height = 160
+near = 0.05
+far = 1.0
+frames = 1
+below_belt = true
+"""
+
+
+def _without_views(text: str) -> str:
+    # The shipped file may carry its own arrival views: the tests write theirs.
+    head, _, _ = text.partition("[arrival_views.")
+    return head
+
+
+def test_arrival_views_load_in_order(tmp_path):
+    text = _without_views(DEFAULT_CELL_CONFIG.read_text()) + _VIEWS
+    config = load_cell_config(_write(tmp_path, text))
+    names = [v.spec.name for v in config.arrival_views]
+    assert names == ["side", "under"]
+    side, under = config.arrival_views
+    assert (side.frames, side.below_belt) == (3, False)
+    assert (under.frames, under.below_belt) == (1, True)
+    # The under-belt camera looks up.
+    assert under.spec.T_world_camera[2, 2] > 0.99
+
+
+@pytest.mark.parametrize(
+    "old, new, field",
+    [
+        ("frames = 3", "frames = 9", "arrival_views.side.frames"),
+        ("below_belt = true", 'below_belt = "yes"', "arrival_views.under.below_belt"),
+        ("frames = 3", "frames = 3\nzoom = 2", "arrival_views.side.zoom"),
+        ("fov_deg = 25.0\nwidth = 160\nheight = 160\nnear = 0.05\nfar = 1.0\nframes = 1",
+         "width = 160\nheight = 160\nnear = 0.05\nfar = 1.0\nframes = 1",
+         "arrival_views.under.fov_deg"),
+    ],
+)  # fmt: skip
+def test_bad_arrival_view_names_the_field(tmp_path, old, new, field):
+    text = _without_views(DEFAULT_CELL_CONFIG.read_text()) + _VIEWS.replace(old, new)
+    with pytest.raises(CellConfigError) as info:
+        load_cell_config(_write(tmp_path, text))
+    assert info.value.field == field
