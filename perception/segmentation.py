@@ -26,7 +26,7 @@ This module never imports pybullet or cell; it sees arrays only.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import NamedTuple
 
 import cv2
@@ -45,6 +45,7 @@ __all__ = [
     "SegmentedSeries",
     "check_frame",
     "segment_series",
+    "segment_views",
     "world_points",
 ]
 
@@ -295,6 +296,10 @@ class ObjectView(NamedTuple):
         centre_px: Mean (u, v) of the mask [px].
         centre_world: Mean world point of the mask [m].
         touches_border: Whether the blob reaches the image border (partly out of view).
+        cut_px: Object pixels on the image border: the length of the cut [px]. A view whose
+            object runs out of the image is kept, partially segmented (its mask is what the
+            camera saw); describers that need whole outlines can skip pixels near the cut, or
+            prefer views with a short cut.
     """
 
     frame_index: int
@@ -305,6 +310,7 @@ class ObjectView(NamedTuple):
     centre_px: tuple[float, float]
     centre_world: tuple[float, float, float]
     touches_border: bool
+    cut_px: int = 0
 
 
 class SegmentedSeries(NamedTuple):
@@ -313,7 +319,7 @@ class SegmentedSeries(NamedTuple):
     Attributes:
         views: The views, in frame order.
         genuine: Index into ``views`` of the genuine view (centre closest to the image centre,
-            preferring views that do not touch the border).
+            preferring views that do not touch the border, then views with the shortest cut).
         geometry: The object's geometry in the genuine view.
     """
 
@@ -429,12 +435,10 @@ def segment_series(
             rgb = frame.rgb
         xyz = world_points(frame)
         vs, us = np.nonzero(mask)
-        touches = bool(
-            vs.min() == 0
-            or us.min() == 0
-            or vs.max() == mask.shape[0] - 1
-            or us.max() == mask.shape[1] - 1
-        )
+        # Frames of the part moving into the field of view are cut by the border; they are
+        # kept (the sides they show are the serial images' evidence), with the cut measured.
+        cut = int(mask[0].sum() + mask[-1].sum() + mask[1:-1, 0].sum() + mask[1:-1, -1].sum())
+        touches = cut > 0
         views.append(
             ObjectView(
                 frame_index=index,
@@ -445,18 +449,57 @@ def segment_series(
                 centre_px=(float(us.mean()), float(vs.mean())),
                 centre_world=tuple(float(c) for c in xyz[mask].mean(axis=0)),
                 touches_border=touches,
+                cut_px=cut,
             )
         )
     if not views:
         raise NoObjectError(len(checked), f"no foreground blob of at least {min_blob_px} px")
 
-    def off_centre(view: ObjectView) -> tuple[bool, float]:
+    def off_centre(view: ObjectView) -> tuple[bool, float, int]:
         K = view.frame.K
         return (
             view.touches_border,
             math.hypot(view.centre_px[0] - K[0, 2], view.centre_px[1] - K[1, 2]),
+            view.cut_px,
         )
 
     genuine = min(range(len(views)), key=lambda i: off_centre(views[i]))
     geometry = _geometry(views[genuine], background, views[genuine].frame_index, len(views))
     return SegmentedSeries(tuple(views), genuine, geometry)
+
+
+def segment_views(
+    series_by_view: Mapping[str, Sequence[RGBDFrame]],
+    backgrounds: Mapping[str, Background | None],
+    **kwargs,
+) -> dict[str, SegmentedSeries]:
+    """Segment the arrival series of several cameras, each against its own empty scene.
+
+    Camera 1 and the arrival views (oblique cameras, a camera below the belt) see the same part
+    from different poses; a background is a per-pixel model of one camera, so every view is
+    segmented on its own. A view in which no frame holds the object (a camera whose window the
+    part has not reached) is left out of the result rather than failing the whole arrival.
+
+    Args:
+        series_by_view: Frames of each view, by view name.
+        backgrounds: The empty scene of each view, by the same names (``None``: no background).
+        **kwargs: :func:`segment_series` options.
+
+    Raises:
+        InvalidInputError: A view has no background entry, or a frame is malformed.
+        NoObjectError: No view holds the object.
+    """
+    out: dict[str, SegmentedSeries] = {}
+    for name, frames in series_by_view.items():
+        if name not in backgrounds:
+            raise InvalidInputError(
+                f"backgrounds: no entry for view {name!r}; views with one: {sorted(backgrounds)}"
+            )
+        try:
+            out[name] = segment_series(frames, backgrounds[name], **kwargs)
+        except NoObjectError:
+            continue
+    if not out:
+        n = sum(len(f) for f in series_by_view.values())
+        raise NoObjectError(n, "no view holds a foreground blob")
+    return out
