@@ -1,5 +1,5 @@
-"""``cell experiment converge``: window accuracy against parts seen (seed 000 §V, Figs 6-7,
-Tables III-IV)."""
+"""``cell experiment converge``: recognition accuracy against parts learned, and the outcome
+window accuracy against parts seen (seed 000 §V, Figs 6-7, Tables III-IV; issue 13)."""
 
 from __future__ import annotations
 
@@ -9,18 +9,23 @@ import json
 import sys
 from pathlib import Path
 
-HELP = "self-supervised rotation learning: window accuracy vs parts seen (seed 000 Figs 6-7)"
+HELP = "self-supervised rotation learning: recognition accuracy vs parts learned (seed 000 §V)"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.description = (
         "Run the cell for --parts parts, --repeats times with seeds --seed, --seed+1, ... on a "
-        "local process pool, each from a fresh memory, and report the window accuracy over "
-        "the last 100 parts (ground truth and camera 2's own verdict), the parts until 95 %% "
-        "and the accuracy after it. --motion placed skips the arm (the part is put in the "
-        "commanded goal pose and settles by physics); it exists only in experiments and is "
-        "labelled in every output. --table III runs every descriptor with and without prior, "
-        "--table IV every learning approach with and without prior, on the given classes."
+        "local process pool, each from a fresh memory. At 0 parts, every --eval-every parts "
+        "and after the last, the learner decides (no feedback, memory untouched) on a fixed "
+        "seeded set of --eval-parts test arrivals seen by camera 1, scored by ground truth: "
+        "the recognition curve, parts_to_95 (first checkpoint at >= 95 %%), "
+        "recognition_final, no_memory_accuracy and the identifiability bound. The outcome "
+        "figures (outcome_*: the final result of each learning part after the cycle's "
+        "retries, window of 100 parts) are reported too. --motion placed skips the arm (the "
+        "part is put in the commanded goal pose and settles by physics); it exists only in "
+        "experiments and is labelled in every output. --table III runs every descriptor with "
+        "and without prior, --table IV every learning approach with and without prior, on "
+        "the given classes."
     )
     parser.add_argument("--classes", default="all", choices=["WP1", "WP2", "WP3", "all"])
     parser.add_argument(
@@ -40,7 +45,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--parts", type=int, default=300, help="parts per repeat")
     parser.add_argument("--repeats", type=int, default=1, help="independent seeded repeats")
     parser.add_argument("--seed", type=int, default=0, help="first seed")
-    parser.add_argument("--motion", default="placed", choices=["full", "placed"])
+    parser.add_argument("--motion", default="full", choices=["full", "placed"],
+                        help="full: the arm moves every part (default); placed: experiment-only "
+                        "shortcut, labelled in every output")  # fmt: skip
+    parser.add_argument("--feedback", default="verdict", choices=["verdict", "recognise"],
+                        help="camera 2's feedback: verdict (yes/no, the seed's; default) or "
+                        "recognise (the verdict names the part type and turn)")  # fmt: skip
+    parser.add_argument("--eval-every", type=int, default=50,
+                        help="parts learned between two recognition checkpoints")  # fmt: skip
+    parser.add_argument("--eval-parts", type=int, default=100,
+                        help="test arrivals per checkpoint (0: no checkpoints)")  # fmt: skip
+    parser.add_argument("--no-bound", action="store_true",
+                        help="skip the identifiability bound (an analysis of every arrival "
+                        "state's renders)")  # fmt: skip
     parser.add_argument("--workers", type=int, default=1, help="processes in the pool")
     parser.add_argument("--validation-threshold", type=float, default=None,
                         help="camera 2's success score (default: the layout's)")  # fmt: skip
@@ -60,6 +77,7 @@ def main(args: argparse.Namespace) -> int:
         PRIORS,
         ConvergeOptions,
         plot_curves,
+        plot_recognition,
         run_conditions,
         run_converge,
         table_rows,
@@ -69,18 +87,23 @@ def main(args: argparse.Namespace) -> int:
         classes=args.classes, lighting=args.lighting, descriptor=args.descriptor,
         prior=args.prior, learner=args.learner, parts=args.parts, repeats=args.repeats,
         motion=args.motion, seed=args.seed, workers=args.workers, out=Path(args.out),
-        validation_threshold=args.validation_threshold,
+        validation_threshold=args.validation_threshold, feedback=args.feedback,
+        eval_every=args.eval_every, eval_parts=args.eval_parts, bound=not args.no_bound,
     )  # fmt: skip
     if args.table is None:
         result = run_converge(base, plot=args.plot)
         s = result.summary
+        _warn_feedback(s)
         if args.json:
             print(json.dumps(s))
         else:
             print(
-                f"[{s['motion']}] {base.label}: parts to 95 % {s['parts_to_95']}, accuracy "
-                f"after {s['accuracy_after']}, camera 2 after {s['self_judged_accuracy_after']}, "
-                f"true accuracy {s['true_accuracy']:.3f} -> {base.out / 'converge.json'}",
+                f"[{s['motion']}, {s['feedback']} feedback] {base.label}: recognition "
+                f"{_f(s['no_memory_accuracy'])} at 0 parts -> {_f(s['recognition_final'])} at "
+                f"{s['parts']}, parts to 95 % {s['parts_to_95']}, bound "
+                f"{_f((s['identifiability_bound'] or {}).get('overall'))}; outcome accuracy "
+                f"{_f(s['outcome_accuracy'])}, first attempt {_f(s['first_attempt_accuracy'])}"
+                f" -> {base.out / 'converge.json'}",
                 file=sys.stderr,
             )
         return 0
@@ -95,22 +118,55 @@ def main(args: argparse.Namespace) -> int:
     summaries = [r.summary for r in run_conditions(list(conditions.values()))]
     results = dict(zip(conditions, summaries, strict=True))
     rows = table_rows(results)
+    for s in summaries:
+        _warn_feedback(s)
+    first = summaries[0]
     table = {
         "table": args.table,
         "classes": args.classes,
         "motion": base.motion,
+        "feedback": base.feedback,
+        "feedback_in_effect": first["feedback_in_effect"],
         "rows": rows,
+        # Recognition accuracy per condition, with and without prior: what tells the
+        # descriptors (III) or learners (IV) apart.
+        "recognition_final": {
+            p: {c: s["recognition_final"] for (p2, c), s in results.items() if p2 == p}
+            for p in PRIORS
+        },
+        "no_memory_accuracy": {
+            p: {c: s["no_memory_accuracy"] for (p2, c), s in results.items() if p2 == p}
+            for p in PRIORS
+        },
         "parts_to_95": {f"{p}-{c}": s["parts_to_95"] for (p, c), s in results.items()},
+        "identifiability_bound": first["identifiability_bound"],
+        "identifiability_bound_note": first["identifiability_bound_note"],
     }
     base.out.mkdir(parents=True, exist_ok=True)
     (base.out / f"table_{args.table}.json").write_text(json.dumps(table, indent=2) + "\n")
     with (base.out / f"table_{args.table}.csv").open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        names = list(dict.fromkeys(k for row in rows for k in row))
+        writer = csv.DictWriter(f, fieldnames=names)
         writer.writeheader()
         writer.writerows(rows)
     if args.plot:
-        plot_curves(base.out / f"table_{args.table}.png",
-                    {f"{p}-{c}": s for (p, c), s in results.items()})  # fmt: skip
+        named = {f"{p}-{c}": s for (p, c), s in results.items()}
+        plot_recognition(base.out / f"table_{args.table}.png", named)
+        plot_curves(base.out / f"table_{args.table}_outcome.png", named)
     if args.json:
         print(json.dumps(table))
     return 0
+
+
+def _f(v) -> str:
+    return "n/a" if v is None else f"{v:.3f}"
+
+
+def _warn_feedback(summary: dict) -> None:
+    if summary["feedback_in_effect"] != summary["feedback"]:
+        print(
+            f"warning: --feedback {summary['feedback']} asked, but this cell's RunOptions has no "
+            f"feedback choice: camera 2 gave {summary['feedback_in_effect']!r} feedback "
+            "(labelled feedback_in_effect in the outputs)",
+            file=sys.stderr,
+        )

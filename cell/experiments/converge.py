@@ -6,17 +6,31 @@ accuracies and writes the curve (CSV, PNG), the parts until 95 % and the accurac
 
 Motion modes (labelled in every output):
 
-* ``full``: the whole cell: IK, Ruckig trajectories, suction on real contact.
+* ``full`` (the default): the whole cell: IK, Ruckig trajectories, suction on real contact.
 * ``placed``: an experiment-only shortcut. Instead of the arm, the part is put in the commanded
   goal pose (the decided rotation applied to where it lies) just above the place station and
   settles there by physics; camera 2 then judges it as usual. Perception, learning, the arrival
   series and camera 2's verdict are the same as in ``full``. ``cell run`` never does this.
 
-Scoring: every part is scored twice, by ground truth (``true``: the simulator pose against the
-part's ``meta.json``, used only here) and by the cell's own verdict (``self``: camera 2). The
-window accuracy is over the last 100 parts of the final outcome of each part (a part may take
-up to the cell's ``max_attempts`` hypotheses, plus one placement when camera 2 found the last
-one right but turned); the first-attempt accuracy and the mean attempts are reported too.
+Recognition accuracy (the headline, issue 13): at 0 parts, every ``eval_every`` parts of the
+learning stream and after its last part, the learner decides on a fixed, seeded set of
+``eval_parts`` test arrivals (camera 1 only, no motion, no feedback, a snapshot of the memory;
+:mod:`cell.experiments.recognition`), and each decided rotation is scored by ground truth:
+``recognition_curve``, ``parts_to_95`` (the first checkpoint at >= 95 %), ``recognition_final``,
+``no_memory_accuracy`` (the checkpoint at 0 parts) and ``identifiability_bound`` (the best any
+learner could do from the cameras' frames, when :mod:`cell.experiments.identifiability` exists).
+
+Outcome figures (``outcome_*``): every learning part is also scored twice, by ground truth
+(``true``: the simulator pose against the part's ``meta.json``, used only here) and by the
+cell's own verdict (``self``: camera 2). The outcome window accuracy is over the last 100 parts
+of the final outcome of each part (a part may take up to the cell's ``max_attempts``
+hypotheses, plus one placement when camera 2 found the last one right but turned), so it is
+lifted by the retries; the first-attempt accuracy and the mean attempts are reported too.
+
+Feedback (``--feedback``, labelled in every output): ``verdict`` is camera 2's yes/no (the
+seed's), ``recognise`` its verdict that names the part type and turn. A cell without the
+choice (``RunOptions`` has no ``feedback`` field) gives ``recognise``; ``feedback_in_effect``
+says what the run had.
 
 Conditions: ``--prior with`` seeds each repeat's memory with every face relation (one reference
 arrival series per stable face, its rotation to the target known from the catalogue); ``without``
@@ -25,28 +39,48 @@ starts from an empty memory. ``--learner`` picks the learning approach of Table 
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 import os
 import time
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 
 from cell.exceptions import CellConfigError
+from cell.experiments.converge_outputs import (
+    TABLE_KEYS,
+    plot_curves,
+    plot_recognition,
+    table_rows,
+    write_outputs,
+)
+from cell.experiments.recognition import (
+    Checkpoints,
+    arrival_series,
+    average_curves,
+    bound_for,
+    draw_test_arrivals,
+    parts_to_accuracy,
+    with_between_parts,
+)
 
 __all__ = [
+    "TABLE_KEYS",
     "ConvergeOptions",
     "ConvergeResult",
     "parts_to_threshold",
+    "plot_curves",
+    "plot_recognition",
     "run_conditions",
     "run_converge",
     "summarise",
+    "table_rows",
+    "write_outputs",
 ]
 
 WINDOW = 100
@@ -56,6 +90,7 @@ DESCRIPTORS = ("mln", "sift", "brisk", "orb", "zernike", "histogram")
 CLASSES = ("WP1", "WP2", "WP3", "all")
 PRIORS = ("with", "without")
 LEARNERS = ("mln", "label-spreading", "self-training")
+FEEDBACKS = ("verdict", "recognise")
 
 
 @dataclass
@@ -71,6 +106,11 @@ class ConvergeOptions:
         parts: Parts per repeat.
         repeats: Independent repeats (seeds ``seed``, ``seed + 1``, ...).
         motion: "full" or "placed".
+        feedback: Camera 2's feedback: "verdict" (yes/no, the seed's) or "recognise" (the
+            verdict names the part type and turn).
+        eval_every: Parts of the learning stream between two recognition checkpoints.
+        eval_parts: Test arrivals per checkpoint (0: no checkpoints).
+        bound: Compute the identifiability bound (when its module exists).
         seed: First seed.
         workers: Processes in the pool.
         validation_threshold: Camera 2's success score; ``None`` (the default) uses the
@@ -85,7 +125,11 @@ class ConvergeOptions:
     learner: str = "mln"
     parts: int = 300
     repeats: int = 1
-    motion: str = "placed"
+    motion: str = "full"
+    feedback: str = "verdict"
+    eval_every: int = 50
+    eval_parts: int = 100
+    bound: bool = True
     seed: int = 0
     workers: int = 1
     validation_threshold: float | None = None
@@ -99,6 +143,7 @@ class ConvergeOptions:
             ("--prior", self.prior, PRIORS),
             ("--learner", self.learner, LEARNERS),
             ("--motion", self.motion, MOTIONS),
+            ("--feedback", self.feedback, FEEDBACKS),
         ):
             if value not in choices:
                 raise CellConfigError(
@@ -108,6 +153,10 @@ class ConvergeOptions:
                             ("--workers", self.workers)):  # fmt: skip
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise CellConfigError("must be an integer >= 1", field=name, value=value)
+        for name, value, least in (("--eval-every", self.eval_every, 1),
+                                   ("--eval-parts", self.eval_parts, 0)):  # fmt: skip
+            if not isinstance(value, int) or isinstance(value, bool) or value < least:
+                raise CellConfigError(f"must be an integer >= {least}", field=name, value=value)
         threshold = self.validation_threshold
         if threshold is not None and not 0.0 < float(threshold) < 1.0:
             raise CellConfigError(
@@ -119,7 +168,7 @@ class ConvergeOptions:
     def label(self) -> str:
         return (
             f"{self.classes}-{self.lighting}-{self.descriptor}-{self.prior}-prior-"
-            f"{self.learner}-{self.motion}"
+            f"{self.learner}-{self.motion}-{self.feedback}-feedback"
         )
 
 
@@ -248,7 +297,7 @@ def _prior_faces(run) -> list:
             run.world.wrap_belt_home()
             body = run.world.spawn_part(pid, (*conv.start_xy, z), quat)
             run.world.wait(run.config.cycle.settle_s)
-            frames = _arrival(run)
+            frames = arrival_series(run)
             _, q_rest = run.world.part_pose(body)
             try:
                 obs = run.perception.observe(frames)
@@ -261,26 +310,19 @@ def _prior_faces(run) -> list:
     return faces
 
 
-def _arrival(run) -> list:
-    w, cfg = run.world, run.config
-    n = cfg.camera1_frames
-    spacing = cfg.cycle.arrival_spacing
-    marks = [w.belt_length - spacing * (n - 1 - k) for k in range(n - 1)]
-    frames = []
-    w.run_belt()
-    for mark in marks:
-        while w.belt_position < mark:
-            w.step()
-        frames.append(w.render(cfg.camera1))
-    while w.belt_position < w.belt_length - 1e-4:
-        w.step()
-    w.stop_belt()
-    w.wait(0.15)
-    frames.append(w.render(cfg.camera1))
-    return frames
-
-
 # ---------------------------------------------------------------------- one repeat
+
+
+def _run_options(o: ConvergeOptions, **kwargs):
+    """``RunOptions`` for one repeat, and the feedback the cell will really give.
+
+    A cell whose ``RunOptions`` has no ``feedback`` field has only camera 2's recognising
+    verdict; the condition then says so instead of claiming the yes/no one."""
+    from cell.run import RunOptions
+
+    if "feedback" in {f.name for f in fields(RunOptions)}:
+        return RunOptions(**kwargs, feedback=o.feedback), o.feedback
+    return RunOptions(**kwargs), "recognise"
 
 
 def _run_repeat(args: tuple[dict, int]) -> dict:
@@ -288,19 +330,20 @@ def _run_repeat(args: tuple[dict, int]) -> dict:
     import cell.services_mln  # noqa: F401 - registers the MLN learners
     from cell.layout import load_cell_config
     from cell.parts import part_ids
-    from cell.run import CellRun, RunOptions
+    from cell.run import CellRun
 
     o = ConvergeOptions(**options_dict)
     out = o.out / f"repeat_{seed}"
     memory = out / "memory.sqlite"
     for suffix in ("", "-wal", "-shm"):
         Path(str(memory) + suffix).unlink(missing_ok=True)
-    run_options = RunOptions(
-        parts=o.parts, seed=seed, out=out, lighting=o.lighting, memory=memory,
+    run_options, feedback_in_effect = _run_options(
+        o, parts=o.parts, seed=seed, out=out, lighting=o.lighting, memory=memory,
         perception=o.descriptor, learning=o.learner,
         part_ids=part_ids(None if o.classes == "all" else o.classes),
     )  # fmt: skip
     cls = CellRun if o.motion == "full" else _placed_run_class()
+    cls = with_between_parts(cls)  # REPLACE by nothing once CellRun has between_parts
     t0 = time.perf_counter()
     config = load_cell_config()
     if o.validation_threshold is not None:
@@ -308,6 +351,9 @@ def _run_repeat(args: tuple[dict, int]) -> dict:
             config, cycle=replace(config.cycle, validation_threshold=o.validation_threshold)
         )
     run = cls(config, run_options)
+    arrivals = draw_test_arrivals(run.part_types, run.metas, o.eval_parts, seed)
+    checkpoints = Checkpoints(arrivals, o.eval_every, o.parts, o.learner)
+    run.between_parts.append(checkpoints)
     try:
         if o.prior == "with":
             from learning.rotation import seed_memory_with_prior
@@ -319,6 +365,16 @@ def _run_repeat(args: tuple[dict, int]) -> dict:
         stats = run.learner.stats() if hasattr(run.learner, "stats") else {}
     finally:
         run.close()
+    curve = checkpoints.results
+    labels = {
+        "motion": o.motion, "feedback": o.feedback, "feedback_in_effect": feedback_in_effect,
+        "recognition_curve": curve, "parts_to_95": parts_to_accuracy(curve, THRESHOLD),
+    }  # fmt: skip
+    # Each repeat's own summary says how its parts were moved and judged, and what it learned.
+    path = out / "summary.json"
+    if path.is_file():
+        written = json.loads(path.read_text())
+        path.write_text(json.dumps({**written, **labels}, indent=2) + "\n")
     records = run.records
     return {
         "seed": seed,
@@ -327,15 +383,39 @@ def _run_repeat(args: tuple[dict, int]) -> dict:
         "first_true": [bool(r["true_success"] and r["attempts"] == 1) for r in records],
         "part_class": [str(r["truth"].get("part_type", "?")).split(".")[0] for r in records],
         "attempts": [int(r["attempts"]) for r in records],
+        "recognition": curve,
+        "feedback_in_effect": feedback_in_effect,
         "wall_s": time.perf_counter() - t0,
+        "checkpoint_wall_s": float(sum(c["wall_s"] for c in curve)),
         "sim_s": summary["sim_time_s"],
         "fault": summary["fault"],
         "memory": stats,
     }
 
 
-def summarise(options: ConvergeOptions, repeats: list[dict]) -> ConvergeResult:
-    """Average the repeats: curves, parts until 95 %, accuracies after convergence."""
+def _accuracy_at(curve: list[dict], parts: int | None = None) -> dict | None:
+    """The checkpoint at ``parts`` (the last one when ``None``)."""
+    if not curve:
+        return None
+    if parts is None:
+        return curve[-1]
+    return next((p for p in curve if p["parts"] == parts), None)
+
+
+def _get(point: dict | None, key: str):
+    return None if point is None else point.get(key)
+
+
+def summarise(options: ConvergeOptions, repeats: list[dict], bound: dict | None = None
+              ) -> ConvergeResult:  # fmt: skip
+    """Average the repeats: recognition curves and accuracies; outcome window curves, parts
+    until 95 % and accuracies after it.
+
+    Args:
+        options: The condition.
+        repeats: Each repeat's result (:func:`_run_repeat`).
+        bound: ``{"identifiability_bound": ..., "identifiability_bound_note": ...}``.
+    """
     n = min(len(r["true"]) for r in repeats)
     windows = [_window(r["true"][:n]) for r in repeats]
     curve = [float(np.mean([w[i] for w in windows])) for i in range(n)]
@@ -348,14 +428,24 @@ def summarise(options: ConvergeOptions, repeats: list[dict]) -> ConvergeResult:
         k = parts_to_threshold(w)
         after_true = r["true"][k:n] if k is not None else []
         after_self = r["self"][k:n] if k is not None else []
+        rc = r.get("recognition", [])
         per_repeat.append({
-            "seed": r["seed"], "parts_to_95": k,
-            "accuracy_after": float(np.mean(after_true)) if after_true else None,
-            "self_judged_accuracy_after": float(np.mean(after_self)) if after_self else None,
-            "true_accuracy": float(np.mean(r["true"][:n])),
+            "seed": r["seed"],
+            "recognition_curve": rc,
+            "parts_to_95": parts_to_accuracy(rc, THRESHOLD),
+            "recognition_final": _get(_accuracy_at(rc), "accuracy"),
+            "no_memory_accuracy": _get(_accuracy_at(rc, 0), "accuracy"),
+            "checkpoint_memory_unchanged": all(c["memory_unchanged"] for c in rc),
+            "outcome_parts_to_95": k,
+            "outcome_accuracy_after": float(np.mean(after_true)) if after_true else None,
+            "self_judged_outcome_accuracy_after": (
+                float(np.mean(after_self)) if after_self else None),
+            "outcome_accuracy": float(np.mean(r["true"][:n])),
             "first_attempt_accuracy": float(np.mean(r["first_true"][:n])),
-            "self_judged_accuracy": float(np.mean(r["self"][:n])),
-            "wall_s": r["wall_s"], "fault": r["fault"], "memory": r["memory"],
+            "self_judged_outcome_accuracy": float(np.mean(r["self"][:n])),
+            "feedback_in_effect": r.get("feedback_in_effect"),
+            "wall_s": r["wall_s"], "checkpoint_wall_s": r.get("checkpoint_wall_s", 0.0),
+            "fault": r["fault"], "memory": r["memory"],
         })  # fmt: skip
     k = parts_to_threshold(curve)
     by_class: dict[str, list[bool]] = {}
@@ -367,26 +457,46 @@ def summarise(options: ConvergeOptions, repeats: list[dict]) -> ConvergeResult:
         vals = [p[key] for p in per_repeat if p[key] is not None]
         return float(np.mean(vals)) if vals else None
 
+    recognition = average_curves([r.get("recognition", []) for r in repeats])
+    final, zero = _accuracy_at(recognition), _accuracy_at(recognition, 0)
+    in_effect = sorted({str(p["feedback_in_effect"]) for p in per_repeat})
+    bound = bound or {"identifiability_bound": None, "identifiability_bound_note": "not computed"}
     summary = {
         "motion": options.motion,
+        "feedback": options.feedback,
+        "feedback_in_effect": in_effect[0] if len(in_effect) == 1 else in_effect,
         "condition": {k2: str(v) for k2, v in asdict(options).items() if k2 != "out"},
-        "window": WINDOW,
-        "threshold": THRESHOLD,
+        "label": options.label,
         "parts": n,
         "repeats": len(repeats),
-        "parts_to_95": k,
+        # Recognition: the learner's own decision on test arrivals, no feedback, no retries.
+        "eval_every": options.eval_every,
+        "eval_parts": options.eval_parts,
+        "threshold": THRESHOLD,
+        "recognition_curve": recognition,
+        "parts_to_95": parts_to_accuracy(recognition, THRESHOLD),
         "parts_to_95_per_repeat": [p["parts_to_95"] for p in per_repeat],
-        "accuracy_after": mean_of("accuracy_after"),
-        "self_judged_accuracy_after": mean_of("self_judged_accuracy_after"),
-        "true_accuracy": mean_of("true_accuracy"),
+        "recognition_final": _get(final, "accuracy"),
+        "recognition_final_by_class": _get(final, "by_class"),
+        "no_memory_accuracy": _get(zero, "accuracy"),
+        "no_memory_accuracy_by_class": _get(zero, "by_class"),
+        **bound,
+        "checkpoint_memory_unchanged": all(p["checkpoint_memory_unchanged"] for p in per_repeat),
+        # Outcome: the final result of each learning part, after the cycle's retries.
+        "window": WINDOW,
+        "outcome_parts_to_95": k,
+        "outcome_parts_to_95_per_repeat": [p["outcome_parts_to_95"] for p in per_repeat],
+        "outcome_accuracy_after": mean_of("outcome_accuracy_after"),
+        "self_judged_outcome_accuracy_after": mean_of("self_judged_outcome_accuracy_after"),
+        "outcome_accuracy": mean_of("outcome_accuracy"),
         "first_attempt_accuracy": mean_of("first_attempt_accuracy"),
-        "self_judged_accuracy": mean_of("self_judged_accuracy"),
-        "final_window_accuracy": curve[-1] if curve else None,
+        "self_judged_outcome_accuracy": mean_of("self_judged_outcome_accuracy"),
+        "outcome_final_window_accuracy": curve[-1] if curve else None,
         "mean_attempts": float(np.mean([np.mean(r["attempts"][:n]) for r in repeats])),
-        "true_accuracy_by_class": {c: float(np.mean(v)) for c, v in sorted(by_class.items())},
+        "outcome_accuracy_by_class": {c: float(np.mean(v)) for c, v in sorted(by_class.items())},
         "per_repeat": per_repeat,
-        "curve": curve,
-        "self_judged_curve": self_curve,
+        "outcome_curve": curve,
+        "self_judged_outcome_curve": self_curve,
         "first_attempt_curve": first_curve,
     }
     return ConvergeResult(summary, curve)
@@ -412,11 +522,13 @@ def run_conditions(conditions: Sequence[ConvergeOptions], plot: bool = False
         jobs += [((c, i), (od, options.seed + i)) for i in range(options.repeats)]
     done: list[list] = [[None] * o.repeats for o in conditions]
     results: list[ConvergeResult | None] = [None] * len(conditions)
+    bounds: dict = {}  # one bound per set of parts and lighting, shared by a table's conditions
 
     def finished(c: int, i: int, repeat: dict) -> None:
         done[c][i] = repeat
         if all(r is not None for r in done[c]):
-            results[c] = summarise(conditions[c], done[c])
+            bound = bound_for(conditions[c], bounds)
+            results[c] = summarise(conditions[c], done[c], bound)
             write_outputs(conditions[c].out, conditions[c].label, results[c].summary, plot)
 
     workers = min(conditions[0].workers, len(jobs), os.cpu_count() or 1)
@@ -429,67 +541,6 @@ def run_conditions(conditions: Sequence[ConvergeOptions], plot: bool = False
         for where, job in jobs:
             finished(*where, _run_repeat(job))
     return results
-
-
-def write_outputs(out: Path, label: str, summary: dict, plot: bool) -> None:
-    (out / "converge.json").write_text(json.dumps(summary, indent=2) + "\n")
-    with (out / "curve.csv").open("w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["part", "window_accuracy_true", "window_accuracy_self",
-                    "window_accuracy_first_attempt", "motion"])  # fmt: skip
-        curves = (summary["curve"], summary["self_judged_curve"], summary["first_attempt_curve"])
-        for i, (a, b, c) in enumerate(zip(*curves, strict=True)):
-            w.writerow([i + 1, f"{a:.4f}", f"{b:.4f}", f"{c:.4f}", summary["motion"]])
-    if plot:
-        plot_curves(out / "curve.png", {f"{label} ({summary['motion']})": summary})
-
-
-def plot_curves(path: Path, curves: dict[str, dict]) -> None:
-    """Window accuracy against parts seen (seed 000 Figs 6-7), one line per condition."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for name, s in curves.items():
-        x = np.arange(1, len(s["curve"]) + 1)
-        ax.plot(x, s["curve"], label=f"{name}: true")
-        ax.plot(x, s["self_judged_curve"], "--", alpha=0.6, label=f"{name}: camera 2")
-    ax.axhline(THRESHOLD, color="grey", lw=0.8)
-    ax.set_xlabel("parts seen")
-    ax.set_ylabel(f"window accuracy (last {WINDOW} parts)")
-    ax.set_ylim(0, 1.02)
-    ax.legend(fontsize=7, loc="lower right")
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-
-
-# A table's figures per condition: the outcome, and how the descriptor or learner shows in it
-# (the cycle's retries lift every condition's outcome; the first placement is the learner's own).
-TABLE_KEYS = (
-    "true_accuracy",
-    "accuracy_after",
-    "first_attempt_accuracy",
-    "mean_attempts",
-    "parts_to_95",
-)
-
-
-def table_rows(results: dict[tuple[str, str], dict[str, Any]]) -> list[dict]:
-    """Flatten ``{(prior, column): summary}`` into CSV/JSON rows, one per condition, with the
-    figures of :data:`TABLE_KEYS`."""
-    rows = []
-    for (prior, column), s in sorted(results.items()):
-        row: dict[str, Any] = {"prior": prior, "column": column}
-        for key in TABLE_KEYS:
-            v = s.get(key)
-            row[key] = round(v, 4) if isinstance(v, float) else v
-        row["motion"] = s["motion"]
-        rows.append(row)
-    return rows
 
 
 def _finite(v) -> bool:
