@@ -33,26 +33,58 @@ def test_window_accuracy_and_parts_to_95():
     assert parts_to_threshold(_window([True, False] * 150)) is None
 
 
-def _fake(seed, outcomes, self_outcomes=None):
+def _fake(seed, outcomes, self_outcomes=None, recognition=()):
     return {
         "seed": seed, "true": outcomes, "self": self_outcomes or outcomes,
         "first_true": outcomes, "attempts": [1] * len(outcomes), "wall_s": 1.0, "sim_s": 1.0,
-        "fault": None, "memory": {},
+        "fault": None, "memory": {}, "recognition": list(recognition),
+        "feedback_in_effect": "recognise",
     }  # fmt: skip
+
+
+def _point(parts, accuracy, by_class):
+    return {"parts": parts, "accuracy": accuracy, "by_class": by_class, "n": 10,
+            "memory_unchanged": True, "wall_s": 0.1}  # fmt: skip
 
 
 def test_summary_keys_and_after_convergence_accuracy():
     o = ConvergeOptions(parts=220, out="unused")
     good = [False] * 5 + [True] * 200 + [False] + [True] * 14
     s = summarise(o, [_fake(0, good, [True] * 220), _fake(1, [False] * 220)]).summary
-    for key in ("parts_to_95", "accuracy_after", "self_judged_accuracy_after", "curve", "motion"):
-        assert key in s
-    assert s["motion"] == "placed"
-    assert s["parts_to_95_per_repeat"][0] == WINDOW and s["parts_to_95_per_repeat"][1] is None
-    assert s["accuracy_after"] == pytest.approx(good[100:].count(True) / 120)
-    assert s["self_judged_accuracy_after"] == 1.0
-    assert len(s["curve"]) == 220
-    assert s["curve"][0] == 0.0 and s["curve"][-1] == pytest.approx((0.99 + 0.0) / 2)
+    keys = ("outcome_parts_to_95", "outcome_accuracy_after", "outcome_curve", "motion",
+            "self_judged_outcome_accuracy_after", "feedback", "feedback_in_effect")  # fmt: skip
+    assert all(key in s for key in keys)
+    assert s["motion"] == "full" and s["feedback"] == "verdict"
+    assert s["feedback_in_effect"] == "recognise"
+    assert s["outcome_parts_to_95_per_repeat"] == [WINDOW, None]
+    assert s["outcome_accuracy_after"] == pytest.approx(good[100:].count(True) / 120)
+    assert s["self_judged_outcome_accuracy_after"] == 1.0
+    assert len(s["outcome_curve"]) == 220
+    assert s["outcome_curve"][0] == 0.0
+    assert s["outcome_curve"][-1] == pytest.approx((0.99 + 0.0) / 2)
+    # No checkpoints: the recognition figures are null, not made up.
+    assert s["recognition_curve"] == [] and s["parts_to_95"] is None
+    assert s["recognition_final"] is None and s["no_memory_accuracy"] is None
+
+
+def test_summary_averages_the_recognition_curves_of_the_repeats():
+    o = ConvergeOptions(parts=100, eval_every=50, out="unused")
+    a = [_point(0, 0.4, {"WP1": 0.2, "WP3": 0.6}), _point(50, 0.9, {"WP1": 0.8, "WP3": 1.0}),
+         _point(100, 1.0, {"WP1": 1.0, "WP3": 1.0})]  # fmt: skip
+    b = [_point(0, 0.2, {"WP1": 0.0, "WP3": 0.4}), _point(50, 0.96, {"WP1": 0.92, "WP3": 1.0}),
+         _point(100, 0.9, {"WP1": 0.8})]  # fmt: skip
+    s = summarise(o, [_fake(0, [True] * 100, recognition=a),
+                      _fake(1, [True] * 100, recognition=b)]).summary  # fmt: skip
+    assert [p["parts"] for p in s["recognition_curve"]] == [0, 50, 100]
+    assert s["no_memory_accuracy"] == pytest.approx(0.3)
+    assert s["no_memory_accuracy_by_class"] == pytest.approx({"WP1": 0.1, "WP3": 0.5})
+    assert s["recognition_final"] == pytest.approx(0.95)
+    assert s["recognition_final_by_class"] == pytest.approx({"WP1": 0.9, "WP3": 1.0})
+    # The averaged curve first reaches 0.95 at 100 (0.93 at 50); repeat 1 already at 50.
+    assert s["parts_to_95"] == 100 and s["parts_to_95_per_repeat"] == [100, 50]
+    assert [p["recognition_final"] for p in s["per_repeat"]] == [1.0, 0.9]
+    assert s["checkpoint_memory_unchanged"] is True
+    assert s["identifiability_bound"] is None and s["identifiability_bound_note"]
 
 
 @pytest.mark.parametrize(
@@ -61,7 +93,9 @@ def test_summary_keys_and_after_convergence_accuracy():
      ({"descriptor": "surf"}, "--descriptor"), ({"prior": "maybe"}, "--prior"),
      ({"parts": 0}, "--parts"), ({"repeats": -1}, "--repeats"), ({"workers": 1.5}, "--workers"),
      ({"lighting": "dark"}, "--lighting"), ({"learner": "lwe"}, "--learner"),
-     ({"validation_threshold": 1.0}, "--validation-threshold")],
+     ({"validation_threshold": 1.0}, "--validation-threshold"),
+     ({"feedback": "maybe"}, "--feedback"), ({"eval_every": 0}, "--eval-every"),
+     ({"eval_parts": -1}, "--eval-parts"), ({"eval_parts": True}, "--eval-parts")],
 )  # fmt: skip
 def test_bad_options_name_the_field(kw, field):
     with pytest.raises(CellConfigError) as err:
@@ -72,19 +106,24 @@ def test_bad_options_name_the_field(kw, field):
 def test_tiny_placed_run_writes_labelled_outputs(tmp_path):
     # Two seeded repeats on a local process pool.
     o = ConvergeOptions(classes="WP3", parts=2, repeats=2, workers=2, motion="placed",
-                        out=tmp_path / "c")  # fmt: skip
+                        eval_parts=0, out=tmp_path / "c")  # fmt: skip
     result = run_converge(o, plot=True)
     s = json.loads((tmp_path / "c" / "converge.json").read_text())
     assert s == json.loads(json.dumps(result.summary))
-    assert s["motion"] == "placed" and s["parts"] == 2 and len(s["curve"]) == 2
+    assert s["motion"] == "placed" and s["parts"] == 2 and len(s["outcome_curve"]) == 2
     assert [p["seed"] for p in s["per_repeat"]] == [0, 1]
-    assert s["parts_to_95"] is None  # two parts never fill a window
-    assert all(0.0 <= a <= 1.0 for a in s["curve"])
-    mean_true = sum(p["true_accuracy"] for p in s["per_repeat"]) / 2
-    assert s["curve"][-1] == pytest.approx(mean_true)
-    rows = list(csv.DictReader((tmp_path / "c" / "curve.csv").open()))
+    assert s["outcome_parts_to_95"] is None  # two parts never fill a window
+    assert all(0.0 <= a <= 1.0 for a in s["outcome_curve"])
+    mean_true = sum(p["outcome_accuracy"] for p in s["per_repeat"]) / 2
+    assert s["outcome_curve"][-1] == pytest.approx(mean_true)
+    rows = list(csv.DictReader((tmp_path / "c" / "outcome_curve.csv").open()))
     assert len(rows) == 2 and {r["motion"] for r in rows} == {"placed"}
-    assert (tmp_path / "c" / "curve.png").stat().st_size > 1000
+    assert {r["feedback"] for r in rows} == {"verdict"}
+    assert (tmp_path / "c" / "outcome_curve.png").stat().st_size > 1000
+    assert (tmp_path / "c" / "curve.png").stat().st_size > 1000  # the (empty) recognition plot
+    for seed in (0, 1):
+        summary = json.loads((tmp_path / "c" / f"repeat_{seed}" / "summary.json").read_text())
+        assert summary["motion"] == "placed" and summary["feedback"] == "verdict"
     # The MLN learner's memory is a rotation memory with what camera 2 judged.
     db = sqlite3.connect(tmp_path / "c" / "repeat_0" / "memory.sqlite")
     faces = db.execute("SELECT COUNT(*) FROM faces").fetchone()[0]
@@ -98,7 +137,16 @@ def test_tiny_placed_run_writes_labelled_outputs(tmp_path):
 def test_a_tables_conditions_share_one_pool_and_keep_their_own_outputs(tmp_path):
     conditions = [
         ConvergeOptions(
-            classes="WP3", parts=1, repeats=r, seed=s, workers=2, descriptor=d, out=tmp_path / d
+            classes="WP3",
+            parts=1,
+            repeats=r,
+            seed=s,
+            workers=2,
+            descriptor=d,
+            out=tmp_path / d,
+            motion="placed",
+            eval_parts=1,
+            bound=False,
         )  # fmt: skip
         for d, r, s in (("mln", 1, 3), ("histogram", 2, 5))
     ]
@@ -117,7 +165,8 @@ def test_table_iv_writes_one_row_per_condition_with_its_figures(tmp_path, capsys
 
     out = tmp_path / "t4"
     args = ["experiment", "converge", "--table", "IV", "--classes", "WP3", "--parts", "1",
-            "--workers", "2", "--out", str(out), "--json"]  # fmt: skip
+            "--workers", "2", "--out", str(out), "--json", "--motion", "placed",
+            "--eval-parts", "2", "--eval-every", "1", "--no-bound"]  # fmt: skip
     assert main(args) == 0
     table = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     conditions = {(r["prior"], r["column"]) for r in table["rows"]}
@@ -126,12 +175,24 @@ def test_table_iv_writes_one_row_per_condition_with_its_figures(tmp_path, capsys
     rows = list(csv.DictReader((out / "table_IV.csv").open()))
     assert len(rows) == 6
     for row in rows:
-        assert 0.0 <= float(row["true_accuracy"]) <= 1.0
-        assert 0.0 <= float(row["first_attempt_accuracy"]) <= float(row["true_accuracy"])
+        assert 0.0 <= float(row["outcome_accuracy"]) <= 1.0
+        assert 0.0 <= float(row["first_attempt_accuracy"]) <= float(row["outcome_accuracy"])
         assert float(row["mean_attempts"]) >= 1.0 and row["motion"] == "placed"
+        assert row["feedback"] == "verdict"
         condition = out / f"{row['prior']}-{row['column']}"
         summary = json.loads((condition / "converge.json").read_text())
         assert summary["condition"]["learner"] == row["column"]
+        # Recognition accuracy per condition: checkpoints at 0 and 1 part, two test arrivals.
+        assert [p["parts"] for p in summary["recognition_curve"]] == [0, 1]
+        assert float(row["recognition_final"]) == pytest.approx(summary["recognition_final"])
+        assert float(row["recognition_final"]) in (0.0, 0.5, 1.0)
+        prior, column = row["prior"], row["column"]
+        assert table["recognition_final"][prior][column] == pytest.approx(
+            summary["recognition_final"]
+        )
+        assert table["no_memory_accuracy"][prior][column] == pytest.approx(
+            summary["no_memory_accuracy"]
+        )
 
 
 def test_cell_run_with_a_foreign_memory_fails_cleanly(tmp_path):

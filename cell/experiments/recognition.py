@@ -327,7 +327,8 @@ def parts_to_accuracy(curve: Sequence[dict], threshold: float) -> int | None:
 
 
 def average_curves(curves: Sequence[Sequence[dict]]) -> list[dict]:
-    """The repeats' recognition curves averaged at the checkpoints every repeat reached."""
+    """The repeats' recognition curves averaged at the checkpoints every repeat reached
+    (``n`` and the wrong decisions by kind, ``errors``, are summed over the repeats)."""
     if not curves:
         return []
     common = set.intersection(*({p["parts"] for p in c} for c in curves))
@@ -340,9 +341,13 @@ def average_curves(curves: Sequence[Sequence[dict]]) -> list[dict]:
             k: float(np.mean([p["by_class"][k] for p in points if k in p["by_class"]]))
             for k in classes
         }
+        errors: dict[str, int] = {}
+        for p in points:
+            for kind, count in p.get("errors", {}).items():
+                errors[kind] = errors.get(kind, 0) + int(count)
         out.append({
             "parts": parts, "accuracy": float(np.mean(accs)) if accs else None,
-            "by_class": by_class, "n": int(sum(p["n"] for p in points)),
+            "by_class": by_class, "n": int(sum(p["n"] for p in points)), "errors": errors,
         })  # fmt: skip
     return out
 
