@@ -263,3 +263,22 @@ def test_a_tiny_placed_converge_run_reports_recognition(tmp_path):
         return [e["data"]["truth"] for e in map(json.loads, lines) if e["event"] == "spawn"]
 
     assert spawned(tmp_path / "c") == spawned(tmp_path / "q")
+
+
+def test_feedback_is_passed_to_a_cell_that_has_the_choice_and_labelled_when_not(monkeypatch):
+    import cell.run
+    from cell.experiments.converge import ConvergeOptions, _run_options
+
+    o = ConvergeOptions(feedback="verdict", out="unused")
+    has_field = "feedback" in {f.name for f in dataclasses.fields(cell.run.RunOptions)}
+    options, in_effect = _run_options(o, parts=3)
+    assert options.parts == 3
+    assert in_effect == ("verdict" if has_field else "recognise")
+
+    @dataclasses.dataclass
+    class WithFeedback(cell.run.RunOptions):
+        feedback: str = "recognise"
+
+    monkeypatch.setattr(cell.run, "RunOptions", WithFeedback)
+    options, in_effect = _run_options(o, parts=3)
+    assert options.feedback == "verdict" and in_effect == "verdict"

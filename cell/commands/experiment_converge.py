@@ -65,7 +65,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="run a whole table's conditions")  # fmt: skip
     parser.add_argument("--out", default="runs/converge", help="output folder")
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
-    parser.add_argument("--plot", action="store_true", help="write curve.png")
+    parser.add_argument("--plot", action="store_true",
+                        help="also write outcome_curve.png (curve.png, the recognition curve, "
+                        "is written whenever there are checkpoints); with --table, "
+                        "table_<T>.png and table_<T>_outcome.png")  # fmt: skip
 
 
 def main(args: argparse.Namespace) -> int:

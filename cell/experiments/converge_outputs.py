@@ -23,8 +23,9 @@ WINDOW = 100
 
 
 def write_outputs(out: Path, label: str, summary: dict, plot: bool) -> None:
-    """``converge.json``, ``recognition_curve.csv``, ``outcome_curve.csv`` and (``plot``)
-    ``curve.png`` (recognition) and ``outcome_curve.png`` (the outcome window)."""
+    """``converge.json``, ``recognition_curve.csv``, ``outcome_curve.csv``, ``curve.png`` (the
+    recognition curve, when there are checkpoints or ``plot``) and, with ``plot``,
+    ``outcome_curve.png`` (the outcome window)."""
     (out / "converge.json").write_text(json.dumps(summary, indent=2) + "\n")
     motion, feedback = summary["motion"], summary["feedback"]
     classes = sorted({c for p in summary["recognition_curve"] for c in p["by_class"]})
@@ -44,9 +45,11 @@ def write_outputs(out: Path, label: str, summary: dict, plot: bool) -> None:
                   summary["first_attempt_curve"])  # fmt: skip
         for i, (a, b, c) in enumerate(zip(*curves, strict=True)):
             w.writerow([i + 1, f"{a:.4f}", f"{b:.4f}", f"{c:.4f}", motion, feedback])
-    if plot:
-        name = f"{label} ({motion}, {feedback} feedback)"
+    name = f"{label} ({motion}, {feedback} feedback)"
+    if plot or summary["recognition_curve"]:
+        # The recognition curve is the experiment's figure: written whenever there is one.
         plot_recognition(out / "curve.png", {name: summary})
+    if plot:
         plot_curves(out / "outcome_curve.png", {name: summary})
 
 
