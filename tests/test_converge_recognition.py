@@ -282,3 +282,14 @@ def test_feedback_is_passed_to_a_cell_that_has_the_choice_and_labelled_when_not(
     monkeypatch.setattr(cell.run, "RunOptions", WithFeedback)
     options, in_effect = _run_options(o, parts=3)
     assert options.feedback == "verdict" and in_effect == "verdict"
+
+
+def test_the_recognition_plot_draws_the_bound_when_known(tmp_path):
+    from cell.experiments.converge_outputs import plot_recognition
+
+    curve = [_p(0, 0.3, {"WP1": 0.2, "WP3": 0.4}), _p(50, 0.8, {"WP1": 0.7, "WP3": 0.9})]
+    with_bound = {"recognition_curve": curve,
+                  "identifiability_bound": {"overall": 0.93, "WP1": 0.9, "WP3": 1.0}}  # fmt: skip
+    without = {"recognition_curve": curve, "identifiability_bound": None}
+    plot_recognition(tmp_path / "a.png", {"known": with_bound, "unknown": without})
+    assert (tmp_path / "a.png").stat().st_size > 1000

@@ -45,7 +45,9 @@ def write_outputs(out: Path, label: str, summary: dict, plot: bool) -> None:
                   summary["first_attempt_curve"])  # fmt: skip
         for i, (a, b, c) in enumerate(zip(*curves, strict=True)):
             w.writerow([i + 1, f"{a:.4f}", f"{b:.4f}", f"{c:.4f}", motion, feedback])
-    name = f"{label} ({motion}, {feedback} feedback)"
+    in_effect = summary.get("feedback_in_effect", feedback)
+    shown = feedback if in_effect == feedback else f"{feedback} asked, {in_effect} given"
+    name = f"{label}\n({motion} motion, feedback: {shown})"
     if plot or summary["recognition_curve"]:
         # The recognition curve is the experiment's figure: written whenever there is one.
         plot_recognition(out / "curve.png", {name: summary})
@@ -85,7 +87,7 @@ def plot_recognition(path: Path, summaries: dict[str, dict]) -> None:
             b = bound.get(c)
             if isinstance(b, int | float):
                 ax.axhline(b, color=colour, ls="--", lw=0.8)
-        ax.axhline(THRESHOLD, color="grey", lw=0.6)
+        ax.axhline(THRESHOLD, color="grey", lw=0.6, label=f"{THRESHOLD:.0%}")
         if not bound:
             ax.text(0.01, 0.02, "identifiability bound: not available", fontsize=7,
                     transform=ax.transAxes)  # fmt: skip
