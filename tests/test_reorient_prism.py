@@ -192,3 +192,35 @@ def test_the_place_check_catches_a_part_pushed_into_the_site(panda):
     lower = corners + (plan.T_world_part_goal[:3, :3].T @ np.array([0.0, 0.0, -0.01]))
     where = checks.held_clash(place.trajectory, T_tool_part, lower, site_clearance=0.0)
     assert where is not None and where > 0.0
+
+
+def test_a_third_turn_of_a_hexagonal_prism_is_two_sixth_turns_through_the_site(panda):
+    extents, sides, apothem = lying_prism("WP3.3")
+    box = panda.box(extents)
+    R_delta = panda.turn([math.radians(120), 0, 0])
+    plan = panda.planner.plan(
+        box, [R_delta], panda.model.q_home, pick_support_z=BELT_TOP,
+        goal_kinds="prism-side", prism_sides=sides,
+    )  # fmt: skip
+    assert plan.needs_regrasp
+    info = plan.regrasp
+    assert info.goal_kind == "prism-side"
+    # The first leg is a sixth turn about the prism's axis, onto a side of the site.
+    axis = box.T_world_part[:3, 0]
+    angle = math.degrees(math.acos((np.trace(info.R_first) - 1) / 2))
+    assert angle == pytest.approx(60.0, abs=1e-6)
+    np.testing.assert_allclose(info.R_first @ axis, axis, atol=1e-9)
+    assert plan.T_world_part_goal[2, 3] == pytest.approx(
+        panda.site.top_z + apothem + 0.003, abs=1e-6
+    )
+    # As camera 2 would measure it (z up again: the hexagon's symmetry), the second leg turns
+    # it the rest of the way and releases it at its apothem.
+    measured = PartBox(info.T_world_part_intermediate, extents)
+    second = panda.planner.plan_second_leg(measured, plan, plan.q_end)
+    T_final = second.T_world_part_goal
+    assert T_final[2, 3] == pytest.approx(panda.site.top_z + apothem + 0.003, abs=1e-6)
+    # The final pose is the goal up to the prism's own symmetry (a sixth turn about its axis).
+    D = (R_delta @ box.T_world_part[:3, :3]).T @ T_final[:3, :3]
+    assert abs(D[0, 0]) == pytest.approx(1.0, abs=1e-6)
+    turn = math.degrees(math.atan2(D[2, 1], D[1, 1]))
+    assert min(turn % 60.0, 60.0 - turn % 60.0) < 1e-4

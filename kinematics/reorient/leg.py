@@ -147,6 +147,10 @@ class LegSearch:
                 reasons.append(goal)
                 continue
             T_goal, goal_down = goal.T_world_part, goal.down_face
+            if goal_down is not None and goal_down not in flat:
+                # A box face of a prism can be one of its edges: it would roll on release.
+                reasons.append(f"the goal rests the prism on an edge (box face {goal_down})")
+                continue
             for face, (axis, sign) in FACES.items():
                 if face in (pick_down, goal_down):
                     continue

@@ -208,8 +208,9 @@ class ReorientationPlanner:
         now, R_rest = measured_in_predicted_frame(box, info)
         rejections: dict[str, list[str]] = {}
         plan = self._leg.plan_leg(
-            now, [R_rest], self._check_q(q_start), rejections, prism_sides=info.prism_sides
-        )
+            now, [R_rest], self._check_q(q_start), rejections,
+            goal_kinds=[info.goal_kind], prism_sides=info.prism_sides,
+        )  # fmt: skip
         if plan is None:
             raise NoFeasiblePlanError("the regrasp's second leg is not feasible", rejections)
         return plan._replace(

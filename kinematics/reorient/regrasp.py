@@ -12,12 +12,14 @@ planned from where the part really lies, to the same final orientation.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from kinematics.reorient.geometry import BOX_SYMMETRIES, tilts
-from kinematics.reorient.goals import box_goal
+from kinematics.reorient.geometry import BOX_SYMMETRIES, axis_angle, down_face, tilts
+from kinematics.reorient.goals import GOALS
 from kinematics.reorient.leg import LegSearch
-from kinematics.reorient.stability import part_hulls, rest_check
+from kinematics.reorient.stability import part_hulls, prism_axis, rest_check
 from kinematics.reorient.types import PartBox, PickPlacePlan, RegraspInfo
 from kinematics.rotations import make_T, rotation_distance
 
@@ -34,40 +36,44 @@ def plan_regrasp(
     goal_kinds: list[str] | None = None,
     prism_sides: int | None = None,
 ) -> PickPlacePlan | None:
-    """First leg of a two-step reorientation through a 90° tilt onto the place site.
+    """First leg of a two-step reorientation through a rest on the place site.
 
     Cheap checks first: both legs' waypoints (IK, collisions) before the first leg's
     trajectories; the second leg is only checked, since the cell re-measures the part on
-    the site and plans it then (:meth:`ReorientationPlanner.plan_second_leg`). Only ``"box"``
-    goals are split: a prism's 90° tilt would rest it on an edge.
+    the site and plans it then (:meth:`ReorientationPlanner.plan_second_leg`).
 
-    The intermediate rest must be stable (:func:`~kinematics.reorient.stability.rest_check` on
-    the part's hull: its box, or with ``prism_sides`` a prism's vertices), checked before any
-    IK: a part released where it tips is lost off the site's small top.
+    A ``"box"`` goal goes through a 90° tilt about a horizontal box axis; a ``"prism-side"``
+    goal through one side step (``±360° / prism_sides`` about the prism's axis), so a third
+    turn of a hexagonal prism is two sixth turns. The intermediate rest must be stable
+    (:func:`~kinematics.reorient.stability.rest_check` on the part's hull: its box, or with
+    ``prism_sides`` a prism's vertices), checked before any IK: a part released where it tips
+    is lost off the site's small top.
     """
     o = leg.options
     R_pick = box.T_world_part[:3, :3]
     extents = np.asarray(box.extents_xyz, float)
     hulls = part_hulls(extents, R_pick, prism_sides)
     for index, R_delta in enumerate(rotations):
-        if goal_kinds is not None and goal_kinds[index] != "box":
-            rejections[f"regrasp R_delta[{index}]"] = [
-                f"a {goal_kinds[index]} goal is not split into a regrasp"
-            ]
-            continue
-        # Both steps near 90° first: the tilt whose remainder is the smallest rotation.
-        # A tilt equal to R_delta is the one-leg problem that just failed.
+        kind = "box" if goal_kinds is None else goal_kinds[index]
+        if kind == "prism-side":
+            steps = _side_steps(R_pick, R_delta, extents, prism_sides)
+        else:
+            steps = tilts(R_pick).items()
+        # Both steps near equal first: the step whose remainder is the smallest rotation.
+        # A step equal to R_delta is the one-leg problem that just failed.
         ordered = sorted(
             (
                 item
-                for item in tilts(R_pick).items()
+                for item in steps
                 if rotation_distance(R_delta @ item[1].T, np.eye(3)) > 1e-6
             ),
             key=lambda item: rotation_distance(R_delta @ item[1].T, np.eye(3)),
-        )
+        )  # fmt: skip
+        if not ordered:
+            rejections[f"regrasp R_delta[{index}]"] = [f"no intermediate {kind} rest"]
         for name, R_first in ordered:
             key = f"regrasp R_delta[{index}] via {name}"
-            rest = box_goal(R_pick, R_first @ R_pick, extents, None, leg.site, 0.0)
+            rest = GOALS[kind](R_pick, R_first @ R_pick, extents, prism_sides, leg.site, 0.0)
             unstable = (
                 rest if isinstance(rest, str) else
                 rest_check(rest.T_world_part, hulls, leg.site, o.stability_margin,
@@ -79,19 +85,24 @@ def plan_regrasp(
             first_rej: dict[str, list[str]] = {}
             checks = leg.plan_leg(
                 box, [R_first], q_start, first_rej, build=False, pick_cache=pick_cache,
-                prism_sides=prism_sides,
+                goal_kinds=[kind], prism_sides=prism_sides,
             )  # fmt: skip
             if not checks:
                 rejections[key] = ["first leg: " + r for r in first_rej["R_delta[0]"]]
                 continue
-            # The part at rest on the site after the first leg (no release clearance).
+            # The part at rest on the site after the first leg (no release clearance), in the
+            # frame a camera measures: a box's own, or a prism's turned back by its symmetry
+            # (the same orientation as at the pick, the hull's centroid where it lies).
             T_mid = checks[0].candidate.T_goal.copy()
             T_mid[2, 3] -= o.place_clearance
+            if kind == "prism-side":
+                centroid = T_mid[:3, :3] @ hulls[0].com + T_mid[:3, 3]
+                T_mid = make_T(R_pick, centroid - R_pick @ hulls[0].com)
             R_rest = R_delta @ R_first.T
             second_rej: dict[str, list[str]] = {}
             second = leg.plan_leg(
                 PartBox(T_mid, extents), [R_rest], checks[0].waypoints[-1], second_rej,
-                build=False, prism_sides=prism_sides,
+                build=False, goal_kinds=[kind], prism_sides=prism_sides,
             )  # fmt: skip
             if not second:
                 rejections[key] = ["second leg: " + r for r in second_rej["R_delta[0]"]]
@@ -104,15 +115,33 @@ def plan_regrasp(
                 R_first=R_first,
                 R_remaining=R_rest,
                 T_world_part_intermediate=T_mid,
-                R_world_part_final=R_delta @ R_pick,
+                R_world_part_final=R_rest @ T_mid[:3, :3],
                 extents_xyz=extents,
                 second_leg_estimate=second[0].duration_estimate,
                 prism_sides=prism_sides,
+                goal_kind=kind,
             )
             return first._replace(
                 candidate_index=index, regrasps=1, needs_regrasp=True, regrasp=info
             )
     return None
+
+
+def _side_steps(
+    R_pick: np.ndarray, R_delta: np.ndarray, extents: np.ndarray, sides: int | None
+) -> list[tuple[str, np.ndarray]]:
+    """One side step each way about a lying prism's axis (world rotations)."""
+    if sides is None or down_face(R_pick) is None:
+        return []
+    axis = prism_axis(extents, sides)
+    if abs(R_pick[2, axis]) > 0.1:
+        return []  # standing on a cap: no side turns
+    step = 360.0 / sides
+    return [
+        (f"side step {sign * step:+.0f} about part {'xyz'[axis]}",
+         axis_angle(R_pick[:, axis], math.radians(sign * step)))
+        for sign in (1, -1)
+    ]  # fmt: skip
 
 
 def measured_in_predicted_frame(box: PartBox, info: RegraspInfo) -> tuple[PartBox, np.ndarray]:

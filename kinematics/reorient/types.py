@@ -159,6 +159,10 @@ class RegraspInfo(NamedTuple):
             the predicted intermediate pose (IK and collisions of every waypoint pass).
         prism_sides: The prism's side count the first leg was planned with (the second leg's
             grasps use it too), or ``None`` for a box.
+        goal_kind: The goal kind of both legs (``"box"``: a 90° tilt, then the rest;
+            ``"prism-side"``: a side step, then the rest). For a prism side step the
+            intermediate frame is the pick's turned back by the prism's symmetry (z up, as a
+            camera measures it) and ``R_world_part_final`` is that frame's final orientation.
     """
 
     R_first: np.ndarray
@@ -168,6 +172,7 @@ class RegraspInfo(NamedTuple):
     extents_xyz: np.ndarray
     second_leg_estimate: float
     prism_sides: int | None = None
+    goal_kind: str = "box"
 
 
 class PickPlacePlan(NamedTuple):
