@@ -48,11 +48,17 @@ class GraspModel(Protocol):
     approach_over_top: bool
 
     def face_grasp(
-        self, face: str, R_pick: np.ndarray, extents: np.ndarray, reasons: list[str]
+        self,
+        face: str,
+        R_pick: np.ndarray,
+        extents: np.ndarray,
+        com: np.ndarray,
+        reasons: list[str],
     ) -> tuple[float, list[float]] | None:
         """The tool point's inset past ``face`` [m] (negative: short of it) and the rolls [rad]
         that can hold the part at the pick; ``None`` (with a reason appended) when the face
-        cannot be used at all. An empty roll list means no roll fits."""
+        cannot be used at all. An empty roll list means no roll fits. ``com`` is the part's
+        centre of mass in its box frame [m]."""
         ...
 
     def goal_grasp(
@@ -87,7 +93,7 @@ class SuctionGrasps:
         step = options.roll_step_deg
         self.rolls = [math.radians(k * step) for k in range(round(360 / step))]
 
-    def face_grasp(self, face, R_pick, extents, reasons):
+    def face_grasp(self, face, R_pick, extents, com, reasons):
         axis, sign = FACES[face]
         o = self.options
         # A cup pressed sideways into a resting part pushes it along its support: side grasps
@@ -118,16 +124,16 @@ class GripperGrasps:
         self.options = options
         self.gripper: ParallelGripperSpec = gripper_from_model(model)
 
-    def face_grasp(self, face, R_pick, extents, reasons):
-        axis, _ = FACES[face]
+    def face_grasp(self, face, R_pick, extents, com, reasons):
+        axis, sign = FACES[face]
         o, spec = self.options, self.gripper
-        # The pads close through the part's centre when they can: a grasp off the centre of
-        # mass lets the part pivot and slide out of the pads once the hand tilts (measured in
-        # PyBullet: 15 mm deep on a 40 mm part drops it in a 90° tilt, the centre holds). The
-        # tips stay short of the far face.
+        # The pads close through the part's centre of mass when they can: a grasp off it lets
+        # the part pivot and slide out of the pads once the hand tilts (measured in PyBullet:
+        # 15 mm deep on a 40 mm part drops it in a 90° tilt, the centre holds). The tips stay
+        # short of the far face.
         inset = min(
             o.grasp_depth,
-            extents[axis] / 2.0,
+            extents[axis] / 2.0 - sign * float(com[axis]),
             extents[axis] - spec.tip_below_tcp - o.finger_support_clearance,
         )
         if inset < 0.0:
