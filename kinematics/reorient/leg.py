@@ -147,6 +147,10 @@ class LegSearch:
                 reasons.append(goal)
                 continue
             T_goal, goal_down = goal.T_world_part, goal.down_face
+            if goal_down is not None and goal_down not in flat:
+                # A box face of a prism can be one of its edges: it would roll on release.
+                reasons.append(f"the goal rests the prism on an edge (box face {goal_down})")
+                continue
             for face, (axis, sign) in FACES.items():
                 if face in (pick_down, goal_down):
                     continue
@@ -165,7 +169,7 @@ class LegSearch:
                 if self.grasps.needs_flat_face and face not in flat:
                     reasons.append(f"grasp {face}: the box face is an edge of the prism")
                     continue
-                grasp = self.grasps.face_grasp(face, R_pick, extents, reasons)
+                grasp = self.grasps.face_grasp(face, R_pick, extents, com, reasons)
                 if grasp is None:
                     continue
                 inset, face_rolls = grasp
