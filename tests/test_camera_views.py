@@ -69,3 +69,32 @@ def test_each_view_takes_the_last_marks_of_the_series(cell):
     oblique, below = config.arrival_views
     assert counts == [int(k >= n - oblique.frames) + int(k >= n - below.frames) for k in range(n)]
     assert counts[-1] == 2 and counts[0] == 0
+
+
+def test_segmentation_finds_the_part_in_every_view(cell):
+    from perception.segmentation import Background, segment_views
+
+    config, world = cell
+    views = {"camera1": None, **{v.spec.name: v for v in config.arrival_views}}
+
+    def shoot(name):
+        v = views[name]
+        return world.render(config.camera1) if v is None else world.render_view(v)
+
+    backgrounds = {name: Background.fit([shoot(name) for _ in range(2)]) for name in views}
+    meta = load_part_meta("WP2.1")
+    face = meta.stable_faces[1]
+    x, y = config.input_xy
+    z = config.conveyor.top_z + meta.faces[face].distance_m
+    body = world.spawn_part("WP2.1", (x, y, z), orientation_with_face_down(meta, face, 0.5))
+    try:
+        world.wait(0.2)
+        found = segment_views({name: [shoot(name)] for name in views}, backgrounds)
+        assert set(found) == set(views)
+        for name, series in found.items():
+            g = series.geometry
+            # Every camera places the part at the station (its visible surface's mean point).
+            assert np.hypot(g.centre_world[0] - x, g.centre_world[1] - y) < 0.02, name
+            assert not series.genuine_view.touches_border, name
+    finally:
+        world.remove_part(body)

@@ -12,6 +12,9 @@ from kinematics.exceptions import ConfigError
 
 def test_default_layout_loads():
     config = load_cell_config()
+    # Camera 1's arrival views: obliques that see the sides and a camera below the belt.
+    assert [v.below_belt for v in config.arrival_views].count(True) == 1
+    assert all(v.frames <= config.camera1_frames for v in config.arrival_views)
     assert config.camera1.width > 0
     assert config.place.top_z > 0.05
     # Camera pose is a rigid transform looking down at its target.
@@ -79,9 +82,14 @@ below_belt = true
 
 
 def _without_views(text: str) -> str:
-    # The shipped file may carry its own arrival views: the tests write theirs.
-    head, _, _ = text.partition("[arrival_views.")
-    return head
+    # The shipped file carries its own arrival views: the tests write theirs.
+    kept, skipping = [], False
+    for line in text.splitlines():
+        if line.startswith("["):
+            skipping = line.startswith("[arrival_views.")
+        if not skipping:
+            kept.append(line)
+    return "\n".join(kept) + "\n"
 
 
 def test_arrival_views_load_in_order(tmp_path):
