@@ -543,12 +543,12 @@ class CellWorld:
         self.close()
 
 
-def render_arrival_views(world: CellWorld, config: CellConfig, mark: int) -> list[Frame]:
+def render_arrival_views(world: CellWorld, config: CellConfig, mark: int) -> dict[str, Frame]:
     """The arrival views' frames at mark ``mark`` of camera 1's series (0 .. frames - 1).
 
     Camera 1 itself is rendered by the caller; every ``[arrival_views.NAME]`` camera takes the
-    last ``frames`` marks of the series (where the part is in its field of view), in the
-    layout's order.
+    last ``frames`` marks of the series (where the part is in its field of view). Returns
+    ``{view name: frame}`` in the layout's order, for the views that take this mark.
     """
     n = config.camera1_frames
-    return [world.render_view(v) for v in config.arrival_views if mark >= n - v.frames]
+    return {v.spec.name: world.render_view(v) for v in config.arrival_views if mark >= n - v.frames}

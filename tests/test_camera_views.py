@@ -69,6 +69,8 @@ def test_each_view_takes_the_last_marks_of_the_series(cell):
     oblique, below = config.arrival_views
     assert counts == [int(k >= n - oblique.frames) + int(k >= n - below.frames) for k in range(n)]
     assert counts[-1] == 2 and counts[0] == 0
+    last = render_arrival_views(world, config, n - 1)
+    assert list(last) == [v.spec.name for v in config.arrival_views]
 
 
 def test_segmentation_finds_the_part_in_every_view(cell):
