@@ -94,3 +94,21 @@ def test_bad_arguments_name_the_field(config):
     assert info.value.field == "scale"
     with pytest.raises(CellConfigError):
         ident.identifiability_bound(config, ())
+
+
+def test_a_second_analysis_comes_from_the_cache(config, tmp_path, monkeypatch):
+    pool = {"top": ident.candidate_views(config)["top"]}
+    first = ident._analyse(config, ("WP3.1",), pool, 2, 0.25, 0, tmp_path)
+    assert len(list(tmp_path.glob("WP3.1-*.npz"))) == 1
+
+    def no_renders(*args, **kwargs):
+        raise AssertionError("the cached analysis was rendered again")
+
+    monkeypatch.setattr(ident, "ArrivalRenderer", no_renders)
+    again = ident._analyse(config, ("WP3.1",), pool, 2, 0.25, 0, tmp_path)
+    np.testing.assert_array_equal(again[0].distance, first[0].distance)
+    np.testing.assert_array_equal(again[0].conflicts, first[0].conflicts)
+    assert again[0].states == first[0].states
+    # Another grid is another key: it would render.
+    with pytest.raises(AssertionError, match="rendered again"):
+        ident._analyse(config, ("WP3.1",), pool, 3, 0.25, 0, tmp_path)

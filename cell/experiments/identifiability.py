@@ -36,17 +36,27 @@ show plainly (a learner's part-type errors are not a camera limit).
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 from collections import Counter, defaultdict
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
+from pathlib import Path
 
-import cv2
 import numpy as np
 
-from cell.camera import CameraSpec
 from cell.exceptions import CellConfigError
-from cell.layout import ArrivalView, CellConfig
+from cell.experiments.arrival_renders import (
+    BLUR_PX,
+    CANDIDATE_LAYOUTS,
+    DEPTH_LEVELS_PER_MM,
+    FOREGROUND_M,
+    ArrivalRenderer,
+    candidate_views,
+    configured_views,
+)
+from cell.layout import REPO_ROOT, CellConfig
 
 __all__ = [
     "CANDIDATE_LAYOUTS",
@@ -58,15 +68,14 @@ __all__ = [
 
 ROTATION_TOLERANCE_DEG = 15.0  # [deg] cell.scoring's yaw tolerance: closer rotations are one
 JITTER_DEG = 2.0  # [deg] yaw jitter of the noise-floor renders
-DEPTH_LEVELS_PER_MM = 4.0  # depth difference weight against colour [levels / mm]
 DEPTH_CLIP_LEVELS = 60.0  # a depth step counts at most this much (silhouette edges)
-FOREGROUND_M = 0.004  # [m] nearer than the empty scene by this: the part's pixels
 FLOOR_MARGIN = 1.5  # told apart: distance above this many noise floors
 PIXEL_LEVELS = 30.0  # [levels] a pixel differs: far above blurred sensor noise (about 1 level)
-BLUR_PX = 5  # box filter of colour and depth: a sub-pixel shift of an edge stays small
 MIN_FLOOR_APPEARANCE = 0.02  # a difference covers at least 2 % of the part's pixels
 MIN_FLOOR_SILHOUETTE = 0.02  # the outlines differ on at least 2 % of the union
 CAPS_LISTED = 12
+CACHE_VERSION = 1  # bump when the method changes what a cached analysis holds
+DEFAULT_CACHE = REPO_ROOT / ".cache" / "identifiability"  # git-ignored
 
 
 @dataclass(frozen=True)
@@ -76,162 +85,6 @@ class ArrivalState:
     part_id: str
     face_down: int
     yaw_rad: float
-
-
-# ---------------------------------------------------------------------- candidate layouts
-
-
-def _oblique(config: CellConfig, name: str, azimuth_deg: float, elevation_deg=35.0, r=0.26):
-    x, y = config.input_xy
-    z = config.conveyor.top_z + 0.02  # [m] about a part's mid-height
-    az, el = math.radians(azimuth_deg), math.radians(elevation_deg)
-    eye = (
-        x + r * math.cos(el) * math.cos(az),
-        y + r * math.cos(el) * math.sin(az),
-        z + r * math.sin(el),
-    )
-    c1 = config.camera1
-    spec = replace(c1, name=name, eye_xyz=eye, target_xyz=(x, y, z), up_xyz=(0.0, 0.0, 1.0))
-    return ArrivalView(spec, min(3, config.camera1_frames), False)
-
-
-def candidate_views(config: CellConfig) -> dict[str, ArrivalView]:
-    """The pool of views the candidate layouts are built from.
-
-    ``top`` is camera 1 as configured (straight down, the whole series). Oblique views look at
-    the input station from 50 degrees elevation, 32 cm away, and take the last three marks;
-    azimuths are measured from world +x (upstream). ``below`` looks up through a window in the
-    belt at the input station, at the last mark (the part at rest on the window).
-    """
-    x, y = config.input_xy
-    top_z = config.conveyor.top_z
-    c1 = config.camera1
-    below = replace(
-        c1, name="below", eye_xyz=(x, y, top_z - 0.28), target_xyz=(x, y, top_z),
-        up_xyz=(1.0, 0.0, 0.0),
-    )  # fmt: skip
-    views = {"top": ArrivalView(c1, config.camera1_frames, False)}
-    for az in (-90, 90, 30, 150, 0, 180):
-        views[f"oblique{az:+d}"] = _oblique(config, f"oblique{az:+d}", az)
-    views["below"] = ArrivalView(below, 1, True)
-    return views
-
-
-CANDIDATE_LAYOUTS: dict[str, tuple[str, ...]] = {
-    "top": ("top",),
-    "top+oblique": ("top", "oblique-90"),
-    "top+both sides": ("top", "oblique-90", "oblique+90"),
-    "top+3 oblique 120deg": ("top", "oblique-90", "oblique+30", "oblique+150"),
-    "top+below": ("top", "below"),
-    "top+both sides+below": ("top", "oblique-90", "oblique+90", "below"),
-    "top+3 oblique 120deg+below": ("top", "oblique-90", "oblique+30", "oblique+150", "below"),
-    "top+4 oblique 90deg": ("top", "oblique-90", "oblique+90", "oblique+0", "oblique+180"),
-    "top+4 oblique 90deg+below": (
-        "top", "oblique-90", "oblique+90", "oblique+0", "oblique+180", "below",
-    ),
-}  # fmt: skip
-
-
-def configured_views(config: CellConfig) -> dict[str, ArrivalView]:
-    """Camera 1 plus the layout's ``[arrival_views]``: what the configured cell sees."""
-    views = {"camera1": ArrivalView(config.camera1, config.camera1_frames, False)}
-    for v in config.arrival_views:
-        views[v.spec.name] = v
-    return views
-
-
-# ---------------------------------------------------------------------- rendering
-
-
-def _scaled(spec: CameraSpec, scale: float) -> CameraSpec:
-    return replace(
-        spec, width=max(16, int(round(spec.width * scale))),
-        height=max(16, int(round(spec.height * scale))),
-    )  # fmt: skip
-
-
-class _ArrivalRenderer:
-    """The cell's world with one part set at the belt marks; renders every view's marks."""
-
-    def __init__(self, config: CellConfig, views: dict[str, ArrivalView], scale: float) -> None:
-        from cell.tool import SuctionSpec
-        from cell.world import CellWorld
-        from kinematics.arm_config import load_arm_config
-        from kinematics.rotations import make_T, rpy_to_matrix
-
-        self.config = config.with_lighting("controlled")
-        arm = load_arm_config(config.resolve_arm_config())
-        arm = arm.with_base_pose(make_T(rpy_to_matrix(config.arm.base_rpy), config.arm.base_xyz))
-        s = config.suction
-        cup = (s.length, s.radius, s.attach_distance, s.attach_angle_deg, s.max_force)
-        suction = SuctionSpec(*cup)
-        self.world = CellWorld(
-            self.config, arm, suction=suction if config.arm.tool == "suction" else None
-        )
-        self.views = {name: replace(v, spec=_scaled(v.spec, scale)) for name, v in views.items()}
-        n = config.camera1_frames
-        spacing = config.cycle.arrival_spacing
-        axis = self.world.belt_axis[:2]
-        station = np.asarray(config.input_xy, float)
-        self.marks_xy = [station - axis * spacing * (n - 1 - k) for k in range(n)]
-        # Every (view, mark) image, in a fixed order.
-        self.images = [(name, k) for name, v in self.views.items() for k in range(n - v.frames, n)]
-        self.empty = {key: self._render(key) for key in self.images}
-        self._body: dict[str, int] = {}
-
-    def _render(self, key) -> tuple[np.ndarray, np.ndarray]:
-        frame = self.world.render_view(self.views[key[0]])
-        return frame.rgb, frame.depth_m
-
-    def _place(self, meta, face: int, yaw: float, k: int) -> None:
-        from cell._pybullet import p
-        from cell.parts import orientation_with_face_down
-
-        body = self._body.get(meta.part_id)
-        if body is None:
-            for other in list(self._body.values()):
-                self.world.remove_part(other)
-            self._body.clear()
-            body = self._body[meta.part_id] = self.world.spawn_part(
-                meta.part_id, (0.0, 0.0, -1.0), (0.0, 0.0, 0.0, 1.0)
-            )
-        xy = self.marks_xy[k]
-        z = self.config.conveyor.top_z + meta.faces[face].distance_m
-        quat = orientation_with_face_down(meta, face, yaw)
-        p.resetBasePositionAndOrientation(
-            body, [float(xy[0]), float(xy[1]), z], quat.tolist(), physicsClientId=self.world.client
-        )
-
-    def series(self, meta, face: int, yaw: float, rng=None) -> list[tuple[np.ndarray, ...]]:
-        """Per image: (features (H, W, 4) float32, foreground (H, W) bool).
-
-        ``rng`` adds the layout's sensor noise (the noise-floor renders).
-        """
-        by_mark = defaultdict(list)
-        for i, (_, k) in enumerate(self.images):
-            by_mark[k].append(i)
-        out: list = [None] * len(self.images)
-        light = self.config.lighting
-        for k in sorted(by_mark):
-            self._place(meta, face, yaw, k)
-            for i in by_mark[k]:
-                key = self.images[i]
-                rgb, depth = self._render(key)
-                rgb = rgb.astype(np.float32)
-                if rng is not None:
-                    rgb = rgb + rng.normal(0.0, light.rgb_noise_std, rgb.shape).astype(np.float32)
-                    depth = depth + rng.normal(0.0, light.depth_noise_std, depth.shape)
-                empty_depth = self.empty[key][1]
-                rgb = cv2.blur(rgb, (BLUR_PX, BLUR_PX))
-                height = cv2.blur((empty_depth - depth).astype(np.float32), (3, 3))
-                fg = height > FOREGROUND_M
-                height_mm = height * 1000.0
-                features = np.concatenate([rgb, DEPTH_LEVELS_PER_MM * height_mm[..., None]], -1)
-                out[i] = (features, fg)
-        return out
-
-    def close(self) -> None:
-        self.world.close()
 
 
 def _erode(masks: np.ndarray) -> np.ndarray:
@@ -327,7 +180,7 @@ class _PartAnalysis:
     conflicts: np.ndarray  # (N, N)
 
 
-def _analyse_part(renderer: _ArrivalRenderer, meta, yaws: int, seed: int) -> _PartAnalysis:
+def _analyse_part(renderer: ArrivalRenderer, meta, yaws: int, seed: int) -> _PartAnalysis:
     rng = np.random.default_rng([seed, sum(map(ord, meta.part_id))])
     states = [
         ArrivalState(meta.part_id, f, 2.0 * math.pi * k / yaws)
@@ -425,7 +278,61 @@ def _bound(analyses: Sequence[_PartAnalysis], views: Sequence[str]) -> dict:
     return out
 
 
-def _analyse(config, part_ids, pool, yaws, scale, seed) -> list[_PartAnalysis]:
+def _cache_key(config: CellConfig, meta, pool, yaws, scale, seed) -> str:
+    """What a part's analysis depends on: its files, the views, the marks and the method."""
+    digest = hashlib.sha256()
+    for name in ("meta.json", "part.urdf", "part.obj", "texture.png"):
+        path = meta.folder / name
+        digest.update(path.read_bytes() if path.is_file() else b"-")
+    setup = {
+        "method": CACHE_VERSION,
+        "constants": [ROTATION_TOLERANCE_DEG, JITTER_DEG, DEPTH_LEVELS_PER_MM, DEPTH_CLIP_LEVELS,
+                      FOREGROUND_M, PIXEL_LEVELS, BLUR_PX, MIN_FLOOR_APPEARANCE,
+                      MIN_FLOOR_SILHOUETTE],
+        "views": {k: [repr(v.spec), v.frames, v.below_belt] for k, v in pool.items()},
+        "marks": [config.camera1_frames, config.cycle.arrival_spacing, repr(config.conveyor),
+                  list(config.input_xy), repr(config.table), repr(config.arm)],
+        "noise": [config.lighting.rgb_noise_std, config.lighting.depth_noise_std],
+        "grid": [int(yaws), float(scale), int(seed)],
+    }  # fmt: skip
+    digest.update(json.dumps(setup, sort_keys=True).encode())
+    return f"{meta.part_id}-{digest.hexdigest()[:20]}"
+
+
+def _save(path: Path, a: _PartAnalysis) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    header = {
+        "part_id": a.part_id, "part_class": a.part_class,
+        "states": [[s.face_down, s.yaw_rad] for s in a.states],
+        "face_names": {str(k): v for k, v in a.face_names.items()},
+        "up_names": {str(k): v for k, v in a.up_names.items()},
+        "images": [list(i) for i in a.images],
+    }  # fmt: skip
+    tmp = path.with_suffix(".tmp.npz")
+    np.savez_compressed(
+        tmp, header=np.array(json.dumps(header)), distance=a.distance, floor=a.floor,
+        conflicts=a.conflicts,
+    )  # fmt: skip
+    tmp.replace(path)
+
+
+def _load(path: Path) -> _PartAnalysis | None:
+    try:
+        with np.load(path) as data:
+            h = json.loads(str(data["header"]))
+            return _PartAnalysis(
+                h["part_id"], h["part_class"],
+                [ArrivalState(h["part_id"], int(f), float(y)) for f, y in h["states"]],
+                {int(k): v for k, v in h["face_names"].items()},
+                {int(k): v for k, v in h["up_names"].items()},
+                [(str(n), int(k)) for n, k in h["images"]],
+                data["distance"], data["floor"], data["conflicts"],
+            )  # fmt: skip
+    except (OSError, ValueError, KeyError):
+        return None  # a damaged cache entry is measured again
+
+
+def _analyse(config, part_ids, pool, yaws, scale, seed, cache_dir=None) -> list[_PartAnalysis]:
     from cell.parts import load_part_meta
 
     if not part_ids:
@@ -435,11 +342,24 @@ def _analyse(config, part_ids, pool, yaws, scale, seed) -> list[_PartAnalysis]:
     if not 0.1 <= float(scale) <= 1.0:
         raise CellConfigError("scale must be in [0.1, 1]", field="scale", value=scale)
     metas = [load_part_meta(pid) for pid in part_ids]
-    renderer = _ArrivalRenderer(config, pool, scale)
-    try:
-        return [_analyse_part(renderer, meta, int(yaws), seed) for meta in metas]
-    finally:
-        renderer.close()
+    out: list[_PartAnalysis | None] = [None] * len(metas)
+    paths: list[Path | None] = [None] * len(metas)
+    if cache_dir is not None:
+        for i, meta in enumerate(metas):
+            paths[i] = Path(cache_dir) / f"{_cache_key(config, meta, pool, yaws, scale, seed)}.npz"
+            if paths[i].is_file():
+                out[i] = _load(paths[i])
+    missing = [i for i, a in enumerate(out) if a is None]
+    if missing:
+        renderer = ArrivalRenderer(config, pool, scale)
+        try:
+            for i in missing:
+                out[i] = _analyse_part(renderer, metas[i], int(yaws), seed)
+                if paths[i] is not None:
+                    _save(paths[i], out[i])
+        finally:
+            renderer.close()
+    return out
 
 
 def identifiability_bound(
@@ -449,6 +369,7 @@ def identifiability_bound(
     yaws: int = 12,
     scale: float = 0.5,
     seed: int = 0,
+    cache_dir: str | Path | None = DEFAULT_CACHE,
 ) -> dict:
     """The bound of the configured layout (camera 1 plus ``[arrival_views]``).
 
@@ -458,13 +379,16 @@ def identifiability_bound(
         yaws: Yaws per resting face, evenly spaced.
         scale: Render size relative to the cameras' own (0.5 halves width and height).
         seed: Seed of the noise-floor renders.
+        cache_dir: Each part's analysis is kept here, keyed by everything it depends on (the
+            part's files, the views, the marks, the method), so a second call renders nothing;
+            ``None`` renders every time.
 
     Returns:
         ``{"overall": b, "WP1": ..., "WP2": ..., "WP3": ..., "capped_by": [...], "by_part":
         {...}, "views": [...]}`` for the classes present.
     """
     pool = configured_views(config)
-    analyses = _analyse(config, part_ids, pool, yaws, scale, seed)
+    analyses = _analyse(config, part_ids, pool, yaws, scale, seed, cache_dir)
     out = _bound(analyses, tuple(pool))
     out["views"] = list(pool)
     return out
@@ -478,6 +402,7 @@ def compare_layouts(
     yaws: int = 12,
     scale: float = 0.5,
     seed: int = 0,
+    cache_dir: str | Path | None = DEFAULT_CACHE,
 ) -> dict[str, dict]:
     """The bound of each candidate layout (:data:`CANDIDATE_LAYOUTS`), rendered once."""
     layouts = dict(CANDIDATE_LAYOUTS if layouts is None else layouts)
@@ -490,5 +415,5 @@ def compare_layouts(
             )
     used = {v for views in layouts.values() for v in views}
     used_pool = {k: pool[k] for k in pool if k in used}
-    analyses = _analyse(config, part_ids, used_pool, yaws, scale, seed)
+    analyses = _analyse(config, part_ids, used_pool, yaws, scale, seed, cache_dir)
     return {name: _bound(analyses, views) for name, views in layouts.items()}
