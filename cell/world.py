@@ -543,12 +543,31 @@ class CellWorld:
         self.close()
 
 
-def render_arrival_views(world: CellWorld, config: CellConfig, mark: int) -> dict[str, Frame]:
+def render_arrival_views(
+    world: CellWorld,
+    config: CellConfig,
+    mark: int,
+    into: dict[str, list[Frame]] | None = None,
+) -> dict[str, Frame]:
     """The arrival views' frames at mark ``mark`` of camera 1's series (0 .. frames - 1).
 
     Camera 1 itself is rendered by the caller; every ``[arrival_views.NAME]`` camera takes the
-    last ``frames`` marks of the series (where the part is in its field of view). Returns
-    ``{view name: frame}`` in the layout's order, for the views that take this mark.
+    last ``frames`` marks of the series (where the part is in its field of view).
+
+    Args:
+        world: The cell's world, the part at this mark.
+        config: The layout (its ``arrival_views``).
+        mark: Index of the mark in camera 1's series.
+        into: When given, each frame is also appended to ``into[name]`` (the series per view).
+
+    Returns:
+        ``{view name: frame}`` in the layout's order, for the views that take this mark.
     """
     n = config.camera1_frames
-    return {v.spec.name: world.render_view(v) for v in config.arrival_views if mark >= n - v.frames}
+    frames = {
+        v.spec.name: world.render_view(v) for v in config.arrival_views if mark >= n - v.frames
+    }
+    if into is not None:
+        for name, frame in frames.items():
+            into.setdefault(name, []).append(frame)
+    return frames

@@ -71,6 +71,12 @@ def test_each_view_takes_the_last_marks_of_the_series(cell):
     assert counts[-1] == 2 and counts[0] == 0
     last = render_arrival_views(world, config, n - 1)
     assert list(last) == [v.spec.name for v in config.arrival_views]
+    series = {}
+    for k in range(n):
+        render_arrival_views(world, config, k, into=series)
+    assert {name: len(f) for name, f in series.items()} == {
+        v.spec.name: v.frames for v in config.arrival_views
+    }
 
 
 def test_segmentation_finds_the_part_in_every_view(cell):
