@@ -39,6 +39,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import os
 from collections import Counter, defaultdict
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -308,7 +309,7 @@ def _save(path: Path, a: _PartAnalysis) -> None:
         "up_names": {str(k): v for k, v in a.up_names.items()},
         "images": [list(i) for i in a.images],
     }  # fmt: skip
-    tmp = path.with_suffix(".tmp.npz")
+    tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp.npz")  # one writer per process
     np.savez_compressed(
         tmp, header=np.array(json.dumps(header)), distance=a.distance, floor=a.floor,
         conflicts=a.conflicts,
