@@ -357,3 +357,38 @@ def test_a_rejection_under_an_ambiguous_yaw_is_not_stored(tmp_path, describer, b
     turned = learner.decide(later)
     assert turned.source == "memory" and turned.face_id == m.face_id
     assert rotation_angle_deg(turned.R_delta, m.R_delta) > 90
+
+
+def _end_dot(base, mark):
+    """A small dot on the long axis near one end: one off-centre key atom only."""
+
+    def paint(s, t):
+        out = np.tile(np.asarray(base, float), (len(s), 1))
+        out[(np.abs(s - 0.3) < 0.1) & (np.abs(t) < 0.14)] = mark
+        return out
+
+    return paint
+
+
+@pytest.mark.parametrize("yaw", [0.4, 0.4 + math.pi])
+def test_a_half_turn_the_footprint_cannot_tell_is_told_by_all_atoms(
+    tmp_path, describer, background, yaw
+):
+    # One dot near one end: fewer than two off-centre shared atoms, so the Procrustes yaw falls back
+    # to the footprint's long axis (ambiguous by a half turn); all atoms lined up, colour and
+    # position, tell the two turns apart, from the target image alone (no memory yet) ...
+    paint = _end_dot(GREEN, RED)
+    target = _target(describer, background, "M", paint)
+    obs = _observe(describer, background, paint, yaw)
+    from perception.mln import relative_yaw
+
+    assert relative_yaw(obs.descriptor, target.descriptor).ambiguous
+    learner = _learner(tmp_path, describer, [target])
+    c = learner.decide(obs)
+    assert rotation_angle_deg(_goal_body(c.R_delta, yaw), np.eye(3)) < 8.0
+    # ... and against a stored face, once memory has one (seen the other way round).
+    learner.feedback(obs, c, True, Verdict(True, 0.5, 0.9, 0.9, 0.0))
+    later = _observe(describer, background, paint, yaw + math.pi + 0.3)
+    m = learner.decide(later)
+    assert m.source == "memory" and m.psi_ambiguous
+    assert rotation_angle_deg(_goal_body(m.R_delta, yaw + math.pi + 0.3), np.eye(3)) < 8.0

@@ -158,3 +158,68 @@ def eq9_votes(describer, descriptor, target_descriptor, R_pick: np.ndarray, exte
     vectors.sort(key=lambda v: -v[1])
     out["vectors"] = tuple(vectors[:6])
     return out
+
+
+def _genuine_atoms(descriptor) -> list:
+    return list(descriptor.frames[descriptor.genuine]) if descriptor.frames else []
+
+
+def atom_alignment(describer, query, reference, yaw: float) -> float | None:
+    """How well ALL the top-face key atoms of ``query``, turned by ``yaw``, land on
+    ``reference``'s, colour and position: 1 when every atom lies on one of the same colour.
+
+    Each genuine-frame key atom (colour label after :func:`label_mapping`, area, centroid
+    relative to the object centre) is scored by the distance d to the nearest atom of its colour
+    in the other descriptor, ``1 - min(d, D)^2 / D^2`` with D a third of the longer footprint
+    side (D when no atom has its colour); the area-weighted mean is taken both ways (query onto
+    reference with R(yaw), reference onto query with R(-yaw)) and averaged. Unlike the
+    Procrustes yaw of :func:`perception.mln.relative_yaw`, it needs no pairing of formulas and
+    no atom off the centre: it tells the half (or quarter) turns of a footprint apart whenever
+    the face's colours are not symmetric under them.
+
+    Returns:
+        The score in [0, 1], or ``None`` when either descriptor has no key atoms.
+    """
+    if not (isinstance(query, KeyAtomDescriptor) and isinstance(reference, KeyAtomDescriptor)):
+        return None
+    qa, ra = _genuine_atoms(query), _genuine_atoms(reference)
+    if not qa or not ra:
+        return None
+    mapping = label_mapping(describer, query, reference)
+    scale = max(max(query.geometry.size_m), max(reference.geometry.size_m), 1e-3) / 3.0
+    c, s = math.cos(yaw), math.sin(yaw)
+    R = np.array([[c, -s], [s, c]])
+    q_labels = np.array([mapping.get(a.label, a.label) for a in qa])
+    r_labels = np.array([a.label for a in ra])
+    q_xy = np.array([a.centroid_m for a in qa], float) @ R.T  # turned into reference's view
+    r_xy = np.array([a.centroid_m for a in ra], float)
+    q_w = np.array([a.area_px for a in qa], float)
+    r_w = np.array([a.area_px for a in ra], float)
+
+    def one_way(src_xy, src_lab, src_w, dst_xy, dst_lab) -> float:
+        total = 0.0
+        for xy, lab, w in zip(src_xy, src_lab, src_w, strict=True):
+            same = dst_lab == lab
+            d = float(np.min(np.linalg.norm(dst_xy[same] - xy, axis=1))) if same.any() else scale
+            total += w * (1.0 - min(d, scale) ** 2 / scale**2)
+        return total / max(float(src_w.sum()), 1e-9)
+
+    return 0.5 * float(
+        one_way(q_xy, q_labels, q_w, r_xy, r_labels) + one_way(r_xy, r_labels, r_w, q_xy, q_labels)
+    )
+
+
+def rank_by_alignment(describer, query, reference, yaws, margin: float = 0.05) -> list[int]:
+    """Indices of ``yaws`` [rad], best-aligned first (:func:`atom_alignment`); yaws within
+    ``margin`` of the best keep their given order, as do all of them without key atoms."""
+    scores = [atom_alignment(describer, query, reference, y) for y in yaws]
+    if any(v is None for v in scores):
+        return list(range(len(yaws)))
+    best = max(scores)
+    # Near-ties of the best keep the caller's order (the footprint's own), then the rest by score.
+
+    def key(i: int) -> tuple:
+        far = best - scores[i] >= margin
+        return (far, -scores[i] if far else 0.0, i)
+
+    return sorted(range(len(yaws)), key=key)

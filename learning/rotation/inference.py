@@ -83,7 +83,12 @@ from learning.rotation.costs import (
     square_footprint,
     tilt_kind_costs,
 )
-from learning.rotation.evidence import descriptor_yaw, eq9_votes, object_overlap
+from learning.rotation.evidence import (
+    descriptor_yaw,
+    eq9_votes,
+    object_overlap,
+    rank_by_alignment,
+)
 from learning.rotation.feedback import (
     Cycle,
     correction_hint,
@@ -274,6 +279,10 @@ class RotationLearner:
                 # ambiguous ones off by these turns half the time).
                 step = math.pi / 2 if square_footprint(descriptor) else math.pi
                 variants = [psi + k * step for k in range(int(round(2 * math.pi / step)))]
+            # The variant whose key atoms (all of them, colour and position) land best on the
+            # stored face's comes first; the footprint's own yaw when they cannot tell.
+            order = rank_by_alignment(self.describer, descriptor, stored, variants)
+            bonus = {v: 0.01 * (len(order) - r) / len(order) for r, v in enumerate(order)}
             for h in self.memory.hypotheses(face.id):
                 for v, yaw in enumerate(variants):
                     R = h.R_delta @ rot_z(yaw)
@@ -288,7 +297,7 @@ class RotationLearner:
                     # its own rotation: a rotation that failed here is still right for one of
                     # them, so it is ranked lower, never dropped.
                     rate = (h.successes + 1) / (h.successes + h.failures + 2)
-                    cost = -rate * score - (0.01 if v == 0 else 0.0)
+                    cost = -rate * score - bonus[v]
                     code = HypothesisId("memory", h.id, 0, v).encode()
                     memory_cands.append(
                         Candidate(code, h.part_type, R, "memory", cost, face.id, yaw, (),
@@ -378,6 +387,14 @@ class RotationLearner:
                 d = tilt.R @ np.eye(3)[long_axis]
                 alpha0 = target.yaw_rad - math.atan2(d[1], d[0])
                 yaws = in_plane_yaws(target.square)
+                rank = list(range(len(yaws)))
+                if tilt.name == "id" and target.descriptor is not None:
+                    # The top face is seen: order its yaws by how well all its key atoms land
+                    # on the target image's (the target's atoms are known before any memory).
+                    est_yaw = math.atan2(R_pick[1, 0], R_pick[0, 0])
+                    psis = [alpha0 + yaw - est_yaw for yaw in yaws]
+                    order = rank_by_alignment(self.describer, descriptor, target.descriptor, psis)
+                    rank = [order.index(k) for k in range(len(yaws))]
                 if tilt.name == "id" and votes["psi"] is not None:
                     # The target face is up: the shared atoms' Procrustes angle is the yaw.
                     code = HypothesisId("infer", p_index, t_index, MEASURED_YAW).encode()
@@ -390,7 +407,9 @@ class RotationLearner:
                     R_delta = R_world_goal @ R_pick.T
                     code = HypothesisId("infer", p_index, t_index, k).encode()
                     out.append(
-                        Candidate(code, target.part_type, R_delta, "infer", cost + w.yaw_cost * k)
+                        Candidate(
+                            code, target.part_type, R_delta, "infer", cost + w.yaw_cost * rank[k]
+                        )  # fmt: skip
                     )
         out.sort(key=lambda c: c.cost)
         return out
