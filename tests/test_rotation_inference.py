@@ -392,3 +392,34 @@ def test_a_half_turn_the_footprint_cannot_tell_is_told_by_all_atoms(
     m = learner.decide(later)
     assert m.source == "memory" and m.psi_ambiguous
     assert rotation_angle_deg(_goal_body(m.R_delta, yaw + math.pi + 0.3), np.eye(3)) < 8.0
+
+
+def test_the_learning_switch_is_fed_each_parts_first_verdict(
+    tmp_path, describer, background, targets
+):
+    # Seed 000 §V: learning stops while the learner's OWN decisions are right; a part that
+    # camera 2's retries brought right does not count as a right decision.
+    window = WindowAccuracy(size=2, stop_at=1.0)
+    learner = RotationLearner(describer, targets, RotationMemory(tmp_path / "m.sqlite"), window)
+    first = _observe(describer, background, TARGET_PAINT, 0.4)
+    c = learner.decide(first)
+    learner.feedback(first, c, False, Verdict(False, 0.5, 0.1, 0.1, 0.0))
+    c = learner.decide(first)
+    learner.feedback(first, c, True, Verdict(True, 0.5, 0.9, 0.9, 0.0))
+    assert window.history() == [False]  # right in the end, wrong first
+    for yaw in (1.1, -2.0):
+        obs = _observe(describer, background, TARGET_PAINT, yaw)
+        learner.feedback(obs, learner.decide(obs), True, Verdict(True, 0.5, 0.9, 0.9, 0.0))
+    assert window.history() == [True, True] and not learner.learning
+    assert learner.memory.state("window", []) == [True, True]  # survives a restart
+    state = learner.record_first_verdict(False)  # a caller judging first placements itself
+    assert state.learning and learner.learning
+
+
+def test_a_part_never_judged_counts_as_a_wrong_first_decision(
+    tmp_path, describer, background, targets
+):
+    learner = _learner(tmp_path, describer, targets)
+    learner.decide(_observe(describer, background, TARGET_PAINT, 0.4))
+    learner.decide(_observe(describer, background, TARGET_PAINT, 0.9))  # the next part
+    assert learner.window.history() == [False]

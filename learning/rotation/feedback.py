@@ -29,6 +29,7 @@ class Cycle:
         hints: Camera 2's corrections, newest first.
         success: Camera 2 accepted a candidate.
         match: The memory matches of the descriptor (cached for the cycle).
+        judged: Camera 2's verdict on the first placement has fed the learning switch.
     """
 
     def __init__(self, descriptor) -> None:
@@ -38,6 +39,7 @@ class Cycle:
         self.hints: list[Candidate] = []
         self.success = False
         self.match: tuple | None = None
+        self.judged = False
 
 
 def up_in_arrival_frame(R_delta: np.ndarray) -> np.ndarray:

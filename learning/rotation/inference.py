@@ -61,9 +61,10 @@ Decision, in order (eq. 8, 9, 11):
    (``Verdict.part_type``), the hint or the success is that type's.
 
 Learning on/off (seed §V) is :class:`learning.rotation.window.WindowAccuracy` over camera 2's
-verdicts: when off, decisions still use memory and inference and retries still skip rejected
-hypotheses within the cycle, but nothing is written.
-"""
+verdict on each part's FIRST placement (:meth:`RotationLearner.record_first_verdict`, fed by
+:meth:`RotationLearner.feedback`; a part never judged counts as wrong): when off, decisions still
+use memory and inference and retries still skip rejected hypotheses within the cycle, but nothing
+is written."""
 
 from __future__ import annotations
 
@@ -109,7 +110,7 @@ from learning.rotation.hypotheses import (
     tilts,
 )
 from learning.rotation.memory import RotationMemory, rotation_angle_deg
-from learning.rotation.window import WindowAccuracy
+from learning.rotation.window import WindowAccuracy, WindowState
 
 __all__ = [
     "Candidate",
@@ -196,15 +197,34 @@ class RotationLearner:
     def _cycle_for(self, descriptor) -> Cycle:
         if self._cycle is None or self._cycle.descriptor is not descriptor:
             if self._cycle is not None and not self._cycle.success:
-                self._close_part(False)
+                self._close_part()
             self._cycle = Cycle(descriptor)
         return self._cycle
 
-    def _close_part(self, success: bool) -> None:
-        self.window.add(success)
+    def _close_part(self) -> None:
+        cycle = self._cycle
+        if cycle is not None and not cycle.judged:
+            # The part left without camera 2 ever judging a placement (the arm could not
+            # place it): its first decision was not shown right.
+            self.record_first_verdict(False)
+
+    def record_first_verdict(self, success: bool) -> WindowState:
+        """Camera 2's verdict on a part's FIRST placement: the learning switch's input.
+
+        Seed 000 §V: learning stops while the learner's own decisions are right >= 95 % of the
+        time over the window, and resumes below. Retries do not count: camera 2 helps them (it
+        rules faces out and says when the target face is up but turned), so the final outcome
+        would switch learning off long before the learner decides right by itself.
+        :meth:`feedback` calls this on the first verdict of each part's cycle; a caller that
+        judges first placements elsewhere may call it instead, once per part.
+        """
+        if self._cycle is not None:
+            self._cycle.judged = True
+        state = self.window.add(bool(success))
         # Bookkeeping, written whether learning is on or off: the switch must survive a restart.
         with self.memory.transaction():
             self.memory.set_state("window", self.window.history())
+        return state
 
     @property
     def learning(self) -> bool:
@@ -425,6 +445,7 @@ class RotationLearner:
         """Camera 2's verdict on ``candidate`` for this part (one transaction when learning)."""
         descriptor = observation.descriptor
         cycle = self._cycle_for(descriptor)
+        first = not cycle.judged
         # Camera 2 may recognise another part type's target face than the one aimed for: the
         # part is that type (the verdict names it), and the rotation is evidence for it.
         seen_as = (verdict.part_type if verdict is not None else "") or candidate.part_type
@@ -440,13 +461,17 @@ class RotationLearner:
         elif seen_as != candidate.part_type:
             candidate = candidate._replace(part_type=seen_as, source="infer", face_id=-1)
         weak = success and verdict is not None and verdict.score < self.min_success_score
-        if self.learning and not weak:
+        # The switch's state when this part was decided governs what it teaches; its first
+        # verdict feeds the switch for the next parts.
+        learning = self.learning
+        if first:
+            self.record_first_verdict(success)
+        if learning and not weak:
             with self.memory.transaction():
                 self._learn(cycle, descriptor, candidate, success)
             self._faces_cache = None
         if success:
             cycle.success = True
-            self._close_part(True)
 
     def _learn(self, cycle: Cycle, descriptor, candidate: Candidate, success: bool) -> None:
         memory = self.memory
@@ -477,6 +502,6 @@ class RotationLearner:
 
     def close(self) -> None:
         if self._cycle is not None and not self._cycle.success:
-            self._close_part(False)
+            self._close_part()
             self._cycle = None
         self.memory.close()

@@ -1,10 +1,10 @@
 """Window accuracy and the learning switch of seed 000, §V.
 
-Where it sits: the MLN learner feeds it camera 2's verdict on every part (self-judged: the cell
-never sees ground truth when it decides); the experiments feed a second one the ground-truth
-outcome to score. Accuracy is the share of successes over the last ``size`` parts. Learning stops
-once that share reaches ``stop_at`` over a full window and resumes as soon as it drops below.
-"""
+Where it sits: the MLN learner feeds it camera 2's verdict on every part's FIRST placement
+(self-judged: the cell never sees ground truth when it decides; retries, which camera 2 helps,
+do not count); the experiments feed a second one the ground-truth outcome to score. Accuracy is the
+share of successes over the last ``size`` parts. Learning stops once that share reaches ``stop_at``
+over a full window and resumes as soon as it drops below."""
 
 from __future__ import annotations
 
