@@ -13,17 +13,22 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable
+from typing import NamedTuple
 
 import numpy as np
 
 from perception.base import FaceDescriber, KeyAtomDescriptor, LabelAligner, YawEstimator
 
 __all__ = [
+    "SideAtom",
+    "atom_alignment",
     "descriptor_yaw",
     "eq9_votes",
     "label_mapping",
     "label_shares",
     "object_overlap",
+    "rank_by_alignment",
+    "side_yaw_agreement",
     "tilt_bringing_up",
 ]
 
@@ -96,12 +101,18 @@ def eq9_votes(describer, descriptor, target_descriptor, R_pick: np.ndarray, exte
     an oblique arrival frame shows beyond the top face, with a target colour the top face
     lacks, votes for the quarter-turn tilt that brings that side up (the side facing -V^in).
 
+    The serial frames are whatever the descriptor holds besides the genuine one (none for a
+    single top view: then only the top face votes).
+
     Returns:
-        ``{"tilt": {tilt name: vote}, "psi": yaw or None, "vectors": (...)}``; the vectors are
-        (label, weight, V = V^T - V^in) of the heaviest shared atoms, for the logs.
+        ``{"tilt": {tilt name: vote}, "psi": yaw or None, "vectors": (...), "sides": (...)}``;
+        the vectors are (label, weight, V = V^T - V^in) of the heaviest shared atoms, for the
+        logs; the sides are :class:`SideAtom` records of the side atoms that voted, which
+        :func:`side_yaw_agreement` turns into an order of the voted tilt's yaws.
     """
     votes: dict[str, float] = {}
-    out = {"tilt": votes, "psi": None, "vectors": ()}
+    sides: list[SideAtom] = []
+    out = {"tilt": votes, "psi": None, "vectors": (), "sides": ()}
     T = target_descriptor
     if (
         T is None
@@ -110,11 +121,13 @@ def eq9_votes(describer, descriptor, target_descriptor, R_pick: np.ndarray, exte
     ):
         return out
     frames = descriptor.frames
+    genuine = descriptor.genuine
+    if not 0 <= genuine < len(frames):
+        return out
     target_labels = {f.label: f for f in T.formulas}
     if not target_labels:
         return out
     mapping = label_mapping(describer, descriptor, T)
-    genuine = descriptor.genuine
     half = extents[:2] / 2
     top_area = 0.0
     shared_area = 0.0
@@ -146,6 +159,9 @@ def eq9_votes(describer, descriptor, target_descriptor, R_pick: np.ndarray, exte
                 w = a.area_px / t_area
                 votes[name] = votes.get(name, 0.0) + min(w * 4, 1.0)
                 f = target_labels[label]
+                along = 1 - axis  # the side's in-plane axis that stays horizontal when it is up
+                sides.append(SideAtom(name, label, along, float(uv[along]), min(w * 4, 1.0),
+                                      tuple(f.atom.centroid_m)))  # fmt: skip
                 V = np.asarray(f.atom.centroid_m) - np.asarray(a.centroid_m)
                 vectors.append((label, float(f.weight), tuple(np.round(V, 4))))
     if top_area > 0:
@@ -157,7 +173,48 @@ def eq9_votes(describer, descriptor, target_descriptor, R_pick: np.ndarray, exte
                 out["psi"] = psi
     vectors.sort(key=lambda v: -v[1])
     out["vectors"] = tuple(vectors[:6])
+    out["sides"] = tuple(sides)
     return out
+
+
+class SideAtom(NamedTuple):
+    """A target colour seen on a side face in a serial frame (eq. 9's side evidence).
+
+    Attributes:
+        tilt: The quarter-turn tilt that brings that side up.
+        label: Its colour label (the target's, after alignment).
+        along: Estimated axis (0 = x, 1 = y) along the side, horizontal once the side is up.
+        along_m: The atom's coordinate on that axis, from the part's centre [m].
+        weight: Its vote.
+        target_centroid_m: The target atom's centroid relative to the target face's centre,
+            world (x, y) at the place station [m].
+    """
+
+    tilt: str
+    label: int
+    along: int
+    along_m: float
+    weight: float
+    target_centroid_m: tuple[float, float]
+
+
+def side_yaw_agreement(sides, tilt: str, R_world_goal: np.ndarray) -> float:
+    """How well the side atoms seen for ``tilt`` land on the target's atoms of their colour
+    with the part turned to ``R_world_goal`` (the goal orientation of the estimated frame).
+
+    Once the side is up, the estimated axis along it lies horizontal, along
+    d = (R_world_goal e_along)_xy; a side atom at coordinate a on that axis then lies at a d
+    from the centre, so the target atom's projection c^T . d must agree with a in sign (a
+    half turn flips it). Returns sum of weight * a * (c^T . d) [m^2]: > 0 for agreement, 0
+    without side atoms for this tilt.
+    """
+    total = 0.0
+    for side in sides:
+        if side.tilt != tilt:
+            continue
+        d = np.asarray(R_world_goal)[:2, side.along]
+        total += side.weight * side.along_m * float(np.dot(side.target_centroid_m, d))
+    return total
 
 
 def _genuine_atoms(descriptor) -> list:

@@ -89,6 +89,7 @@ from learning.rotation.evidence import (
     eq9_votes,
     object_overlap,
     rank_by_alignment,
+    side_yaw_agreement,
 )
 from learning.rotation.feedback import (
     Cycle,
@@ -414,6 +415,15 @@ class RotationLearner:
                     est_yaw = math.atan2(R_pick[1, 0], R_pick[0, 0])
                     psis = [alpha0 + yaw - est_yaw for yaw in yaws]
                     order = rank_by_alignment(self.describer, descriptor, target.descriptor, psis)
+                    rank = [order.index(k) for k in range(len(yaws))]
+                elif votes["sides"]:
+                    # A side seen in a serial frame with target colours: its atoms' place along
+                    # the side tells the half turn of the tilt that brings it up.
+                    agree = [
+                        side_yaw_agreement(votes["sides"], tilt.name, rot_z(alpha0 + yaw) @ tilt.R)
+                        for yaw in yaws
+                    ]
+                    order = sorted(range(len(yaws)), key=lambda k: (-agree[k], k))
                     rank = [order.index(k) for k in range(len(yaws))]
                 if tilt.name == "id" and votes["psi"] is not None:
                     # The target face is up: the shared atoms' Procrustes angle is the yaw.
