@@ -24,15 +24,20 @@ Decision, in order (eq. 8, 9, 11):
    ``match``). An identified face gives its Θ^C, carried into this sighting by the in-plane yaw
    ψ measured from the image: R_delta = R_delta_stored Rz(ψ), ψ from the shared key atoms
    (:func:`perception.mln.relative_yaw`; the footprint's long axis, ambiguous by a half turn,
-   when fewer than two atoms are shared). Hypotheses of one face rank by their success rate
-   (eq. 10): (s + 1) / (s + f + 2).
+   when fewer than two atoms are shared; its variants are then ordered by how well ALL the
+   key atoms line up with the stored face's, colour and position,
+   :func:`learning.rotation.evidence.atom_alignment`). Hypotheses of one face rank by their
+   success rate (eq. 10): (s + 1) / (s + f + 2).
 3. **Unknown faces: inference.** The hypothesis space is discrete: part type P (whose target
    image is the only label) x the tilts that bring a face of the estimated box up (quarter and
    half turns about its x and y axes; sixth turns about a lying prism's axis; quarter turns
    about the 60/120 degree in-plane axes for a prism standing on a cap), with the in-plane yaw
    chosen so that the new top face's long side lies along the target's (two yaws, four for a
    square target; the other yaws come after every tilt's first, since camera 2 says when the
-   right face is up but turned). The box is the estimate's top face widened to the footprint
+   right face is up but turned). A tilt's yaws are ordered by evidence where there is some:
+   for the top face kept up, by how well all its key atoms line up with the target image's
+   (before any memory exists); for a side seen in a serial frame, by where its target-coloured
+   atoms lie along it. The box is the estimate's top face widened to the footprint
    (slanted prism sides show there). Each hypothesis costs:
 
    * size: the new top face against the target face's size at the new height (target image
