@@ -65,11 +65,13 @@ def main(paths: list[str]) -> dict:
         )
     by_class: dict[str, Counter] = defaultdict(Counter)
     by_source: dict[str, Counter] = defaultdict(Counter)
+    by_block: dict[str, Counter] = defaultdict(Counter)
     for f in files:
-        for p in first_decisions(f):
+        for k, p in enumerate(first_decisions(f)):
             if "truth_type" not in p:
                 continue
             c = cause(p)
+            by_block[f"parts {100 * (k // 100) + 1}-{100 * (k // 100 + 1)}"][c] += 1
             by_class[p["truth_type"].split(".")[0]][c] += 1
             by_class["all"][c] += 1
             src = p.get("decision", {}).get("source", "none")
@@ -87,6 +89,10 @@ def main(paths: list[str]) -> dict:
             },
         }
     out["by_source"] = {s: dict(c) for s, c in sorted(by_source.items())}
+    out["first_attempt_by_block"] = {
+        b: round(c["ok"] / sum(c.values()), 3)
+        for b, c in sorted(by_block.items(), key=lambda x: int(x[0].split()[1].split("-")[0]))
+    }
     return out
 
 
