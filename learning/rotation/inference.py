@@ -413,23 +413,7 @@ class RotationLearner:
                 d = tilt.R @ np.eye(3)[long_axis]
                 alpha0 = target.yaw_rad - math.atan2(d[1], d[0])
                 yaws = in_plane_yaws(target.square)
-                rank = list(range(len(yaws)))
-                if tilt.name == "id" and target.descriptor is not None:
-                    # The top face is seen: order its yaws by how well all its key atoms land
-                    # on the target image's (the target's atoms are known before any memory).
-                    est_yaw = math.atan2(R_pick[1, 0], R_pick[0, 0])
-                    psis = [alpha0 + yaw - est_yaw for yaw in yaws]
-                    order = rank_by_alignment(self.describer, descriptor, target.descriptor, psis)
-                    rank = [order.index(k) for k in range(len(yaws))]
-                elif votes["sides"]:
-                    # A side seen in a serial frame with target colours: its atoms' place along
-                    # the side tells the half turn of the tilt that brings it up.
-                    agree = [
-                        side_yaw_agreement(votes["sides"], tilt.name, rot_z(alpha0 + yaw) @ tilt.R)
-                        for yaw in yaws
-                    ]
-                    order = sorted(range(len(yaws)), key=lambda k: (-agree[k], k))
-                    rank = [order.index(k) for k in range(len(yaws))]
+                rank = self._yaw_ranks(descriptor, target, tilt, yaws, alpha0, R_pick, votes)
                 if tilt.name == "id" and votes["psi"] is not None:
                     # The target face is up: the shared atoms' Procrustes angle is the yaw.
                     code = HypothesisId("infer", p_index, t_index, MEASURED_YAW).encode()
@@ -448,6 +432,28 @@ class RotationLearner:
                     )
         out.sort(key=lambda c: c.cost)
         return out
+
+    def _yaw_ranks(self, descriptor, target: TargetFace, tilt: Tilt, yaws, alpha0: float,
+                   R_pick: np.ndarray, votes: dict) -> list[int]:  # fmt: skip
+        """Rank of each yaw variant of ``tilt`` (0 first), by the evidence there is; the
+        variants' own order without any."""
+        if tilt.name == "id" and target.descriptor is not None:
+            # The top face is seen: order its yaws by how well all its key atoms land on the
+            # target image's (the target's atoms are known before any memory).
+            est_yaw = math.atan2(R_pick[1, 0], R_pick[0, 0])
+            psis = [alpha0 + yaw - est_yaw for yaw in yaws]
+            order = rank_by_alignment(self.describer, descriptor, target.descriptor, psis)
+        elif votes["sides"]:
+            # A side seen in a serial frame with target colours: its atoms' place along the
+            # side tells the half turn of the tilt that brings it up.
+            agree = [
+                side_yaw_agreement(votes["sides"], tilt.name, rot_z(alpha0 + yaw) @ tilt.R)
+                for yaw in yaws
+            ]
+            order = sorted(range(len(yaws)), key=lambda k: (-agree[k], k))
+        else:
+            return list(range(len(yaws)))
+        return [order.index(k) for k in range(len(yaws))]
 
     def decide(self, observation, exclude: Sequence[int] = ()) -> Candidate | None:
         """The next rotation to try for this part, or ``None`` when none is left."""
