@@ -357,3 +357,69 @@ def test_a_rejection_under_an_ambiguous_yaw_is_not_stored(tmp_path, describer, b
     turned = learner.decide(later)
     assert turned.source == "memory" and turned.face_id == m.face_id
     assert rotation_angle_deg(turned.R_delta, m.R_delta) > 90
+
+
+def _end_dot(base, mark):
+    """A small dot on the long axis near one end: one off-centre key atom only."""
+
+    def paint(s, t):
+        out = np.tile(np.asarray(base, float), (len(s), 1))
+        out[(np.abs(s - 0.3) < 0.1) & (np.abs(t) < 0.14)] = mark
+        return out
+
+    return paint
+
+
+@pytest.mark.parametrize("yaw", [0.4, 0.4 + math.pi])
+def test_a_half_turn_the_footprint_cannot_tell_is_told_by_all_atoms(
+    tmp_path, describer, background, yaw
+):
+    # One dot near one end: fewer than two off-centre shared atoms, so the Procrustes yaw falls back
+    # to the footprint's long axis (ambiguous by a half turn); all atoms lined up, colour and
+    # position, tell the two turns apart, from the target image alone (no memory yet) ...
+    paint = _end_dot(GREEN, RED)
+    target = _target(describer, background, "M", paint)
+    obs = _observe(describer, background, paint, yaw)
+    from perception.mln import relative_yaw
+
+    assert relative_yaw(obs.descriptor, target.descriptor).ambiguous
+    learner = _learner(tmp_path, describer, [target])
+    c = learner.decide(obs)
+    assert rotation_angle_deg(_goal_body(c.R_delta, yaw), np.eye(3)) < 8.0
+    # ... and against a stored face, once memory has one (seen the other way round).
+    learner.feedback(obs, c, True, Verdict(True, 0.5, 0.9, 0.9, 0.0))
+    later = _observe(describer, background, paint, yaw + math.pi + 0.3)
+    m = learner.decide(later)
+    assert m.source == "memory" and m.psi_ambiguous
+    assert rotation_angle_deg(_goal_body(m.R_delta, yaw + math.pi + 0.3), np.eye(3)) < 8.0
+
+
+def test_the_learning_switch_is_fed_each_parts_first_verdict(
+    tmp_path, describer, background, targets
+):
+    # Seed 000 §V: learning stops while the learner's OWN decisions are right; a part that
+    # camera 2's retries brought right does not count as a right decision.
+    window = WindowAccuracy(size=2, stop_at=1.0)
+    learner = RotationLearner(describer, targets, RotationMemory(tmp_path / "m.sqlite"), window)
+    first = _observe(describer, background, TARGET_PAINT, 0.4)
+    c = learner.decide(first)
+    learner.feedback(first, c, False, Verdict(False, 0.5, 0.1, 0.1, 0.0))
+    c = learner.decide(first)
+    learner.feedback(first, c, True, Verdict(True, 0.5, 0.9, 0.9, 0.0))
+    assert window.history() == [False]  # right in the end, wrong first
+    for yaw in (1.1, -2.0):
+        obs = _observe(describer, background, TARGET_PAINT, yaw)
+        learner.feedback(obs, learner.decide(obs), True, Verdict(True, 0.5, 0.9, 0.9, 0.0))
+    assert window.history() == [True, True] and not learner.learning
+    assert learner.memory.state("window", []) == [True, True]  # survives a restart
+    state = learner.record_first_verdict(False)  # a caller judging first placements itself
+    assert state.learning and learner.learning
+
+
+def test_a_part_never_judged_counts_as_a_wrong_first_decision(
+    tmp_path, describer, background, targets
+):
+    learner = _learner(tmp_path, describer, targets)
+    learner.decide(_observe(describer, background, TARGET_PAINT, 0.4))
+    learner.decide(_observe(describer, background, TARGET_PAINT, 0.9))  # the next part
+    assert learner.window.history() == [False]

@@ -24,15 +24,20 @@ Decision, in order (eq. 8, 9, 11):
    ``match``). An identified face gives its Θ^C, carried into this sighting by the in-plane yaw
    ψ measured from the image: R_delta = R_delta_stored Rz(ψ), ψ from the shared key atoms
    (:func:`perception.mln.relative_yaw`; the footprint's long axis, ambiguous by a half turn,
-   when fewer than two atoms are shared). Hypotheses of one face rank by their success rate
-   (eq. 10): (s + 1) / (s + f + 2).
+   when fewer than two atoms are shared; its variants are then ordered by how well ALL the
+   key atoms line up with the stored face's, colour and position,
+   :func:`learning.rotation.evidence.atom_alignment`). Hypotheses of one face rank by their
+   success rate (eq. 10): (s + 1) / (s + f + 2).
 3. **Unknown faces: inference.** The hypothesis space is discrete: part type P (whose target
    image is the only label) x the tilts that bring a face of the estimated box up (quarter and
    half turns about its x and y axes; sixth turns about a lying prism's axis; quarter turns
    about the 60/120 degree in-plane axes for a prism standing on a cap), with the in-plane yaw
    chosen so that the new top face's long side lies along the target's (two yaws, four for a
    square target; the other yaws come after every tilt's first, since camera 2 says when the
-   right face is up but turned). The box is the estimate's top face widened to the footprint
+   right face is up but turned). A tilt's yaws are ordered by evidence where there is some:
+   for the top face kept up, by how well all its key atoms line up with the target image's
+   (before any memory exists); for a side seen in a serial frame, by where its target-coloured
+   atoms lie along it. The box is the estimate's top face widened to the footprint
    (slanted prism sides show there). Each hypothesis costs:
 
    * size: the new top face against the target face's size at the new height (target image
@@ -61,9 +66,10 @@ Decision, in order (eq. 8, 9, 11):
    (``Verdict.part_type``), the hint or the success is that type's.
 
 Learning on/off (seed §V) is :class:`learning.rotation.window.WindowAccuracy` over camera 2's
-verdicts: when off, decisions still use memory and inference and retries still skip rejected
-hypotheses within the cycle, but nothing is written.
-"""
+verdict on each part's FIRST placement (:meth:`RotationLearner.record_first_verdict`, fed by
+:meth:`RotationLearner.feedback`; a part never judged counts as wrong): when off, decisions still
+use memory and inference and retries still skip rejected hypotheses within the cycle, but nothing
+is written."""
 
 from __future__ import annotations
 
@@ -83,7 +89,13 @@ from learning.rotation.costs import (
     square_footprint,
     tilt_kind_costs,
 )
-from learning.rotation.evidence import descriptor_yaw, eq9_votes, object_overlap
+from learning.rotation.evidence import (
+    descriptor_yaw,
+    eq9_votes,
+    object_overlap,
+    rank_by_alignment,
+    side_yaw_agreement,
+)
 from learning.rotation.feedback import (
     Cycle,
     correction_hint,
@@ -104,7 +116,7 @@ from learning.rotation.hypotheses import (
     tilts,
 )
 from learning.rotation.memory import RotationMemory, rotation_angle_deg
-from learning.rotation.window import WindowAccuracy
+from learning.rotation.window import WindowAccuracy, WindowState
 
 __all__ = [
     "Candidate",
@@ -191,15 +203,34 @@ class RotationLearner:
     def _cycle_for(self, descriptor) -> Cycle:
         if self._cycle is None or self._cycle.descriptor is not descriptor:
             if self._cycle is not None and not self._cycle.success:
-                self._close_part(False)
+                self._close_part()
             self._cycle = Cycle(descriptor)
         return self._cycle
 
-    def _close_part(self, success: bool) -> None:
-        self.window.add(success)
+    def _close_part(self) -> None:
+        cycle = self._cycle
+        if cycle is not None and not cycle.judged:
+            # The part left without camera 2 ever judging a placement (the arm could not
+            # place it): its first decision was not shown right.
+            self.record_first_verdict(False)
+
+    def record_first_verdict(self, success: bool) -> WindowState:
+        """Camera 2's verdict on a part's FIRST placement: the learning switch's input.
+
+        Seed 000 §V: learning stops while the learner's own decisions are right >= 95 % of the
+        time over the window, and resumes below. Retries do not count: camera 2 helps them (it
+        rules faces out and says when the target face is up but turned), so the final outcome
+        would switch learning off long before the learner decides right by itself.
+        :meth:`feedback` calls this on the first verdict of each part's cycle; a caller that
+        judges first placements elsewhere may call it instead, once per part.
+        """
+        if self._cycle is not None:
+            self._cycle.judged = True
+        state = self.window.add(bool(success))
         # Bookkeeping, written whether learning is on or off: the switch must survive a restart.
         with self.memory.transaction():
             self.memory.set_state("window", self.window.history())
+        return state
 
     @property
     def learning(self) -> bool:
@@ -274,6 +305,10 @@ class RotationLearner:
                 # ambiguous ones off by these turns half the time).
                 step = math.pi / 2 if square_footprint(descriptor) else math.pi
                 variants = [psi + k * step for k in range(int(round(2 * math.pi / step)))]
+            # The variant whose key atoms (all of them, colour and position) land best on the
+            # stored face's comes first; the footprint's own yaw when they cannot tell.
+            order = rank_by_alignment(self.describer, descriptor, stored, variants)
+            bonus = {v: 0.01 * (len(order) - r) / len(order) for r, v in enumerate(order)}
             for h in self.memory.hypotheses(face.id):
                 for v, yaw in enumerate(variants):
                     R = h.R_delta @ rot_z(yaw)
@@ -288,7 +323,7 @@ class RotationLearner:
                     # its own rotation: a rotation that failed here is still right for one of
                     # them, so it is ranked lower, never dropped.
                     rate = (h.successes + 1) / (h.successes + h.failures + 2)
-                    cost = -rate * score - (0.01 if v == 0 else 0.0)
+                    cost = -rate * score - bonus[v]
                     code = HypothesisId("memory", h.id, 0, v).encode()
                     memory_cands.append(
                         Candidate(code, h.part_type, R, "memory", cost, face.id, yaw, (),
@@ -378,6 +413,7 @@ class RotationLearner:
                 d = tilt.R @ np.eye(3)[long_axis]
                 alpha0 = target.yaw_rad - math.atan2(d[1], d[0])
                 yaws = in_plane_yaws(target.square)
+                rank = self._yaw_ranks(descriptor, target, tilt, yaws, alpha0, R_pick, votes)
                 if tilt.name == "id" and votes["psi"] is not None:
                     # The target face is up: the shared atoms' Procrustes angle is the yaw.
                     code = HypothesisId("infer", p_index, t_index, MEASURED_YAW).encode()
@@ -390,10 +426,34 @@ class RotationLearner:
                     R_delta = R_world_goal @ R_pick.T
                     code = HypothesisId("infer", p_index, t_index, k).encode()
                     out.append(
-                        Candidate(code, target.part_type, R_delta, "infer", cost + w.yaw_cost * k)
+                        Candidate(
+                            code, target.part_type, R_delta, "infer", cost + w.yaw_cost * rank[k]
+                        )  # fmt: skip
                     )
         out.sort(key=lambda c: c.cost)
         return out
+
+    def _yaw_ranks(self, descriptor, target: TargetFace, tilt: Tilt, yaws, alpha0: float,
+                   R_pick: np.ndarray, votes: dict) -> list[int]:  # fmt: skip
+        """Rank of each yaw variant of ``tilt`` (0 first), by the evidence there is; the
+        variants' own order without any."""
+        if tilt.name == "id" and target.descriptor is not None:
+            # The top face is seen: order its yaws by how well all its key atoms land on the
+            # target image's (the target's atoms are known before any memory).
+            est_yaw = math.atan2(R_pick[1, 0], R_pick[0, 0])
+            psis = [alpha0 + yaw - est_yaw for yaw in yaws]
+            order = rank_by_alignment(self.describer, descriptor, target.descriptor, psis)
+        elif votes["sides"]:
+            # A side seen in a serial frame with target colours: its atoms' place along the
+            # side tells the half turn of the tilt that brings it up.
+            agree = [
+                side_yaw_agreement(votes["sides"], tilt.name, rot_z(alpha0 + yaw) @ tilt.R)
+                for yaw in yaws
+            ]
+            order = sorted(range(len(yaws)), key=lambda k: (-agree[k], k))
+        else:
+            return list(range(len(yaws)))
+        return [order.index(k) for k in range(len(yaws))]
 
     def decide(self, observation, exclude: Sequence[int] = ()) -> Candidate | None:
         """The next rotation to try for this part, or ``None`` when none is left."""
@@ -406,6 +466,7 @@ class RotationLearner:
         """Camera 2's verdict on ``candidate`` for this part (one transaction when learning)."""
         descriptor = observation.descriptor
         cycle = self._cycle_for(descriptor)
+        first = not cycle.judged
         # Camera 2 may recognise another part type's target face than the one aimed for: the
         # part is that type (the verdict names it), and the rotation is evidence for it.
         seen_as = (verdict.part_type if verdict is not None else "") or candidate.part_type
@@ -421,13 +482,17 @@ class RotationLearner:
         elif seen_as != candidate.part_type:
             candidate = candidate._replace(part_type=seen_as, source="infer", face_id=-1)
         weak = success and verdict is not None and verdict.score < self.min_success_score
-        if self.learning and not weak:
+        # The switch's state when this part was decided governs what it teaches; its first
+        # verdict feeds the switch for the next parts.
+        learning = self.learning
+        if first:
+            self.record_first_verdict(success)
+        if learning and not weak:
             with self.memory.transaction():
                 self._learn(cycle, descriptor, candidate, success)
             self._faces_cache = None
         if success:
             cycle.success = True
-            self._close_part(True)
 
     def _learn(self, cycle: Cycle, descriptor, candidate: Candidate, success: bool) -> None:
         memory = self.memory
@@ -458,6 +523,6 @@ class RotationLearner:
 
     def close(self) -> None:
         if self._cycle is not None and not self._cycle.success:
-            self._close_part(False)
+            self._close_part()
             self._cycle = None
         self.memory.close()
