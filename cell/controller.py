@@ -94,6 +94,7 @@ class JointController:
         self.violations_by_kind = {"position": 0, "velocity": 0, "acceleration": 0}
         self.planned_time = 0.0  # [s] sum of executed trajectories' durations
         self.executed_time = 0.0  # [s] sum of simulated time spent executing them
+        self.settle_time = 0.0  # [s] of that, spent settling after the last sample
         self.hold()
 
     def hold(self, q: np.ndarray | None = None) -> None:
@@ -155,7 +156,9 @@ class JointController:
                 )
             if watch is not None:
                 watch(k)
+        settle_from = world.steps
         final = self.settle(q_traj[-1])
+        self.settle_time += (world.steps - settle_from) * world.dt
         self.planned_time += float(trajectory.duration)
         self.executed_time += (world.steps - start_steps) * world.dt
         return ExecutionResult(

@@ -273,6 +273,7 @@ class CellRun:
         # Experiments' hooks, ``hook(run, parts_done)``: before each part arrives and once
         # after the last one (converge pauses learning and evaluates there).
         self.between_parts: list[Callable[[CellRun, int], None]] = []
+        self.phase_sim_s: dict[str, float] = {}  # sim time spent in each state's handler [s]
         self.machine = make_cell_machine(self, [recorder.transition])
         self.fault: str | None = None
 
@@ -317,8 +318,10 @@ class CellRun:
         )
 
     def grip_retry_left(self) -> bool:
-        # on_pick has counted the miss: the first miss leaves one retry.
-        return self.part.grip_retries <= 1
+        # on_pick has counted the miss, so a miss goes to the recovery (which looks at the part
+        # afresh): retrying the same grasp missed again for the same geometric reason whenever
+        # it was tried (seed 3, part 0: "face normal 30 deg off the cup axis" twice).
+        return self.part.grip_retries < 1
 
     def dropped_part_visible(self) -> bool:
         return self.locator.find() is not None and self.part.recoveries < 2
@@ -365,6 +368,7 @@ class CellRun:
         try:
             while not machine.is_terminal:
                 done = env.parts_done
+                state, t_state = machine.state, self.world.sim_time
                 try:
                     if machine.state == "await_part":
                         for hook in self.between_parts:
@@ -374,6 +378,8 @@ class CellRun:
                     self.fault = f"{type(error).__name__}: {error}"
                     machine.fail(error)
                     break
+                spent = self.world.sim_time - t_state
+                self.phase_sim_s[state] = self.phase_sim_s.get(state, 0.0) + spent
                 if bar is not None and env.parts_done > done:
                     accuracy = self.recorder.window_accuracy[-1]
                     bar.set_postfix(accuracy=f"{accuracy:.2f}", refresh=False)
@@ -413,8 +419,18 @@ class CellRun:
             "median_cycle_s": median(rec.cycle_s),
             "cycle_s_median": {k: median(v) for k, v in rec.cycle_by_kind.items()},
             "planning_ms_median": median(rec.planning_ms),
+            # Per attempt, cycle time over the planned durations of every trajectory it
+            # executed (the homes and recoveries included); and over the reorientation plan's
+            # duration only (what executed_over_planned counted before).
             "executed_over_planned": median(rec.exec_over_planned),
+            "executed_over_reorientation_plan": median(rec.exec_over_plan),
             "cycles": rec.attempt_cycles,
+            # Where the simulated time goes: each state's handler, and of the motions, the
+            # planned trajectories, their execution and the settling after them.
+            "phase_sim_s": {k: round(v, 4) for k, v in self.phase_sim_s.items()},
+            "motion_planned_s": self.controller.planned_time,
+            "motion_executed_s": self.controller.executed_time,
+            "motion_settle_s": self.controller.settle_time,
             "limit_violations": self.controller.limit_violations,
             "limit_violations_by_kind": dict(self.controller.violations_by_kind),
             "commanded_samples": self.controller.commanded_samples,

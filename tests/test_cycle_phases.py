@@ -33,7 +33,7 @@ class FakeRecorder:
     def event(self, kind, **data):
         self.events.append((kind, data))
 
-    def cycle(self, part, kind, cycle_s):
+    def cycle(self, part, kind, cycle_s, trajectory_s=0.0):
         self.events.append(("cycle", {"kind": kind}))
 
     def part_done(self, part, outcome, lost=False):
@@ -56,6 +56,7 @@ class FakeMotion:
     """Returns scripted results; counts the calls."""
 
     labels = {}
+    trajectory_s = 0.0
 
     def __init__(self, **results):
         self.results = results
@@ -290,7 +291,7 @@ class FakeTool:
 def _executor(controller, tool, recorder):
     q_home = np.zeros(2)
     world = SimpleNamespace(
-        parts=[5], joint_state=lambda: SimpleNamespace(q=q_home), wait=lambda s: None
+        parts=[5], joint_state=lambda: SimpleNamespace(q=q_home), wait=lambda s: None, sim_time=0.0
     )
     model = SimpleNamespace(q_min=-np.ones(2), q_max=np.ones(2), q_home=q_home)
     return PlannedMotionExecutor(world, None, model, None, None, controller, tool, None, recorder)

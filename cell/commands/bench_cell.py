@@ -66,6 +66,8 @@ def main(args: argparse.Namespace) -> int:
         "planning_cpu_ms_median": summary["planning_cpu_ms_median"],
         "limit_violations": summary["limit_violations"],
         "executed_over_planned": summary["executed_over_planned"],
+        "executed_over_reorientation_plan": summary["executed_over_reorientation_plan"],
+        "phase_sim_s": summary["phase_sim_s"],
         "parts": summary["parts"],
         "true_successes": summary["true_successes"],
         "self_judged_successes": summary["self_judged_successes"],

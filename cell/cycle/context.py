@@ -56,6 +56,9 @@ class PartContext:
         t_arrived: Sim time the part came to rest at camera 1 [s].
         t_attempt: Sim time the current attempt (one cycle) began [s].
         t_validated: Sim time of the last verdict [s].
+        t_released: Sim time the part was last let go of on the place station [s].
+        trajectory_s_at_attempt: The executor's executed trajectory time when the current
+            attempt began [s] (the attempt's trajectory time is the difference at its verdict).
         frames: Camera 1's arrival series.
         strip: The strip's tiles of this part (camera 1's genuine frame, camera 2's verdicts).
         strip_labels: One label per strip tile (part, attempt, verdict).
@@ -89,6 +92,8 @@ class PartContext:
     t_arrived: float = 0.0
     t_attempt: float = 0.0
     t_validated: float = 0.0
+    t_released: float = float("-inf")
+    trajectory_s_at_attempt: float = 0.0
     frames: list = field(default_factory=list)
     strip: list[np.ndarray] = field(default_factory=list)
     strip_labels: list[str] = field(default_factory=list)

@@ -65,6 +65,17 @@ def motions_between(plan, first: str | None, last_action: str | None) -> list:
     return out
 
 
+REST_AFTER_RELEASE_S = 0.2  # [s] a released part is left this long before a camera looks
+
+
+def rest_after_release(world, t_released: float) -> None:
+    """Wait until ``REST_AFTER_RELEASE_S`` have passed since the release at ``t_released``:
+    the motion home after a release usually takes longer, so mostly no wait is left."""
+    left = REST_AFTER_RELEASE_S - (world.sim_time - t_released)
+    if left > 0:
+        world.wait(left)
+
+
 def _never(motion) -> bool:
     return False
 
@@ -129,8 +140,14 @@ class PlannedMotionExecutor:
         self.ik = ik
         self.collision = collision if collision is not None else getattr(planner, "collision", None)
         self.labels = {}
+        self.t_released = float("-inf")  # sim time of the last release [s]
 
     # ------------------------------------------------------------------ the one loop
+
+    @property
+    def trajectory_s(self) -> float:
+        """Planned durations of every trajectory executed so far [s]."""
+        return self.controller.planned_time
 
     def q(self) -> np.ndarray:
         """The measured joints, clipped into the model's limits [rad]."""
@@ -170,6 +187,7 @@ class PlannedMotionExecutor:
                         return ExecOutcome(MotionStatus.MISSED, grip)
                 elif motion.tool_action == "detach":
                     self.tool.release()
+                    self.t_released = self.world.sim_time
         except PartDroppedError as error:
             self.tool.release()
             self.world.wait(0.8)
@@ -405,7 +423,7 @@ class PlannedMotionExecutor:
             outcome = self.home()
             if outcome.status is not MotionStatus.DONE:
                 return MotionResult(outcome.status, outcome.reason)
-            self.world.wait(0.2)
+            rest_after_release(self.world, self.t_released)
             t0 = time.perf_counter()
             try:
                 frame = self.world.render(self.config.camera2)
@@ -444,6 +462,7 @@ class PlannedMotionExecutor:
             if outcome.status is not MotionStatus.DONE:
                 return MotionResult(outcome.status, outcome.reason)
             part.plan = plan._replace(T_world_part_goal=leg2.T_world_part_goal)
+        part.t_released = self.t_released
         outcome = self.home()
         return MotionResult(outcome.status, outcome.reason)
 

@@ -81,10 +81,12 @@ class MotionExecutor(Protocol):
     """Moves the arm (or, in the experiment-only placed mode, the part) for the phases.
 
     ``labels`` are added to the ``planned``, ``cleared`` and ``rejected`` events (the placed
-    mode says ``motion="placed"`` there).
+    mode says ``motion="placed"`` there). ``trajectory_s`` is the running total of the planned
+    durations of every trajectory executed so far [s] (0 in the placed mode).
     """
 
     labels: dict
+    trajectory_s: float
 
     def plan(self, part: PartContext) -> PlanOutcome:
         """Plan the decided rotation of the part from where it lies."""

@@ -60,7 +60,10 @@ class RunRecorder:
         self.records: list[dict] = []
         self.cycle_s: list[float] = []
         self.cycle_by_kind: dict[str, list[float]] = {"0": [], "90": [], "180": []}
+        # Per attempt: cycle time over every planned trajectory it executed, and over the
+        # reorientation plan's own duration (the figure before the homes were counted).
         self.exec_over_planned: list[float] = []
+        self.exec_over_plan: list[float] = []
         self.attempt_cycles: list[dict] = []
         self.planning_ms: list[float] = []
         self.planning_cpu_ms: list[float] = []
@@ -104,15 +107,21 @@ class RunRecorder:
             }
         )
 
-    def cycle(self, part: PartContext, kind: str, cycle_s: float) -> None:
+    def cycle(
+        self, part: PartContext, kind: str, cycle_s: float, trajectory_s: float = 0.0
+    ) -> None:
+        """One attempt: ``cycle_s`` of sim time, ``trajectory_s`` of it planned trajectories
+        (every one executed: the plan's, a regrasp's second leg, the motions home)."""
         self.attempt_cycles.append(
             {"part": part.index, "kind": kind, "cycle_s": cycle_s,
-             "planned_s": part.attempt_planned_s}
+             "planned_s": part.attempt_planned_s, "trajectory_s": trajectory_s}
         )  # fmt: skip
         self.cycle_s.append(cycle_s)
         self.cycle_by_kind.setdefault(kind, []).append(cycle_s)
+        if trajectory_s > 0:
+            self.exec_over_planned.append(cycle_s / trajectory_s)
         if part.attempt_planned_s > 0:
-            self.exec_over_planned.append(cycle_s / part.attempt_planned_s)
+            self.exec_over_plan.append(cycle_s / part.attempt_planned_s)
 
     def verdict_time(self, ms: float) -> None:
         self.verdict_ms.append(float(ms))

@@ -47,6 +47,7 @@ class PlacedMotionExecutor:
         self.world = world
         self.config = config
         self.labels = {"motion": "placed"}
+        self.trajectory_s = 0.0  # no arm motion
 
     def plan(self, part: PartContext) -> PlanOutcome:
         R_est = np.asarray(part.estimate.T_world_part)[:3, :3]
@@ -80,6 +81,7 @@ class PlacedMotionExecutor:
         p.resetBasePositionAndOrientation(part.body, (x, y, z), q, physicsClientId=client)
         p.resetBaseVelocity(part.body, (0, 0, 0), (0, 0, 0), physicsClientId=client)
         self.world.wait(0.6)
+        part.t_released = self.world.sim_time - 0.6
         return MotionResult(MotionStatus.DONE)
 
     def remove(self, part: PartContext, reason: str) -> RemoveOutcome:

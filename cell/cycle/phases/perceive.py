@@ -17,6 +17,7 @@ def on_perceive(env: CycleEnv, part: PartContext) -> str:
     # One attempt (perceive ... verdict) is one pick-rotate-place cycle.
     part.t_attempt = env.world.sim_time
     part.attempt_planned_s = 0.0
+    part.trajectory_s_at_attempt = env.motion.trajectory_s
     if part.observation is None:
         try:
             part.observation = env.perception.observe(part.frames)

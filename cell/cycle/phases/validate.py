@@ -40,10 +40,11 @@ def decided_rotation_right(meta, quat_now, R_delta) -> bool:
 
 
 def on_validate(env: CycleEnv, part: PartContext) -> str:
+    from cell.cycle.motion import rest_after_release
     from cell.scoring import rotation_kind, score_placement
 
     world, config = env.world, env.config
-    world.wait(0.2)
+    rest_after_release(world, part.t_released)
     frame = world.render(config.camera2)
     part.last_frame2 = frame
     t0 = time.perf_counter()
@@ -66,7 +67,12 @@ def on_validate(env: CycleEnv, part: PartContext) -> str:
     part.truth["kind"] = rotation_kind(part.truth["quat_rest"], world.part_pose(part.body)[1])
     part.truth["kinds"] = [*part.truth.get("kinds", []), part.truth["kind"]]
     part.t_validated = world.sim_time
-    env.recorder.cycle(part, part.truth["kind"], part.t_validated - part.t_attempt)
+    env.recorder.cycle(
+        part,
+        part.truth["kind"],
+        part.t_validated - part.t_attempt,
+        env.motion.trajectory_s - part.trajectory_s_at_attempt,
+    )
     env.recorder.placement(part, truth.success, "" if truth.success else _why(truth, verdict))
     # The rotation kind of the next attempt is measured from where the part lies now.
     part.truth["quat_rest"] = world.part_pose(part.body)[1].tolist()
