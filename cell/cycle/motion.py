@@ -18,6 +18,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from cell.cycle.checked import CheckedMotions
 from cell.cycle.context import PartContext, Where
 from cell.cycle.ports import (
     FaultInjector,
@@ -80,17 +81,6 @@ def _never(motion) -> bool:
     return False
 
 
-def _first_hit(checker, trajectory, step: float) -> float | None:
-    """Time [s] of the first sample of ``trajectory`` that ``checker`` finds colliding."""
-    q = np.asarray(trajectory.q)
-    travel = np.concatenate([[0.0], np.cumsum(np.max(np.abs(np.diff(q, axis=0)), axis=1))])
-    picks = np.flatnonzero(np.diff(np.floor(travel / step)) > 0) + 1
-    for i in [*picks.tolist(), len(q) - 1]:
-        if checker.in_collision(q[i]):
-            return float(trajectory.t[i])
-    return None
-
-
 class PlannedMotionExecutor:
     """Planned motion: the reorientation planner, the joint controller, the tool.
 
@@ -139,6 +129,7 @@ class PlannedMotionExecutor:
         self.faults = faults if faults is not None else NullFaultInjector()
         self.ik = ik
         self.collision = collision if collision is not None else getattr(planner, "collision", None)
+        self.checked = CheckedMotions(model, limits, planner, ik, self.collision, recorder)
         self.labels = {}
         self.t_released = float("-inf")  # sim time of the last release [s]
 
@@ -230,7 +221,7 @@ class PlannedMotionExecutor:
         try:
             motion = self.planner.plan_to_home(q)
         except KinematicsError as error:
-            lift = self.straight_up(q)
+            lift = self.checked.straight_up(q)
             if lift is None:
                 if record:
                     self.recorder.event(
@@ -247,119 +238,6 @@ class PlannedMotionExecutor:
                     self.recorder.event("home_blocked", reasons="blocked after the lift")
                 return ExecOutcome(MotionStatus.ABORTED, None, "the way home is blocked")
         return self.execute_motions([motion], record=record)
-
-    def first_collision(self, trajectory, leaving: bool = True) -> float | None:
-        """Time [s] of the first colliding sample of ``trajectory``, or ``None`` when clear.
-
-        Samples are checked each ``collision_step`` of joint travel (the planner's). With
-        ``leaving``, a motion that starts in collision (a recovery) may leave it: colliding
-        samples before the first clear one are allowed, any later one is not.
-        """
-        if self.collision is None:
-            return None
-        q = np.asarray(trajectory.q)
-        step = getattr(getattr(self.planner, "options", None), "collision_step", 0.05)
-        travel = np.concatenate([[0.0], np.cumsum(np.max(np.abs(np.diff(q, axis=0)), axis=1))])
-        picks = np.flatnonzero(np.diff(np.floor(travel / step)) > 0) + 1
-        escaping = leaving and self.collision.in_collision(q[0])
-        for i in [*picks.tolist(), len(q) - 1]:
-            hit = self.collision.in_collision(q[i])
-            if hit and not escaping:
-                return float(trajectory.t[i])
-            if not hit:
-                escaping = False
-        return None
-
-    def checked_segment(self, kind: str, q_start, q_goal, leaving: bool = True):
-        """A Ruckig segment ``q_start -> q_goal`` as a :class:`Motion`, or ``None`` when it
-        collides or leaves the limits."""
-        from kinematics.exceptions import KinematicsError
-        from kinematics.reorient import Motion
-        from kinematics.trajectory import plan_segment
-
-        try:
-            trajectory = plan_segment(q_start, q_goal, self.limits)
-        except KinematicsError:
-            return None
-        if self.first_collision(trajectory, leaving) is not None:
-            return None
-        return Motion(kind, trajectory, None, None)
-
-    def _part_checker(self, measured):
-        """A collision checker whose world also holds the measured part (its bounding box)."""
-        from cell.collision import ObstacleBox, PyBulletCollisionChecker
-
-        base = self.collision
-        if base is None or not hasattr(base, "obstacles"):
-            return None
-        T = np.asarray(measured.T_world_part, float)
-        half = 0.5 * np.asarray(measured.extents_xyz, float)
-        # The box's world half extents: |R| @ half (the axis-aligned box around it).
-        half_world = np.abs(T[:3, :3]) @ half
-        box = ObstacleBox("part", tuple(T[:3, 3]), tuple(2 * half_world))
-        return PyBulletCollisionChecker(base.arm, [*base.obstacles, box], margin=base.margin)
-
-    def clear_of_part(self, motions: list, measured) -> list | None:
-        """``motions`` with its first (approach) motion checked against the measured part; an
-        approach that hits it is replaced by one through the pre-grasp raised by the planner's
-        ``transfer_via_height``. ``None``: no clear approach."""
-        if not motions or motions[0].tool_action is not None:
-            return motions
-        checker = self._part_checker(measured)
-        if checker is None:
-            return motions
-        try:
-            approach = motions[0]
-            if _first_hit(checker, approach.trajectory, self._step()) is None:
-                return motions
-            from kinematics.exceptions import KinematicsError
-            from kinematics.ik.base import IKOptions
-            from kinematics.reorient import Motion
-            from kinematics.trajectory import plan_chain
-
-            q0, q_pre = approach.trajectory.q[0], approach.trajectory.q[-1]
-            height = getattr(getattr(self.planner, "options", None), "transfer_via_height", 0.12)
-            for h in (height, 2 * height):
-                T_above = self.model.fk(q_pre).copy()
-                T_above[2, 3] += h
-                result = self.ik.solve(T_above, q_pre, IKOptions(time_budget=0.05))
-                if not result.success:
-                    continue
-                try:
-                    trajectory = plan_chain(np.array([q0, result.q, q_pre]), self.limits)
-                except KinematicsError:
-                    continue
-                if _first_hit(checker, trajectory, self._step()) is None:
-                    routed = Motion(approach.kind, trajectory, None, approach.T_world_tool_goal)
-                    self.recorder.event("approach_routed", via_height=h)
-                    return [routed, *motions[1:]]
-            return None
-        finally:
-            checker.close()
-
-    def _step(self) -> float:
-        return getattr(getattr(self.planner, "options", None), "collision_step", 0.05)
-
-    def straight_up(self, q, heights=(0.06, 0.12, 0.2)):
-        """A checked segment that lifts the tool straight up from ``q`` (the lowest clear
-        height of ``heights`` [m]), or ``None``."""
-        if self.ik is None:
-            return None
-        from kinematics.ik.base import IKOptions
-
-        T = self.model.fk(q)
-        for h in heights:
-            T_up = T.copy()
-            T_up[2, 3] += h
-            result = self.ik.solve(T_up, q, IKOptions(time_budget=0.05))
-            if not result.success:
-                continue
-            lift = self.checked_segment("lift", q, result.q)
-            if lift is not None:
-                return lift
-        return None
-
-    # ------------------------------------------------------------------ the phases' motion
 
     def plan(self, part: PartContext) -> PlanOutcome:
         from kinematics.exceptions import KinematicsError, NoFeasiblePlanError
@@ -383,7 +261,7 @@ class PlannedMotionExecutor:
             # Retry: back up along the grasp motion (a checked Ruckig segment) and come down
             # again.
             grasp = grasp_motions[-1]
-            up = self.checked_segment("retreat", self.q(), grasp.trajectory.q[0])
+            up = self.checked.checked_segment("retreat", self.q(), grasp.trajectory.q[0])
             if up is None:
                 self.recorder.event(
                     "grip", success=False, reason="no clear way back up", retry=True
@@ -442,7 +320,7 @@ class PlannedMotionExecutor:
             # The planner's world has no part in it: the approach from home to the side of the
             # part on the pedestal can sweep through it and push it off. Checked here against
             # the measured part, and routed from above when it does.
-            motions = self.clear_of_part(leg2.motions, measured)
+            motions = self.checked.clear_of_part(leg2.motions, measured)
             if motions is None:
                 self.recorder.event(
                     "regrasp_infeasible", reasons="the approach sweeps through the part"

@@ -1,0 +1,162 @@
+"""Collision-checked Ruckig motions for the recoveries and for the regrasp's approach.
+
+Where it sits: :class:`cell.cycle.motion.PlannedMotionExecutor` asks a :class:`CheckedMotions`
+for the motions it builds itself (not the planner): the straight lift out of whatever the arm
+touches, the pick retry's way back up, and an approach routed over the part on the pedestal.
+Every one is a Ruckig trajectory (:mod:`kinematics.trajectory`) sampled against the PyBullet
+collision checker (:mod:`cell.collision`) every ``collision_step`` of joint travel.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["CheckedMotions"]
+
+
+def _first_hit(checker, trajectory, step: float) -> float | None:
+    """Time [s] of the first sample of ``trajectory`` that ``checker`` finds colliding."""
+    q = np.asarray(trajectory.q)
+    travel = np.concatenate([[0.0], np.cumsum(np.max(np.abs(np.diff(q, axis=0)), axis=1))])
+    picks = np.flatnonzero(np.diff(np.floor(travel / step)) > 0) + 1
+    for i in [*picks.tolist(), len(q) - 1]:
+        if checker.in_collision(q[i]):
+            return float(trajectory.t[i])
+    return None
+
+
+class CheckedMotions:
+    """Builds and checks the executor's own motions.
+
+    Args:
+        model: The arm's kinematic model (tool point included).
+        limits: The arm's joint limits.
+        planner: The reorientation planner (its options: ``collision_step``,
+            ``transfer_via_height``).
+        ik: The IK solver (``None``: no lifts or routed approaches).
+        collision: The collision checker (``in_collision(q)``; ``None``: nothing is checked).
+        recorder: Where ``approach_routed`` goes.
+    """
+
+    def __init__(self, model, limits, planner, ik, collision, recorder) -> None:
+        self.model = model
+        self.limits = limits
+        self.planner = planner
+        self.ik = ik
+        self.collision = collision
+        self.recorder = recorder
+
+    def first_collision(self, trajectory, leaving: bool = True) -> float | None:
+        """Time [s] of the first colliding sample of ``trajectory``, or ``None`` when clear.
+
+        Samples are checked each ``collision_step`` of joint travel (the planner's). With
+        ``leaving``, a motion that starts in collision (a recovery) may leave it: colliding
+        samples before the first clear one are allowed, any later one (and the last) is not.
+        """
+        if self.collision is None:
+            return None
+        q = np.asarray(trajectory.q)
+        step = getattr(getattr(self.planner, "options", None), "collision_step", 0.05)
+        travel = np.concatenate([[0.0], np.cumsum(np.max(np.abs(np.diff(q, axis=0)), axis=1))])
+        picks = np.flatnonzero(np.diff(np.floor(travel / step)) > 0) + 1
+        escaping = leaving and self.collision.in_collision(q[0])
+        last = len(q) - 1
+        for i in [*picks.tolist(), last]:
+            hit = self.collision.in_collision(q[i])
+            # A recovery must get out: its end is clear even when its start is not.
+            if hit and (not escaping or i == last):
+                return float(trajectory.t[i])
+            if not hit:
+                escaping = False
+        return None
+
+    def checked_segment(self, kind: str, q_start, q_goal, leaving: bool = True):
+        """A Ruckig segment ``q_start -> q_goal`` as a :class:`Motion`, or ``None`` when it
+        collides or leaves the limits."""
+        from kinematics.exceptions import KinematicsError
+        from kinematics.reorient import Motion
+        from kinematics.trajectory import plan_segment
+
+        try:
+            trajectory = plan_segment(q_start, q_goal, self.limits)
+        except KinematicsError:
+            return None
+        if self.first_collision(trajectory, leaving) is not None:
+            return None
+        return Motion(kind, trajectory, None, None)
+
+    def _part_checker(self, measured):
+        """A collision checker whose world also holds the measured part (its bounding box)."""
+        from cell.collision import ObstacleBox, PyBulletCollisionChecker
+
+        base = self.collision
+        if base is None or not hasattr(base, "obstacles"):
+            return None
+        T = np.asarray(measured.T_world_part, float)
+        half = 0.5 * np.asarray(measured.extents_xyz, float)
+        # The box's world half extents: |R| @ half (the axis-aligned box around it).
+        half_world = np.abs(T[:3, :3]) @ half
+        box = ObstacleBox("part", tuple(T[:3, 3]), tuple(2 * half_world))
+        return PyBulletCollisionChecker(base.arm, [*base.obstacles, box], margin=base.margin)
+
+    def clear_of_part(self, motions: list, measured) -> list | None:
+        """``motions`` with its first (approach) motion checked against the measured part; an
+        approach that hits it is replaced by one through the pre-grasp raised by the planner's
+        ``transfer_via_height``. ``None``: no clear approach."""
+        if not motions or motions[0].tool_action is not None:
+            return motions
+        checker = self._part_checker(measured)
+        if checker is None:
+            return motions
+        try:
+            approach = motions[0]
+            if _first_hit(checker, approach.trajectory, self._step()) is None:
+                return motions
+            from kinematics.exceptions import KinematicsError
+            from kinematics.ik.base import IKOptions
+            from kinematics.reorient import Motion
+            from kinematics.trajectory import plan_chain
+
+            q0, q_pre = approach.trajectory.q[0], approach.trajectory.q[-1]
+            height = getattr(getattr(self.planner, "options", None), "transfer_via_height", 0.12)
+            for h in (height, 2 * height):
+                T_above = self.model.fk(q_pre).copy()
+                T_above[2, 3] += h
+                result = self.ik.solve(T_above, q_pre, IKOptions(time_budget=0.05))
+                if not result.success:
+                    continue
+                try:
+                    trajectory = plan_chain(np.array([q0, result.q, q_pre]), self.limits)
+                except KinematicsError:
+                    continue
+                if _first_hit(checker, trajectory, self._step()) is None:
+                    routed = Motion(approach.kind, trajectory, None, approach.T_world_tool_goal)
+                    self.recorder.event("approach_routed", via_height=h)
+                    return [routed, *motions[1:]]
+            return None
+        finally:
+            checker.close()
+
+    def _step(self) -> float:
+        return getattr(getattr(self.planner, "options", None), "collision_step", 0.05)
+
+    def straight_up(self, q, heights=(0.06, 0.12, 0.2)):
+        """A checked segment that lifts the tool straight up from ``q`` (the lowest clear
+        height of ``heights`` [m]), or ``None``."""
+        if self.ik is None:
+            return None
+        from kinematics.ik.base import IKOptions
+
+        T = self.model.fk(q)
+        for h in heights:
+            T_up = T.copy()
+            T_up[2, 3] += h
+            result = self.ik.solve(T_up, q, IKOptions(time_budget=0.05))
+            if not result.success:
+                continue
+            lift = self.checked_segment("lift", q, result.q)
+            if lift is not None:
+                return lift
+        return None
+
+    # ------------------------------------------------------------------ the phases' motion
