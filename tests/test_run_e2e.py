@@ -65,6 +65,20 @@ def _check_consistent(summary, events, parts):
         assert e["from"] == state
         state = e["state"]
     assert state == "stopped"
+    # The execution figures (ground truth, scoring only) agree with the records.
+    by_part = summary["by_part"]
+    assert sum(r["parts"] for r in by_part.values()) == parts
+    assert sum(r["successes"] for r in by_part.values()) == summary["true_successes"]
+    assert sum(r["placements"] for r in by_part.values()) == len(verdicts)
+    assert 0 <= summary["parts_lost"] <= parts
+    if summary["execution_success"] is not None:
+        assert 0.0 <= summary["execution_success"] <= 1.0
+    if verdicts:
+        assert summary["verdict_ms_median"] > 0
+    assert set(summary["limit_violations_by_kind"]) == {"position", "velocity", "acceleration"}
+    for e in events:
+        if e["event"] == "rejected":
+            assert e["data"]["reason"], "a reject says why"
     times = [e["t"] for e in events]
     assert times == sorted(times)
     assert summary["sim_time_s"] >= times[-1] - 1e-3  # events round to 0.1 ms
@@ -90,6 +104,18 @@ def test_panda_three_parts(tmp_path):
     assert (tmp_path / "memory.sqlite").is_file()
     # The memory holds exactly one verdict row per judged attempt that it learned from.
     assert summary["median_cycle_s"] is not None and summary["median_cycle_s"] > 0
+
+
+def test_the_first_parts_are_not_knocked_off_in_a_regrasp(tmp_path):
+    # Seed 0's first two parts both need a regrasp; the second leg's approach from home swept
+    # through the part on the pedestal and pushed it off (0 of 2 before). It is now checked
+    # against the measured part and routed from above.
+    summary, events = _run(tmp_path, parts=2, seed=0)
+    _check_consistent(summary, events, 2)
+    assert summary["regrasps"] >= 2
+    assert any(e["event"] == "approach_routed" for e in events)
+    assert summary["true_successes"] == 2 and summary["parts_lost"] == 0
+    assert summary["execution_success"] == 1.0
 
 
 def test_ur5_two_parts(tmp_path):
