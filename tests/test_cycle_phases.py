@@ -338,3 +338,38 @@ def test_execute_motions_notices_a_drop_only_where_watched():
     assert out.status is MotionStatus.DROPPED and "lost" in out.reason
     assert tool.actions[-1] == "release"
     assert issubclass(PartDroppedError, Exception)
+
+
+def _placed_part(goal_height):
+    """A part placed with its commanded goal (its z extent ``goal_height`` up)."""
+    extents = np.array([0.06, 0.04, goal_height])
+    observation = SimpleNamespace(estimate=SimpleNamespace(extents_xyz=extents))
+    plan = SimpleNamespace(T_world_part_goal=np.eye(4))
+    return PartContext(0, observation=observation, plan=plan, where=Where.PLACED, on_station=True)
+
+
+@pytest.mark.parametrize(("top_z", "dead_reckoned"), [(0.13, True), (0.15, False)])
+def test_dead_reckoning_only_where_camera_2_sees_the_commanded_height(top_z, dead_reckoned):
+    from cell.cycle.phases import on_perceive
+
+    T = np.eye(4)
+    T[:3, 3] = [0.35, 0.2, 0.12]
+    measured = SimpleNamespace(T_world_part=T, top_z=top_z, pixel_centroid=(1.0, 2.0))
+    fresh = SimpleNamespace(estimate=SimpleNamespace(T_world_part=T, extents_xyz=np.ones(3)))
+    env = _env()
+    env.config.place = SimpleNamespace(top_z=0.11)
+    env.world.sim_time = 3.0
+    env.locator = SimpleNamespace(locate=lambda cam, frame: measured,
+                                  find=lambda: ("camera2", "frame", measured))  # fmt: skip
+    env.perception = SimpleNamespace(observe=lambda frames, camera: fresh)
+    part = _placed_part(0.02)
+    assert on_perceive(env, part) == "perceived"
+    assert part.t_attempt == 3.0
+    if dead_reckoned:
+        assert part.where is Where.CAMERA2 and part.observation is not fresh
+        assert part.estimate.top_z == pytest.approx(0.13)
+        assert env.recorder.kinds() == ["located"]
+    else:
+        # 4 cm up instead of 2: it tipped; seen afresh, as a new observation.
+        assert part.observation is fresh and part.where is Where.CAMERA2
+        assert env.recorder.kinds() == ["dead_reckoning_refused", "located"]

@@ -8,6 +8,10 @@ import numpy as np
 from cell.cycle.context import PartContext, Where
 from cell.cycle.env import CycleEnv
 
+# [m] how far camera 2's measured top may lie from the commanded rest's before the part is
+# taken to have landed otherwise (the measured top is good to a few millimetres).
+HEIGHT_TOL_M = 0.01
+
 
 def on_perceive(env: CycleEnv, part: PartContext) -> str:
     from perception.exceptions import PerceptionError
@@ -42,13 +46,20 @@ def on_perceive(env: CycleEnv, part: PartContext) -> str:
         # position; dead reckoning keeps camera 1's part frame, so Θ stays meaningful: the
         # orientation is the commanded goal's.
         measured = env.locator.locate("camera2", part.last_frame2)
+        place = env.config.place
+        R_goal = part.plan.T_world_part_goal[:3, :3] if measured is not None else None
+        extents = np.asarray(part.observation.estimate.extents_xyz)
+        height = float(np.abs(R_goal @ extents)[2]) if measured is not None else 0.0
+        if measured is not None and abs(measured.top_z - place.top_z - height) > HEIGHT_TOL_M:
+            # Camera 2 sees another height than the commanded rest would have: the part did not
+            # land as commanded (it tipped), so dead reckoning would grasp it wrongly. It is
+            # seen afresh where it lies.
+            rec.event("dead_reckoning_refused", measured_top_z=measured.top_z,
+                      expected_top_z=place.top_z + height)  # fmt: skip
+            measured = None
         if measured is None:
             part.where = Where.LOST
         else:
-            place = env.config.place
-            R_goal = part.plan.T_world_part_goal[:3, :3]
-            extents = np.asarray(part.observation.estimate.extents_xyz)
-            height = float(np.abs(R_goal @ extents)[2])
             T = np.eye(4)
             T[:3, :3] = R_goal
             T[:3, 3] = measured.T_world_part[:3, 3]
