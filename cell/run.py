@@ -16,7 +16,18 @@ The summary's figures: ``median_cycle_s`` and ``cycle_s_median`` (by reorientati
 "90", "180" degrees of face change from ground truth) are over *cycles*, one per attempt:
 perceive, plan, pick, transfer, place and camera 2's verdict, in simulated seconds;
 ``planning_ms_median`` is per planner call (wall clock; ``planning_cpu_ms_median`` on CPU time);
-``window_accuracy`` is the true success rate over the last 100 parts after each part.
+``window_accuracy`` is the true success rate over the last 100 parts after each part;
+``executed_over_planned`` is, per attempt, the cycle time over the planned durations of every
+trajectory it executed (``executed_over_reorientation_plan``: over the reorientation plan's own
+duration, without the motions home); ``phase_sim_s`` is the sim time spent in each state.
+Scored on ground truth only: ``execution_success`` (of the attempts whose commanded rotation was
+right, the share where the part ended right; an aborted attempt ends wrong), ``parts_lost``
+(parts neither in the reject bin nor taken away when their cycle ended), ``by_part`` (per part
+id: parts, placements, successes, failure reasons); ``verdict_ms_median`` is the wall time of
+one camera 2 verdict call.
+
+Experiments hook in through :attr:`CellRun.between_parts` (called before each part arrives and
+once after the last), and swap the motion executor (``CellRun(..., motion=...)``).
 
 Fault injection (tests only, ``RunOptions.faults``, :mod:`cell.cycle.faults`):
 ``drop_in_transfer`` (the vacuum fails half way through the transfer of the given parts) and
