@@ -135,6 +135,7 @@ class PyBulletCollisionChecker:
         self.obstacles = tuple(obstacles)
         self.margin = float(margin)
         self.self_margin = float(self_margin)
+        self._extra: list[int] = []  # bodies added by extra_box
         self._client = p.connect(p.DIRECT)
         try:
             self._build(tool_radius, tip_clearance)
@@ -333,11 +334,44 @@ class PyBulletCollisionChecker:
                 best, best_d = box.name, d
         return best
 
+    @contextlib.contextmanager
+    def extra_box(self, box: ObstacleBox):
+        """While the context lasts, :meth:`in_collision` also checks ``box`` (a part lying in
+        the cell, say): a body in this checker's own client, removed on exit. Far cheaper than
+        a second checker (which loads the arm's URDF again)."""
+        if len(box.size_xyz) != 3 or min(box.size_xyz) <= 0:
+            raise CellError(f"obstacle {box.name!r} needs 3 positive sides, got {box.size_xyz}")
+        c = self._client
+        half = [float(v) / 2.0 for v in box.size_xyz]
+        shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=c)
+        body = p.createMultiBody(0, shape, basePosition=list(box.center_xyz), physicsClientId=c)
+        self._extra.append(body)
+        try:
+            yield self
+        finally:
+            self._extra.remove(body)
+            p.removeBody(body, physicsClientId=c)
+
+    def _extra_hit(self) -> bool:
+        c = self._client
+        for body in self._extra:
+            for point in p.getClosestPoints(self._robot, body, self.margin, physicsClientId=c):
+                if point[3] in self._env_links and point[8] < self.margin:
+                    return True
+            if self._tool is not None and any(
+                point[8] < self.margin
+                for point in p.getClosestPoints(self._tool, body, self.margin, physicsClientId=c)
+            ):
+                return True
+        return False
+
     def in_collision(self, q: np.ndarray) -> bool:
-        """Whether ``q`` brings the arm (or tool proxy) within ``margin`` of a box, or a link
-        into another."""
+        """Whether ``q`` brings the arm (or tool proxy) within ``margin`` of a box (the layout's,
+        or one added by :meth:`extra_box`), or a link into another."""
         self._set_q(q)
         c = self._client
+        if self._extra and self._extra_hit():
+            return True
         if self._env is not None:
             for point in p.getClosestPoints(self._robot, self._env, self.margin, physicsClientId=c):
                 if point[3] in self._env_links and point[8] < self.margin:

@@ -80,3 +80,34 @@ def test_the_lift_takes_the_lowest_clear_height():
 def test_without_a_checker_nothing_collides():
     checked = _checked(None)
     assert checked.checked_segment("x", np.zeros(2), np.array([1.0, 0.0])) is not None
+
+
+def test_an_extra_box_is_checked_only_while_its_context_lasts():
+    from cell.collision import ObstacleBox, PyBulletCollisionChecker
+    from cell.layout import load_cell_config
+    from kinematics.arm_config import load_arm_config
+    from kinematics.model import RobotModel
+
+    config = load_cell_config()
+    arm = load_arm_config("panda")
+    checker = PyBulletCollisionChecker.from_layout(config, arm)
+    try:
+        q = np.asarray(arm.q_home, float)
+        assert not checker.in_collision(q)
+        from kinematics.rotations import make_T, rpy_to_matrix
+
+        T_base = make_T(rpy_to_matrix(config.arm.base_rpy), config.arm.base_xyz)
+        xyz = RobotModel.from_config(arm.with_base_pose(T_base)).fk(q)[:3, 3]
+        with checker.extra_box(ObstacleBox("part", tuple(xyz), (0.2, 0.2, 0.2))) as c:
+            assert c is checker and checker.in_collision(q)
+        assert not checker.in_collision(q)
+        far = ObstacleBox("part", (2.0, 2.0, 0.5), (0.05, 0.05, 0.05))
+        with checker.extra_box(far):
+            assert not checker.in_collision(q)
+        from cell.exceptions import CellError
+
+        flat = ObstacleBox("flat", (0.0, 0.0, 0.0), (0.1, 0.1, 0.0))
+        with pytest.raises(CellError, match="positive sides"), checker.extra_box(flat):
+            pass
+    finally:
+        checker.close()

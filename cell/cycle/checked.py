@@ -85,19 +85,15 @@ class CheckedMotions:
             return None
         return Motion(kind, trajectory, None, None)
 
-    def _part_checker(self, measured):
-        """A collision checker whose world also holds the measured part (its bounding box)."""
-        from cell.collision import ObstacleBox, PyBulletCollisionChecker
+    def _part_box(self, measured):
+        """The measured part's axis-aligned bounding box."""
+        from cell.collision import ObstacleBox
 
-        base = self.collision
-        if base is None or not hasattr(base, "obstacles"):
-            return None
         T = np.asarray(measured.T_world_part, float)
         half = 0.5 * np.asarray(measured.extents_xyz, float)
         # The box's world half extents: |R| @ half (the axis-aligned box around it).
         half_world = np.abs(T[:3, :3]) @ half
-        box = ObstacleBox("part", tuple(T[:3, 3]), tuple(2 * half_world))
-        return PyBulletCollisionChecker(base.arm, [*base.obstacles, box], margin=base.margin)
+        return ObstacleBox("part", tuple(T[:3, 3]), tuple(2 * half_world))
 
     def clear_of_part(self, motions: list, measured) -> list | None:
         """``motions`` with its first (approach) motion checked against the measured part; an
@@ -105,10 +101,9 @@ class CheckedMotions:
         ``transfer_via_height``. ``None``: no clear approach."""
         if not motions or motions[0].tool_action is not None:
             return motions
-        checker = self._part_checker(measured)
-        if checker is None:
+        if self.collision is None or not hasattr(self.collision, "extra_box"):
             return motions
-        try:
+        with self.collision.extra_box(self._part_box(measured)) as checker:
             approach = motions[0]
             if _first_hit(checker, approach.trajectory, self._step()) is None:
                 return motions
@@ -134,8 +129,6 @@ class CheckedMotions:
                     self.recorder.event("approach_routed", via_height=h)
                     return [routed, *motions[1:]]
             return None
-        finally:
-            checker.close()
 
     def _step(self) -> float:
         return getattr(getattr(self.planner, "options", None), "collision_step", 0.05)
