@@ -54,6 +54,13 @@ import cv2
 import numpy as np
 
 from perception.exceptions import InvalidInputError, TargetImageError, UnknownTargetError
+from perception.target_screen import (
+    SCREEN_MARGIN,
+    ScreenTarget,
+    colour_cells,
+    prepare_screen,
+    screen_bound,
+)
 
 __all__ = ["Similarity", "TargetImage", "Validator", "Verdict"]
 
@@ -142,6 +149,21 @@ def _largest(mask: np.ndarray, min_px: int = 30) -> np.ndarray | None:
     return labels == best
 
 
+_KERNEL_3 = np.ones((3, 3), np.uint8)
+_KERNEL_5 = np.ones((5, 5), np.uint8)
+
+
+class _InBox(NamedTuple):
+    """A target's arrays cut to its box once (contiguous), for every turn :meth:`_score` tries."""
+
+    mask: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    ground: np.ndarray
+    salient: np.ndarray
+    mark: np.ndarray
+
+
 class _Seen(NamedTuple):
     """A camera 2 frame prepared for comparison, on the target's light."""
 
@@ -182,6 +204,8 @@ class Validator:
         self.threshold = float(threshold)
         self.min_height = float(min_height)
         self.targets: dict[str, TargetImage] = {}
+        # What add_target prepares once per target: (the target, its screen, its box arrays).
+        self._prepared: dict[str, tuple[TargetImage, ScreenTarget, _InBox]] = {}
         # A face turned by its own symmetry looks the same: yaw 0 wins unless another yaw looks
         # clearly more like the target.
         self.yaw_margin = 0.03
@@ -246,7 +270,33 @@ class Validator:
             ),
         )
         self.targets[part_type] = target
+        self._prepare(target)
         return target
+
+    def _prepare(self, target: TargetImage) -> tuple[TargetImage, ScreenTarget, _InBox]:
+        """What every frame's comparison with ``target`` reuses (made in :meth:`add_target`, or
+        on first use for a target put into :attr:`targets` by hand)."""
+        prepared = self._prepared.get(target.part_type)
+        if prepared is not None and prepared[0] is target:
+            return prepared
+        screen = prepare_screen(
+            target.box, target.mask, target.ground, target.salient, target.mark, target.lower,
+            target.upper, UNBOUNDED,
+        )  # fmt: skip
+        x0, y0, x1, y1 = target.box
+        box = (slice(y0, y1), slice(x0, x1))
+        arrays = (target.mask, target.lower, target.upper, target.ground, target.salient,
+                  target.mark)  # fmt: skip
+        in_box = _InBox(*(np.ascontiguousarray(a[box]) for a in arrays))
+        prepared = (target, screen, in_box)
+        self._prepared[target.part_type] = prepared
+        return prepared
+
+    def _screen(self, target: TargetImage) -> ScreenTarget:
+        return self._prepare(target)[1]
+
+    def _in_box(self, target: TargetImage) -> _InBox:
+        return self._prepare(target)[2]
 
     def part_mask(self, frame) -> np.ndarray | None:
         """The part's pixels in a camera 2 frame (depth above the empty station)."""
@@ -265,26 +315,30 @@ class Validator:
         upper = cv2.warpAffine(seen.upper, M, size, flags=cv2.INTER_LINEAR, borderValue=UNBOUNDED)
         masks = cv2.warpAffine(seen.masks, M, size, flags=cv2.INTER_NEAREST)
         mask, top, marked = masks > 0, (masks & 2) > 0, (masks & 4) > 0
-        box = (slice(y0, y1), slice(x0, x1))
-        t_mask, t_lower, t_upper = target.mask[box], target.lower[box], target.upper[box]
+        t = self._in_box(target)
+        t_mask = t.mask
         # Both colours are intervals (a clipped channel is only a lower bound): the gap is the
-        # distance between the intervals, channel by channel.
-        gap = np.maximum(np.maximum(lower - t_upper, t_lower - upper), 0.0).mean(axis=2)
-        both = mask & t_mask
-        agree = np.where(both, np.exp(-((gap / COLOUR_SCALE) ** 2)), 0.0).astype(np.float32)
+        # distance between the intervals, channel by channel (their mean: summed in channel
+        # order and divided, as np.mean does, a few times faster on 3 channels).
+        channel_gap = np.maximum(np.maximum(lower - t.upper, t.lower - upper), 0.0)
+        gap = channel_gap[..., 0] + channel_gap[..., 1]
+        gap += channel_gap[..., 2]
+        gap /= np.float32(3.0)
+        agree = np.exp(-((gap / COLOUR_SCALE) ** 2))
+        agree[~(mask & t_mask)] = 0.0
         # A placement a few millimetres off shifts edges by a pixel: each target pixel takes the
         # best agreement of its neighbours.
-        near = cv2.dilate(agree, np.ones((3, 3), np.uint8))
+        near = cv2.dilate(agree, _KERNEL_3)
         # Target pixels the frame's part does not cover, and pixels of the frame's top face
         # beyond the target, disagree. Target pixels on or next to the frame's other surfaces (a
         # prism's slanted sides, a sliver of side that perspective shows off the optical axis)
         # are not compared: the light on them is unknown and their outline moves with the
         # placement. Those surfaces beyond the target do not count either.
         extra = max(seen.top_px - int((top & t_mask).sum()), 0)
-        sides = cv2.dilate((mask & ~top).astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+        sides = cv2.dilate((mask & ~top).astype(np.uint8), _KERNEL_3) > 0
         compared = ~(t_mask & sides & ~top)
-        ground = target.ground[box] & compared
-        salient = target.salient[box] & compared
+        ground = t.ground & compared
+        salient = t.salient & compared
         score = float(near[ground].sum() / max(ground.sum() + extra, 1))
         if salient.any():
             score = min(score, float(near[salient].mean()))
@@ -293,8 +347,8 @@ class Validator:
         # The mark: the target's most salient pixels (a band, a glyph, the tan mark of WP2) must
         # be there too, however much else agrees; each mark pixel takes the best agreement
         # within two pixels (a small mark shifts by a pixel or two).
-        wide = cv2.dilate(agree, np.ones((5, 5), np.uint8))
-        mark_px = target.mark[box] & compared
+        wide = cv2.dilate(agree, _KERNEL_5)
+        mark_px = t.mark & compared
         mark = float(wide[mark_px].mean()) if mark_px.any() else 0.0
         return min(score, mark), mark
 
@@ -394,7 +448,47 @@ class Validator:
           ``part_type`` (a success, or its face up but turned: a hint for that type);
         * no target reaches the threshold at any yaw: the verdict says ``no_target_up``.
         """
-        self._target(part_type)  # an unknown part type is an error, not a "no target up"
+        own_target = self._target(part_type)  # unknown: an error, not a "no target up"
+        mask = self.part_mask(frame)
+        if mask is None:
+            return self.decide(None)
+        seen = self._seen(frame, mask)
+        own = self.decide(self._measure_seen(own_target, seen))
+        verdicts = {part_type: own}
+        # Only targets that can change the answer are measured. Another target changes it only
+        # when its best score at any yaw reaches the threshold, beats every target measured so
+        # far, and (once some target has reached the threshold) beats this part type's by
+        # other_type_margin. The screen bounds each target's best score from colours alone
+        # (plus SCREEN_MARGIN); the most promising are measured first.
+        part = (seen.masks & 1) > 0
+        cells, clipped, _ = colour_cells(seen.lower[part], seen.upper[part] >= UNBOUNDED)
+        bounds = {
+            q: screen_bound(self._screen(t), cells, clipped, seen.top_px, COLOUR_SCALE)
+            for q, t in self.targets.items()
+            if q != part_type
+        }
+        best_so_far = own.best_any_yaw
+        for q in sorted(bounds, key=bounds.__getitem__, reverse=True):
+            reach = bounds[q] + SCREEN_MARGIN
+            if reach < max(self.threshold, best_so_far) or (
+                best_so_far >= self.threshold and reach < own.best_any_yaw + self.other_type_margin
+            ):
+                continue
+            verdicts[q] = self.decide(self._measure_seen(self.targets[q], seen))
+            best_so_far = max(best_so_far, verdicts[q].best_any_yaw)
+        # Ties go to the first part type in the targets' order, as if every one were measured.
+        order = [q for q in self.targets if q in verdicts]
+        best_type = max(order, key=lambda q: verdicts[q].best_any_yaw)
+        best = verdicts[best_type]
+        if best.best_any_yaw < self.threshold:
+            return own._replace(no_target_up=True)
+        if best_type == part_type or best.best_any_yaw < own.best_any_yaw + self.other_type_margin:
+            return own
+        return best._replace(part_type=best_type)
+
+    def recognise_all(self, part_type: str, frame) -> Verdict:
+        """:meth:`recognise` measuring every target (no screen): the reference it must equal."""
+        self._target(part_type)
         mask = self.part_mask(frame)
         if mask is None:
             return self.decide(None)

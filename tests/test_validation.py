@@ -216,3 +216,35 @@ def test_recognise_says_when_no_target_face_is_up(stage, every_target):
     assert not verdict.success and verdict.no_target_up
     with pytest.raises(UnknownTargetError, match="no target image"):
         every_target.recognise("WP9.9", stage.empty)
+
+
+def test_recognise_with_the_screen_equals_measuring_every_target(stage, every_target):
+    # The screen skips only targets that cannot change the verdict: on look-alike families
+    # (WP2.x), a prism (WP3.3), target faces near and far from yaw 0 and other faces up, the
+    # verdict is the one that measures all 20 targets.
+    for part_id in ("WP2.1", "WP2.3", "WP3.3", "WP1.2"):
+        meta = load_part_meta(part_id)
+        other = next(f for f in meta.up_faces if f != meta.target_face)
+        for face, yaw in ((meta.target_face, 0.05), (meta.target_face, 1.4), (other, 0.3)):
+            frame = stage.look(part_id, face, yaw)
+            for asked in (part_id, "WP2.6"):
+                assert every_target.recognise(asked, frame) == every_target.recognise_all(
+                    asked, frame
+                ), (part_id, face, yaw, asked)
+
+
+def test_the_screen_bounds_every_targets_best_score(stage, every_target):
+    from perception.target_screen import colour_cells, screen_bound
+    from perception.validation import COLOUR_SCALE, UNBOUNDED
+
+    for part_id, yaw in (("WP2.1", 0.0), ("WP3.3", 0.5), ("WP1.4", 2.0)):
+        frame = stage.look(part_id, load_part_meta(part_id).target_face, yaw)
+        seen = every_target._seen(frame, every_target.part_mask(frame))
+        part = (seen.masks & 1) > 0
+        cells, clipped, _ = colour_cells(seen.lower[part], seen.upper[part] >= UNBOUNDED)
+        for target in every_target.targets.values():
+            screen = every_target._screen(target)
+            bound = screen_bound(screen, cells, clipped, seen.top_px, COLOUR_SCALE)
+            similarity = every_target._measure_seen(target, seen)
+            best = max(similarity.score, similarity.best_other)
+            assert best <= bound + 1e-6, (part_id, target.part_type, best, bound)

@@ -30,6 +30,10 @@ Figures (printed, never asserted in tests):
   the cases whose ``best_any_yaw`` reaches the threshold (the part's target face, turned, looks
   like the other type's target).
 * ``threshold_choice``: ``margin`` and ``best_threshold`` over the own and the cross-type cases.
+* ``verdict_ms_median``, ``verdict_ms_p90``: wall time of camera 2's verdict as the cell asks
+  for it (:meth:`perception.validation.Validator.recognise`: the frame against every part
+  type's target) per own case [ms], and ``recognise``: what those verdicts said (successes,
+  another part type named, no target up).
 """
 
 from __future__ import annotations
@@ -45,6 +49,14 @@ YAWS_DEG = (0.0, 5.0, -5.0, 10.0, -10.0, 20.0, -20.0, 90.0, 180.0)
 XY_OFFSET_M = 0.006  # [m] largest offset of a placement per axis (real runs: median 1, p90 4.5 mm)
 EMPTY_FRAMES = 3
 LIGHTINGS = ("uncontrolled", "controlled")
+
+
+def _timed_recognise(validator, part_id: str, frame, times_ms: list[float]):
+    """The cell's verdict on the frame, its wall time appended to ``times_ms``."""
+    t0 = time.perf_counter()
+    verdict = validator.recognise(part_id, frame)
+    times_ms.append(1000.0 * (time.perf_counter() - t0))
+    return verdict
 
 
 def _case(validator, part_id: str, frame, should_pass: bool) -> dict:
@@ -127,6 +139,8 @@ def run_verdict_benchmark(
     metas = {pid: load_part_meta(pid) for pid in ids}
     own: list[dict] = []
     cross: list[dict] = []
+    verdict_ms: list[float] = []
+    recognised: list = []
     with PartStage(config) as stage:
         empty = [render(stage.client, config.camera2, light, rng) for _ in range(EMPTY_FRAMES)]
         controlled = render(stage.client, config.camera2, Lighting("controlled"))
@@ -154,6 +168,7 @@ def run_verdict_benchmark(
                     yaw_err = yaw_error_deg(meta, target, face_yaw(meta, quat, target), 0.0)
                     should = bool(tilt < TILT_TOLERANCE_DEG and yaw_err < YAW_TOLERANCE_DEG)
                     case = _case(validator, pid, frame, should)
+                    recognised.append(_timed_recognise(validator, pid, frame, verdict_ms))
                     # A near miss (the target face a little past the yaw tolerance) looks almost
                     # like the target: only the yaw search, not the threshold, can reject it.
                     case["near_miss"] = bool(
@@ -225,5 +240,13 @@ def run_verdict_benchmark(
             "look_alike_turned": look_alikes,
         },
         "threshold_choice": _distribution(own + cross),
+        "verdict_ms_median": round(float(np.median(verdict_ms)), 2),
+        "verdict_ms_p90": round(float(np.percentile(verdict_ms, 90)), 2),
+        "recognise": {
+            "cases": len(recognised),
+            "success": sum(bool(v.success) for v in recognised),
+            "other_type": sum(bool(v.part_type) for v in recognised),
+            "no_target_up": sum(bool(v.no_target_up) for v in recognised),
+        },
         "wall_s": round(time.perf_counter() - t0, 2),
     }
