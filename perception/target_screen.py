@@ -24,7 +24,15 @@ from typing import NamedTuple
 import cv2
 import numpy as np
 
-__all__ = ["CELL_LEVELS", "SCREEN_MARGIN", "ScreenTarget", "colour_cells", "screen_bound"]
+__all__ = [
+    "CELL_LEVELS",
+    "SCREEN_MARGIN",
+    "ScreenSet",
+    "ScreenTarget",
+    "colour_cells",
+    "prepare_screen",
+    "screen_bound",
+]
 
 CELL_LEVELS = 8  # [8-bit levels] width of a colour cell of the screen
 SCREEN_MARGIN = 0.15  # a target is measured when its bound is this close to mattering
@@ -119,3 +127,101 @@ def screen_bound(
         bound = min(bound, float(near[target.salient].mean()))
     bound = min(bound, float(wide[target.mark].mean()) if target.mark.any() else 0.0)
     return bound
+
+
+def _neighbourhoods(target: ScreenTarget, group: np.ndarray, reach: int) -> tuple[np.ndarray, ...]:
+    """The distinct sets of the target's cells around the pixels of ``group``.
+
+    Returns:
+        (S, (2 * reach + 1)**2) indices into ``target.cells`` (-1: no part pixel there) and (S,)
+        how many pixels of the group have that neighbourhood.
+    """
+    height, width = target.shape
+    index = np.full((height + 2 * reach, width + 2 * reach), -1, np.int64)
+    index[target.at[0] + reach, target.at[1] + reach] = target.inverse
+    rows, cols = np.nonzero(group)
+    columns = [
+        index[rows + reach + dr, cols + reach + dc]
+        for dr in range(-reach, reach + 1)
+        for dc in range(-reach, reach + 1)
+    ]
+    sets = np.sort(np.stack(columns, axis=1), axis=1) if len(rows) else np.zeros((0, 1), int)
+    if not len(sets):
+        return sets, np.zeros(0, np.int64)
+    unique, counts = np.unique(sets, axis=0, return_counts=True)
+    return unique, counts
+
+
+class ScreenSet:
+    """:func:`screen_bound` of many targets at once (one distance table per frame).
+
+    A pixel's neighbourhood maximum depends only on which colour cells surround it, so each
+    target keeps its distinct neighbourhoods with their pixel counts (made once here), and a
+    frame's bound is a few gathers over all targets together.
+
+    Args:
+        screens: The prepared targets, in the order :meth:`bounds` answers.
+    """
+
+    def __init__(self, screens: list[ScreenTarget]) -> None:
+        self.n = len(screens)
+        offsets = np.cumsum([0] + [len(s.cells) for s in screens])
+        self.cells = (
+            np.concatenate([s.cells for s in screens]) if screens else np.zeros((0, 3), np.int16)
+        )
+        self.clipped = (
+            np.concatenate([s.clipped for s in screens]) if screens else np.zeros((0, 3), bool)
+        )
+        self.unique_cells, self.unique_clipped, self.unique_inverse = colour_cells(
+            self.cells.astype(np.float32) * CELL_LEVELS, self.clipped
+        )
+        sentinel = len(self.cells)  # the index of agreement 0 (no part pixel)
+        self.groups = {}
+        for name, reach in (("ground", 1), ("salient", 1), ("mark", 2)):
+            sets, counts, owners = [], [], []
+            for k, s in enumerate(screens):
+                idx, cnt = _neighbourhoods(s, getattr(s, name), reach)
+                idx = np.where(idx >= 0, idx + offsets[k], sentinel)
+                width = (2 * reach + 1) ** 2
+                sets.append(idx.reshape(-1, width))
+                counts.append(cnt)
+                owners.append(np.full(len(cnt), k))
+            self.groups[name] = (
+                np.concatenate(sets) if sets else np.zeros((0, 1), int),
+                np.concatenate(counts).astype(np.float64) if counts else np.zeros(0),
+                np.concatenate(owners) if owners else np.zeros(0, int),
+            )
+        self.n_ground = np.array([s.ground.sum() for s in screens], np.float64)
+        self.n_salient = np.array([s.salient.sum() for s in screens], np.float64)
+        self.n_mark = np.array([s.mark.sum() for s in screens], np.float64)
+        self.part_px = np.array([s.extra_free_px for s in screens], np.float64)
+
+    def bounds(self, frame_cells, frame_clipped, top_px: int, colour_scale: float) -> np.ndarray:
+        """(n,) :func:`screen_bound` of every target against one frame's colour cells."""
+        if len(frame_cells) == 0 or self.n == 0:
+            return np.zeros(self.n)
+        # The least gap per channel, in cells, as a table over the target's (cell, clipped)
+        # and the frame's cells; a target cell's gap is the least over the frame of their sum.
+        values = np.arange(256 // CELL_LEVELS, dtype=np.int16)[:, None]
+        cost = np.zeros((len(self.unique_cells), len(frame_cells)), np.int16)
+        for c in range(3):
+            delta = values - frame_cells[None, :, c].astype(np.int16)  # target - frame
+            above = np.maximum(delta - 1, 0) * ~frame_clipped[None, :, c]
+            below = np.maximum(-delta - 1, 0)
+            table = np.stack([above + below, above])  # [target clipped, value, frame cell]
+            cost += table[self.unique_clipped[:, c].astype(np.intp), self.unique_cells[:, c]]
+        gap = cost.min(axis=1) * (CELL_LEVELS / 3.0)  # mean over channels [8-bit levels]
+        agree_unique = np.exp(-((gap / colour_scale) ** 2)).astype(np.float32)
+        agree = np.append(agree_unique[self.unique_inverse], np.float32(0.0))
+
+        def group_sum(name: str) -> np.ndarray:
+            sets, counts, owners = self.groups[name]
+            best = agree[sets].max(axis=1) * counts
+            return np.bincount(owners, weights=best, minlength=self.n)
+
+        extra = np.maximum(top_px - self.part_px, 0.0)
+        bound = group_sum("ground") / np.maximum(self.n_ground + extra, 1.0)
+        salient = group_sum("salient") / np.maximum(self.n_salient, 1.0)
+        bound = np.where(self.n_salient > 0, np.minimum(bound, salient), bound)
+        mark = np.where(self.n_mark > 0, group_sum("mark") / np.maximum(self.n_mark, 1.0), 0.0)
+        return np.minimum(bound, mark)

@@ -56,10 +56,10 @@ import numpy as np
 from perception.exceptions import InvalidInputError, TargetImageError, UnknownTargetError
 from perception.target_screen import (
     SCREEN_MARGIN,
+    ScreenSet,
     ScreenTarget,
     colour_cells,
     prepare_screen,
-    screen_bound,
 )
 
 __all__ = ["Similarity", "TargetImage", "Validator", "Verdict"]
@@ -206,6 +206,8 @@ class Validator:
         self.targets: dict[str, TargetImage] = {}
         # What add_target prepares once per target: (the target, its screen, its box arrays).
         self._prepared: dict[str, tuple[TargetImage, ScreenTarget, _InBox]] = {}
+        self._screens: ScreenSet | None = None
+        self._screen_key: tuple = ()
         # A face turned by its own symmetry looks the same: yaw 0 wins unless another yaw looks
         # clearly more like the target.
         self.yaw_margin = 0.03
@@ -294,6 +296,14 @@ class Validator:
 
     def _screen(self, target: TargetImage) -> ScreenTarget:
         return self._prepare(target)[1]
+
+    def _screen_set(self) -> ScreenSet:
+        """Every target's screen together, in :attr:`targets`' order (remade when it changes)."""
+        key = tuple((q, id(t)) for q, t in self.targets.items())
+        if self._screen_key != key:
+            self._screens = ScreenSet([self._screen(t) for t in self.targets.values()])
+            self._screen_key = key
+        return self._screens
 
     def _in_box(self, target: TargetImage) -> _InBox:
         return self._prepare(target)[2]
@@ -462,11 +472,10 @@ class Validator:
         # (plus SCREEN_MARGIN); the most promising are measured first.
         part = (seen.masks & 1) > 0
         cells, clipped, _ = colour_cells(seen.lower[part], seen.upper[part] >= UNBOUNDED)
-        bounds = {
-            q: screen_bound(self._screen(t), cells, clipped, seen.top_px, COLOUR_SCALE)
-            for q, t in self.targets.items()
-            if q != part_type
-        }
+        screens = self._screen_set()
+        bound_of = screens.bounds(cells, clipped, seen.top_px, COLOUR_SCALE)
+        bounds = {q: float(b) for q, b in zip(self.targets, bound_of, strict=True)}
+        del bounds[part_type]
         best_so_far = own.best_any_yaw
         for q in sorted(bounds, key=bounds.__getitem__, reverse=True):
             reach = bounds[q] + SCREEN_MARGIN

@@ -61,3 +61,24 @@ def test_a_clipped_frame_channel_may_be_brighter_than_it_looks():
     assert screen_bound(target, cells, clipped, 144, 25.0) == pytest.approx(1.0)
     cells, clipped = _frame((100, 60, 30))  # unclipped and far darker: no match
     assert screen_bound(target, cells, clipped, 144, 25.0) < 0.05
+
+
+def test_the_screen_set_bounds_every_target_as_one_screen_does():
+    from perception.target_screen import ScreenSet
+
+    rng = np.random.default_rng(1)
+    colours = [rng.integers(0, 256, 3) for _ in range(3)]
+    targets = [_target(tuple(c), size) for c, size in zip(colours, (6, 9, 12), strict=True)]
+    targets.append(_target((251, 252, 10)))  # clipped channels
+    screens = ScreenSet(targets)
+    for k in range(5):
+        lower = rng.integers(0, 256, (40, 3)).astype(np.float32)
+        for i in range(k % 4):
+            lower[i] = colours[i]  # some frames hold some targets' colours
+        cells, clipped, _ = colour_cells(lower, rng.random((40, 3)) < 0.1)
+        for top_px in (30, 200):
+            expected = [screen_bound(t, cells, clipped, top_px, 25.0) for t in targets]
+            assert top_px == 200 or k < 2 or max(expected) > 0.5  # the test sees real bounds
+            np.testing.assert_allclose(
+                screens.bounds(cells, clipped, top_px, 25.0), expected, rtol=1e-6, atol=1e-7
+            )
