@@ -450,7 +450,8 @@ class Validator:
 
         A part whose type was guessed wrong may show its own target face, and two part types'
         targets can look alike turned (WP2.3's and WP2.6's at about 80 deg), so the frame is
-        measured against every target and the best match over any yaw decides:
+        compared with every target (a colour screen rules most out; those that could change
+        the answer are measured) and the best match over any yaw decides:
 
         * it is ``part_type``'s, or no other is clearly better (by ``other_type_margin``):
           :meth:`judge`'s verdict;
@@ -485,26 +486,14 @@ class Validator:
                 continue
             verdicts[q] = self.decide(self._measure_seen(self.targets[q], seen))
             best_so_far = max(best_so_far, verdicts[q].best_any_yaw)
+        return self._choose(verdicts, part_type)
+
+    def _choose(self, verdicts: dict[str, Verdict], part_type: str) -> Verdict:
+        """:meth:`recognise`'s answer from the verdicts of the targets measured."""
+        own = verdicts[part_type]
         # Ties go to the first part type in the targets' order, as if every one were measured.
         order = [q for q in self.targets if q in verdicts]
         best_type = max(order, key=lambda q: verdicts[q].best_any_yaw)
-        best = verdicts[best_type]
-        if best.best_any_yaw < self.threshold:
-            return own._replace(no_target_up=True)
-        if best_type == part_type or best.best_any_yaw < own.best_any_yaw + self.other_type_margin:
-            return own
-        return best._replace(part_type=best_type)
-
-    def recognise_all(self, part_type: str, frame) -> Verdict:
-        """:meth:`recognise` measuring every target (no screen): the reference it must equal."""
-        self._target(part_type)
-        mask = self.part_mask(frame)
-        if mask is None:
-            return self.decide(None)
-        seen = self._seen(frame, mask)
-        verdicts = {q: self.decide(self._measure_seen(t, seen)) for q, t in self.targets.items()}
-        own = verdicts[part_type]
-        best_type = max(verdicts, key=lambda q: verdicts[q].best_any_yaw)
         best = verdicts[best_type]
         if best.best_any_yaw < self.threshold:
             return own._replace(no_target_up=True)

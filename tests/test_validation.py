@@ -218,6 +218,18 @@ def test_recognise_says_when_no_target_face_is_up(stage, every_target):
         every_target.recognise("WP9.9", stage.empty)
 
 
+def _recognise_measuring_all(validator, part_type, frame):
+    """recognise() as it was before the screen: every target measured."""
+    mask = validator.part_mask(frame)
+    if mask is None:
+        return validator.decide(None)
+    seen = validator._seen(frame, mask)
+    verdicts = {
+        q: validator.decide(validator._measure_seen(t, seen)) for q, t in validator.targets.items()
+    }
+    return validator._choose(verdicts, part_type)
+
+
 def test_recognise_with_the_screen_equals_measuring_every_target(stage, every_target):
     # The screen skips only targets that cannot change the verdict: on look-alike families
     # (WP2.x), a prism (WP3.3), target faces near and far from yaw 0 and other faces up, the
@@ -228,8 +240,8 @@ def test_recognise_with_the_screen_equals_measuring_every_target(stage, every_ta
         for face, yaw in ((meta.target_face, 0.05), (meta.target_face, 1.4), (other, 0.3)):
             frame = stage.look(part_id, face, yaw)
             for asked in (part_id, "WP2.6"):
-                assert every_target.recognise(asked, frame) == every_target.recognise_all(
-                    asked, frame
+                assert every_target.recognise(asked, frame) == _recognise_measuring_all(
+                    every_target, asked, frame
                 ), (part_id, face, yaw, asked)
 
 
