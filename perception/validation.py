@@ -164,6 +164,24 @@ class _InBox(NamedTuple):
     mark: np.ndarray
 
 
+def _unclipped_footprint(M: np.ndarray, size: tuple[int, int], seen) -> bool:
+    """Whether the pixels that warping by ``M`` onto ``size`` reads (with a pixel to spare) lie
+    inside the frame and none of them is clipped: there the upper bound is the value itself."""
+    width, height = size
+    Mi = cv2.invertAffineTransform(M)
+    corners = np.array([[0, 0, 1], [width, 0, 1], [0, height, 1], [width, height, 1]], float)
+    src = corners @ Mi.T
+    u0, v0 = np.floor(src.min(axis=0)).astype(int) - 2
+    u1, v1 = np.ceil(src.max(axis=0)).astype(int) + 2
+    rows, cols = seen.masks.shape
+    if u0 < 0 or v0 < 0 or u1 >= cols or v1 >= rows:
+        return False
+    if seen.clipped_sum is None:
+        return True
+    S = seen.clipped_sum
+    return int(S[v1 + 1, u1 + 1] - S[v0, u1 + 1] - S[v1 + 1, u0] + S[v0, u0]) == 0
+
+
 class _Seen(NamedTuple):
     """A camera 2 frame prepared for comparison, on the target's light."""
 
@@ -173,6 +191,7 @@ class _Seen(NamedTuple):
     centroid: tuple[float, float]
     top_px: int  # pixels of the part's top face
     marked_px: int  # pixels of its marks
+    clipped_sum: np.ndarray | None  # (H+1, W+1) integral of clipped pixels; None: there are none
 
 
 def _dominant_colour(pixels: np.ndarray) -> np.ndarray:
@@ -322,9 +341,14 @@ class Validator:
         M[:, 2] += np.asarray(target.centroid) - np.asarray(seen.centroid) - (x0, y0)
         size = (x1 - x0, y1 - y0)
         lower = cv2.warpAffine(seen.lower, M, size, flags=cv2.INTER_LINEAR)
-        upper = cv2.warpAffine(seen.upper, M, size, flags=cv2.INTER_LINEAR, borderValue=UNBOUNDED)
+        if _unclipped_footprint(M, size, seen):
+            upper = lower  # the same pixels give the same interpolation, bit for bit
+        else:
+            upper = cv2.warpAffine(
+                seen.upper, M, size, flags=cv2.INTER_LINEAR, borderValue=UNBOUNDED
+            )
         masks = cv2.warpAffine(seen.masks, M, size, flags=cv2.INTER_NEAREST)
-        mask, top, marked = masks > 0, (masks & 2) > 0, (masks & 4) > 0
+        mask, top = masks > 0, (masks & 2) > 0
         t = self._in_box(target)
         t_mask = t.mask
         # Both colours are intervals (a clipped channel is only a lower bound): the gap is the
@@ -335,7 +359,7 @@ class Validator:
         gap += channel_gap[..., 2]
         gap /= np.float32(3.0)
         agree = np.exp(-((gap / COLOUR_SCALE) ** 2))
-        agree[~(mask & t_mask)] = 0.0
+        agree *= mask & t_mask  # exp(...) * 1 is itself, * 0 is 0
         # A placement a few millimetres off shifts edges by a pixel: each target pixel takes the
         # best agreement of its neighbours.
         near = cv2.dilate(agree, _KERNEL_3)
@@ -353,6 +377,7 @@ class Validator:
         if salient.any():
             score = min(score, float(near[salient].mean()))
         if seen.marked_px:
+            marked = (masks & 4) > 0
             score = min(score, float(near[marked].sum()) / seen.marked_px)
         # The mark: the target's most salient pixels (a band, a glyph, the tan mark of WP2) must
         # be there too, however much else agrees; each mark pixel takes the best agreement
@@ -392,7 +417,9 @@ class Validator:
         v, u = np.nonzero(top)
         centroid = (float(u.mean()), float(v.mean()))
         masks = mask.astype(np.uint8) | (top.astype(np.uint8) << 1) | (marked.astype(np.uint8) << 2)
-        return _Seen(lower, upper, masks, centroid, int(top.sum()), int(marked.sum()))
+        clipped = (upper >= UNBOUNDED).any(axis=2)
+        clipped_sum = cv2.integral(clipped.astype(np.uint8)) if clipped.any() else None
+        return _Seen(lower, upper, masks, centroid, int(top.sum()), int(marked.sum()), clipped_sum)
 
     def _target(self, part_type: str) -> TargetImage:
         if part_type not in self.targets:
