@@ -54,6 +54,14 @@ import cv2
 import numpy as np
 
 from perception.exceptions import InvalidInputError, TargetImageError, UnknownTargetError
+from perception.target_screen import (
+    SCREEN_MARGIN,
+    ScreenSet,
+    ScreenTarget,
+    colour_cells,
+    prepare_screen,
+)
+from perception.verdict import Similarity, TargetImage, Verdict
 
 __all__ = ["Similarity", "TargetImage", "Validator", "Verdict"]
 
@@ -70,67 +78,6 @@ BOX_MARGIN_PX = 3  # the target's box reaches this far beyond its pixels (the di
 TOP_BAND_M = 0.003  # [m] depth below the part's highest level that still is its top face
 
 
-class Verdict(NamedTuple):
-    """Camera 2's verdict.
-
-    Attributes:
-        success: The target face is up at the target yaw (modulo its symmetry).
-        threshold: The score a success needs.
-        score: Best similarity near yaw 0, in [0, 1].
-        best_any_yaw: Best similarity over every yaw.
-        yaw_offset_deg: The yaw [deg] at which the part looks most like the target.
-        reason: Why it failed ("" on success).
-        part_type: Whose target this verdict is about when :meth:`Validator.recognise` found
-            another part type's target face up ("" : the part type that was asked about).
-        no_target_up: :meth:`Validator.recognise` compared the frame with every target and
-            none is up at any yaw.
-    """
-
-    success: bool
-    threshold: float
-    score: float
-    best_any_yaw: float
-    yaw_offset_deg: float
-    reason: str
-    part_type: str = ""
-    no_target_up: bool = False
-
-
-class Similarity(NamedTuple):
-    """What :meth:`Validator.measure` saw, before any threshold.
-
-    Attributes:
-        score: Best similarity near yaw 0, in [0, 1] (the lowest of its groups' agreements).
-        mark: Agreement of the target's mark at that yaw, in [0, 1] (>= ``score``).
-        best_other: Best similarity at any other yaw.
-        other_yaw_deg: The yaw [deg] of the part at ``best_other``, from the target yaw.
-    """
-
-    score: float
-    mark: float
-    best_other: float
-    other_yaw_deg: float
-
-
-class TargetImage(NamedTuple):
-    """A target image prepared for comparison."""
-
-    part_type: str
-    rgb: np.ndarray
-    mask: np.ndarray
-    centroid: tuple[float, float]
-    size_norm: tuple[float, float]  # (long, short) side / focal length
-    yaw_rad: float  # long side's direction from world +x, in [-pi/2, pi/2)
-    square: bool
-    raw_rgb: np.ndarray  # the image as read, unblurred
-    ground: np.ndarray  # (H, W) bool: the target's pixels near the face's dominant colour
-    salient: np.ndarray  # (H, W) bool: the target's other pixels (marks, patterns)
-    mark: np.ndarray  # (H, W) bool: the target's most salient pixels
-    lower: np.ndarray  # (H, W, 3) float32: the blurred image
-    upper: np.ndarray  # (H, W, 3) float32: upper bound of each blurred channel (clipping)
-    box: tuple[int, int, int, int]  # (u0, v0, u1, v1): the part's pixels with a margin
-
-
 def _largest(mask: np.ndarray, min_px: int = 30) -> np.ndarray | None:
     mask = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
     n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
@@ -142,6 +89,39 @@ def _largest(mask: np.ndarray, min_px: int = 30) -> np.ndarray | None:
     return labels == best
 
 
+_KERNEL_3 = np.ones((3, 3), np.uint8)
+_KERNEL_5 = np.ones((5, 5), np.uint8)
+
+
+class _InBox(NamedTuple):
+    """A target's arrays cut to its box once (contiguous), for every turn :meth:`_score` tries."""
+
+    mask: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    ground: np.ndarray
+    salient: np.ndarray
+    mark: np.ndarray
+
+
+def _unclipped_footprint(M: np.ndarray, size: tuple[int, int], seen) -> bool:
+    """Whether the pixels that warping by ``M`` onto ``size`` reads (with a pixel to spare) lie
+    inside the frame and none of them is clipped: there the upper bound is the value itself."""
+    width, height = size
+    Mi = cv2.invertAffineTransform(M)
+    corners = np.array([[0, 0, 1], [width, 0, 1], [0, height, 1], [width, height, 1]], float)
+    src = corners @ Mi.T
+    u0, v0 = np.floor(src.min(axis=0)).astype(int) - 2
+    u1, v1 = np.ceil(src.max(axis=0)).astype(int) + 2
+    rows, cols = seen.masks.shape
+    if u0 < 0 or v0 < 0 or u1 >= cols or v1 >= rows:
+        return False
+    if seen.clipped_sum is None:
+        return True
+    S = seen.clipped_sum
+    return int(S[v1 + 1, u1 + 1] - S[v0, u1 + 1] - S[v1 + 1, u0] + S[v0, u0]) == 0
+
+
 class _Seen(NamedTuple):
     """A camera 2 frame prepared for comparison, on the target's light."""
 
@@ -151,6 +131,7 @@ class _Seen(NamedTuple):
     centroid: tuple[float, float]
     top_px: int  # pixels of the part's top face
     marked_px: int  # pixels of its marks
+    clipped_sum: np.ndarray | None  # (H+1, W+1) integral of clipped pixels; None: there are none
 
 
 def _dominant_colour(pixels: np.ndarray) -> np.ndarray:
@@ -182,6 +163,10 @@ class Validator:
         self.threshold = float(threshold)
         self.min_height = float(min_height)
         self.targets: dict[str, TargetImage] = {}
+        # What add_target prepares once per target: (the target, its screen, its box arrays).
+        self._prepared: dict[str, tuple[TargetImage, ScreenTarget, _InBox]] = {}
+        self._screens: ScreenSet | None = None
+        self._screen_key: tuple = ()
         # A face turned by its own symmetry looks the same: yaw 0 wins unless another yaw looks
         # clearly more like the target.
         self.yaw_margin = 0.03
@@ -246,7 +231,41 @@ class Validator:
             ),
         )
         self.targets[part_type] = target
+        self._prepare(target)
         return target
+
+    def _prepare(self, target: TargetImage) -> tuple[TargetImage, ScreenTarget, _InBox]:
+        """What every frame's comparison with ``target`` reuses (made in :meth:`add_target`, or
+        on first use for a target put into :attr:`targets` by hand)."""
+        prepared = self._prepared.get(target.part_type)
+        if prepared is not None and prepared[0] is target:
+            return prepared
+        screen = prepare_screen(
+            target.box, target.mask, target.ground, target.salient, target.mark, target.lower,
+            target.upper, UNBOUNDED,
+        )  # fmt: skip
+        x0, y0, x1, y1 = target.box
+        box = (slice(y0, y1), slice(x0, x1))
+        arrays = (target.mask, target.lower, target.upper, target.ground, target.salient,
+                  target.mark)  # fmt: skip
+        in_box = _InBox(*(np.ascontiguousarray(a[box]) for a in arrays))
+        prepared = (target, screen, in_box)
+        self._prepared[target.part_type] = prepared
+        return prepared
+
+    def _screen(self, target: TargetImage) -> ScreenTarget:
+        return self._prepare(target)[1]
+
+    def _screen_set(self) -> ScreenSet:
+        """Every target's screen together, in :attr:`targets`' order (remade when it changes)."""
+        key = tuple((q, id(t)) for q, t in self.targets.items())
+        if self._screen_key != key:
+            self._screens = ScreenSet([self._screen(t) for t in self.targets.values()])
+            self._screen_key = key
+        return self._screens
+
+    def _in_box(self, target: TargetImage) -> _InBox:
+        return self._prepare(target)[2]
 
     def part_mask(self, frame) -> np.ndarray | None:
         """The part's pixels in a camera 2 frame (depth above the empty station)."""
@@ -262,39 +281,49 @@ class Validator:
         M[:, 2] += np.asarray(target.centroid) - np.asarray(seen.centroid) - (x0, y0)
         size = (x1 - x0, y1 - y0)
         lower = cv2.warpAffine(seen.lower, M, size, flags=cv2.INTER_LINEAR)
-        upper = cv2.warpAffine(seen.upper, M, size, flags=cv2.INTER_LINEAR, borderValue=UNBOUNDED)
+        if _unclipped_footprint(M, size, seen):
+            upper = lower  # the same pixels give the same interpolation, bit for bit
+        else:
+            upper = cv2.warpAffine(
+                seen.upper, M, size, flags=cv2.INTER_LINEAR, borderValue=UNBOUNDED
+            )
         masks = cv2.warpAffine(seen.masks, M, size, flags=cv2.INTER_NEAREST)
-        mask, top, marked = masks > 0, (masks & 2) > 0, (masks & 4) > 0
-        box = (slice(y0, y1), slice(x0, x1))
-        t_mask, t_lower, t_upper = target.mask[box], target.lower[box], target.upper[box]
+        mask, top = masks > 0, (masks & 2) > 0
+        t = self._in_box(target)
+        t_mask = t.mask
         # Both colours are intervals (a clipped channel is only a lower bound): the gap is the
-        # distance between the intervals, channel by channel.
-        gap = np.maximum(np.maximum(lower - t_upper, t_lower - upper), 0.0).mean(axis=2)
-        both = mask & t_mask
-        agree = np.where(both, np.exp(-((gap / COLOUR_SCALE) ** 2)), 0.0).astype(np.float32)
+        # distance between the intervals, channel by channel (their mean: summed in channel
+        # order and divided, as np.mean does, a few times faster on 3 channels).
+        channel_gap = np.maximum(np.maximum(lower - t.upper, t.lower - upper), 0.0)
+        gap = channel_gap[..., 0] + channel_gap[..., 1]
+        gap += channel_gap[..., 2]
+        gap /= np.float32(3.0)
+        agree = np.exp(-((gap / COLOUR_SCALE) ** 2))
+        agree *= mask & t_mask  # exp(...) * 1 is itself, * 0 is 0
         # A placement a few millimetres off shifts edges by a pixel: each target pixel takes the
         # best agreement of its neighbours.
-        near = cv2.dilate(agree, np.ones((3, 3), np.uint8))
+        near = cv2.dilate(agree, _KERNEL_3)
         # Target pixels the frame's part does not cover, and pixels of the frame's top face
         # beyond the target, disagree. Target pixels on or next to the frame's other surfaces (a
         # prism's slanted sides, a sliver of side that perspective shows off the optical axis)
         # are not compared: the light on them is unknown and their outline moves with the
         # placement. Those surfaces beyond the target do not count either.
         extra = max(seen.top_px - int((top & t_mask).sum()), 0)
-        sides = cv2.dilate((mask & ~top).astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+        sides = cv2.dilate((mask & ~top).astype(np.uint8), _KERNEL_3) > 0
         compared = ~(t_mask & sides & ~top)
-        ground = target.ground[box] & compared
-        salient = target.salient[box] & compared
+        ground = t.ground & compared
+        salient = t.salient & compared
         score = float(near[ground].sum() / max(ground.sum() + extra, 1))
         if salient.any():
             score = min(score, float(near[salient].mean()))
         if seen.marked_px:
+            marked = (masks & 4) > 0
             score = min(score, float(near[marked].sum()) / seen.marked_px)
         # The mark: the target's most salient pixels (a band, a glyph, the tan mark of WP2) must
         # be there too, however much else agrees; each mark pixel takes the best agreement
         # within two pixels (a small mark shifts by a pixel or two).
-        wide = cv2.dilate(agree, np.ones((5, 5), np.uint8))
-        mark_px = target.mark[box] & compared
+        wide = cv2.dilate(agree, _KERNEL_5)
+        mark_px = t.mark & compared
         mark = float(wide[mark_px].mean()) if mark_px.any() else 0.0
         return min(score, mark), mark
 
@@ -328,7 +357,9 @@ class Validator:
         v, u = np.nonzero(top)
         centroid = (float(u.mean()), float(v.mean()))
         masks = mask.astype(np.uint8) | (top.astype(np.uint8) << 1) | (marked.astype(np.uint8) << 2)
-        return _Seen(lower, upper, masks, centroid, int(top.sum()), int(marked.sum()))
+        clipped = (upper >= UNBOUNDED).any(axis=2)
+        clipped_sum = cv2.integral(clipped.astype(np.uint8)) if clipped.any() else None
+        return _Seen(lower, upper, masks, centroid, int(top.sum()), int(marked.sum()), clipped_sum)
 
     def _target(self, part_type: str) -> TargetImage:
         if part_type not in self.targets:
@@ -386,7 +417,8 @@ class Validator:
 
         A part whose type was guessed wrong may show its own target face, and two part types'
         targets can look alike turned (WP2.3's and WP2.6's at about 80 deg), so the frame is
-        measured against every target and the best match over any yaw decides:
+        compared with every target (a colour screen rules most out; those that could change
+        the answer are measured) and the best match over any yaw decides:
 
         * it is ``part_type``'s, or no other is clearly better (by ``other_type_margin``):
           :meth:`judge`'s verdict;
@@ -394,14 +426,41 @@ class Validator:
           ``part_type`` (a success, or its face up but turned: a hint for that type);
         * no target reaches the threshold at any yaw: the verdict says ``no_target_up``.
         """
-        self._target(part_type)  # an unknown part type is an error, not a "no target up"
+        own_target = self._target(part_type)  # unknown: an error, not a "no target up"
         mask = self.part_mask(frame)
         if mask is None:
             return self.decide(None)
         seen = self._seen(frame, mask)
-        verdicts = {q: self.decide(self._measure_seen(t, seen)) for q, t in self.targets.items()}
+        own = self.decide(self._measure_seen(own_target, seen))
+        verdicts = {part_type: own}
+        # Only targets that can change the answer are measured. Another target changes it only
+        # when its best score at any yaw reaches the threshold, beats every target measured so
+        # far, and (once some target has reached the threshold) beats this part type's by
+        # other_type_margin. The screen bounds each target's best score from colours alone
+        # (plus SCREEN_MARGIN); the most promising are measured first.
+        part = (seen.masks & 1) > 0
+        cells, clipped, _ = colour_cells(seen.lower[part], seen.upper[part] >= UNBOUNDED)
+        screens = self._screen_set()
+        bound_of = screens.bounds(cells, clipped, seen.top_px, COLOUR_SCALE)
+        bounds = {q: float(b) for q, b in zip(self.targets, bound_of, strict=True)}
+        del bounds[part_type]
+        best_so_far = own.best_any_yaw
+        for q in sorted(bounds, key=bounds.__getitem__, reverse=True):
+            reach = bounds[q] + SCREEN_MARGIN
+            if reach < max(self.threshold, best_so_far) or (
+                best_so_far >= self.threshold and reach < own.best_any_yaw + self.other_type_margin
+            ):
+                continue
+            verdicts[q] = self.decide(self._measure_seen(self.targets[q], seen))
+            best_so_far = max(best_so_far, verdicts[q].best_any_yaw)
+        return self._choose(verdicts, part_type)
+
+    def _choose(self, verdicts: dict[str, Verdict], part_type: str) -> Verdict:
+        """:meth:`recognise`'s answer from the verdicts of the targets measured."""
         own = verdicts[part_type]
-        best_type = max(verdicts, key=lambda q: verdicts[q].best_any_yaw)
+        # Ties go to the first part type in the targets' order, as if every one were measured.
+        order = [q for q in self.targets if q in verdicts]
+        best_type = max(order, key=lambda q: verdicts[q].best_any_yaw)
         best = verdicts[best_type]
         if best.best_any_yaw < self.threshold:
             return own._replace(no_target_up=True)
