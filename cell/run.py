@@ -86,8 +86,9 @@ class RunOptions:
         faults: Fault injection for tests: ``{"drop_in_transfer": {part indices}}``.
         progress: Show a tqdm progress bar on stderr.
         feedback: Camera 2's feedback to the learner: "recognise" (whose target face is up,
-            :meth:`cell.validation.Validator.recognise`) or "verdict" (yes or no on the decided
-            part type, :meth:`cell.validation.Validator.judge`); ``None``: "recognise".
+            :meth:`perception.validation.Validator.recognise`) or "verdict" (yes or no on the
+            decided part type, :meth:`perception.validation.Validator.judge`); ``None``:
+            "recognise".
 
     Raises:
         CellConfigError: An unknown ``feedback``.
@@ -292,8 +293,8 @@ class CellRun:
 
     def _fit_backgrounds(self) -> None:
         from cell.camera import Lighting, render
-        from cell.validation import Validator
         from perception.segmentation import Background
+        from perception.validation import Validator
 
         w = self.world
         w.wait(0.2)
@@ -309,7 +310,8 @@ class CellRun:
             Background.fit(empty["camera2"]),
             threshold=self.config.cycle.validation_threshold,
         )
-        from cell.services import TargetInfo, chroma_histogram
+        from cell.services import TargetInfo
+        from perception.colour import chroma_histogram
 
         infos = []
         height = float(self.config.camera2.eye_xyz[2] - self.config.place.top_z)

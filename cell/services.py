@@ -35,7 +35,7 @@ import numpy as np
 from cell.exceptions import CellConfigError, UnknownServiceError
 from learning.rotation.eliminate import Decision, EliminateLearner
 from learning.rotation.inference import TargetFace
-from perception.colour import chroma_histogram  # noqa: F401 - re-export for cell/run.py; removed at merge
+from perception.colour import chroma_histogram
 
 __all__ = [
     "Decision",

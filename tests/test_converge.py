@@ -201,7 +201,7 @@ def test_cell_run_with_a_foreign_memory_fails_cleanly(tmp_path):
     db.execute("CREATE TABLE customers (id INTEGER)")
     db.commit()
     db.close()
-    code = "import sys, cell.services_mln; from cell.cli import main; sys.exit(main(sys.argv[1:]))"
+    code = "import sys; from cell.cli import main; sys.exit(main(sys.argv[1:]))"
     proc = subprocess.run(
         [sys.executable, "-c", code, "run", "--parts", "1", "--learning", "mln",
          "--memory", str(memory), "--out", str(tmp_path / "run"), "--no-progress"],

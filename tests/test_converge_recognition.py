@@ -163,22 +163,20 @@ def test_curves_are_averaged_at_the_checkpoints_every_repeat_reached():
 
 
 def test_checkpoint_decisions_leave_the_memory_alone_and_are_the_learners(tmp_path):
-    import cell.services_mln  # noqa: F401 - registers the MLN learners
-    from cell.experiments.converge import _placed_run_class
+    from cell.experiments.converge import _placed_executor
     from cell.experiments.recognition import (
         _show_test_part,
         evaluate_checkpoint,
         live_digest,
         snapshot_learner,
-        with_between_parts,
     )
     from cell.layout import load_cell_config
     from cell.parts import part_ids
-    from cell.run import RunOptions
+    from cell.run import CellRun, RunOptions
 
     options = RunOptions(parts=3, seed=2, out=tmp_path / "r", perception="mln", learning="mln",
                          part_ids=part_ids("WP3"))  # fmt: skip
-    run = with_between_parts(_placed_run_class())(load_cell_config(), options)
+    run = CellRun(load_cell_config(), options, motion=_placed_executor)
     arrivals = draw_test_arrivals(run.part_types, run.metas, 3, seed=2)
     seen = {}
 

@@ -187,7 +187,7 @@ def _budget(attempts: int, verdict, limit: int = 6) -> bool:
 
 
 def test_the_budget_counts_hypotheses_and_gives_camera_2s_correction_one_more():
-    from cell.validation import Verdict
+    from perception.validation import Verdict
 
     rejected = Verdict(False, 0.72, 0.05, 0.06, 40.0, "looks like the target at 0.05")
     turned = Verdict(False, 0.72, 0.03, 0.98, -180.0, "the target face looks turned by 180 deg")

@@ -27,7 +27,7 @@ class CycleEnv:
         world: The :class:`cell.world.CellWorld` (sim time, stepping, rendering, spawning).
         perception: The perception service.
         learner: The learning service.
-        validator: Camera 2's :class:`cell.validation.Validator`.
+        validator: Camera 2's :class:`perception.validation.Validator`.
         locator: The vision-only part search (:class:`cell.cycle.locate.PartLocator`).
         motion: The motion executor (real, or the experiment-only placed mode).
         recorder: Events, part records, strip.

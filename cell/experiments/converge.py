@@ -254,7 +254,6 @@ def _run_options(o: ConvergeOptions, **kwargs):
 
 def _run_repeat(args: tuple[dict, int]) -> dict:
     options_dict, seed = args
-    import cell.services_mln  # noqa: F401 - registers the MLN learners
     from cell.layout import load_cell_config
     from cell.parts import part_ids
     from cell.run import CellRun

@@ -30,7 +30,7 @@ import shutil
 import sqlite3
 import tempfile
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -52,7 +52,6 @@ __all__ = [
     "identifiability",
     "parts_to_accuracy",
     "score_rotation",
-    "with_between_parts",
 ]
 
 EVAL_STREAM = 2  # the test arrivals' random stream: np.random.default_rng([seed, EVAL_STREAM])
@@ -402,31 +401,3 @@ def bound_for(options, cache: dict) -> dict:
         ids = part_ids(None if options.classes == "all" else options.classes)
         cache[key] = identifiability(config, ids)
     return cache[key]
-
-
-# ---------------------------------------------------------------------- the hook (temporary)
-
-
-# REPLACE when cell.run.CellRun has ``between_parts`` (the cell-cycle helper's hook, called
-# before each part arrives with parts_done and once after the last part): then
-# ``run.between_parts.append(hook)`` is all converge needs, and this wrapper can go. It stays
-# inert on such a CellRun, so nothing is called twice meanwhile.
-def with_between_parts(cls: type) -> type:
-    """``cls`` (a :class:`cell.run.CellRun`) with a ``between_parts`` hook list, called by
-    ``on_await_part`` with ``parts_done`` before each part and once after the last."""
-
-    class WithBetweenParts(cls):
-        def __init__(self, *args, **kwargs) -> None:
-            super().__init__(*args, **kwargs)
-            self._own_between_parts = not hasattr(self, "between_parts")
-            if self._own_between_parts:
-                self.between_parts: list[Callable[[Any, int], None]] = []
-
-        def on_await_part(self) -> str:
-            if self._own_between_parts:
-                for hook in self.between_parts:
-                    hook(self, self.parts_done)
-            return super().on_await_part()
-
-    WithBetweenParts.__name__ = WithBetweenParts.__qualname__ = f"{cls.__name__}WithBetweenParts"
-    return WithBetweenParts

@@ -12,7 +12,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from kinematics.rotations import make_T
+from kinematics.rotations import box_rotations, make_T
 
 __all__ = [
     "BOX_SYMMETRIES",
@@ -84,20 +84,8 @@ def tilts(R_world_part: np.ndarray) -> dict[str, np.ndarray]:
     return out
 
 
-def _signed_permutations() -> list[np.ndarray]:
-    """The 24 rotations that map the axes of a box onto its axes."""
-    out = []
-    for perm in ((0, 1, 2), (1, 2, 0), (2, 0, 1), (0, 2, 1), (2, 1, 0), (1, 0, 2)):
-        for signs in np.ndindex(2, 2, 2):
-            M = np.zeros((3, 3))
-            for row, col in enumerate(perm):
-                M[row, col] = 1.0 if signs[row] == 0 else -1.0
-            if np.linalg.det(M) > 0:
-                out.append(M)
-    return out
-
-
-BOX_SYMMETRIES = _signed_permutations()
+# The 24 rotations that map the axes of a box onto its axes (one group for the whole project).
+BOX_SYMMETRIES = box_rotations()
 
 
 def down_face(R_world_part: np.ndarray) -> str | None:

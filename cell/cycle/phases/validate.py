@@ -17,7 +17,7 @@ def camera2_verdict(env: CycleEnv, part_type: str, frame):
     """Camera 2's feedback on a placement of ``part_type`` in ``frame``.
 
     "recognise": whose target face is up, not only whether it is the aimed-for one (camera 2
-    tells the learner a part's type when its guess was wrong, :mod:`cell.validation`);
+    tells the learner a part's type when its guess was wrong, :mod:`perception.validation`);
     "verdict": only yes or no on ``part_type``.
     """
     if env.feedback == "verdict":
