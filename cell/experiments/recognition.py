@@ -279,10 +279,8 @@ def evaluate_checkpoint(run, arrivals: Sequence[TestArrival], learning: str, par
         "wall_s": time.perf_counter() - t0,
         "sim_s": run.world.sim_time - sim0,
     }
-    event = getattr(run, "_event", None)
-    if event is not None:
-        event("checkpoint", **{k: v for k, v in result.items() if k != "by_class"},
-              by_class=result["by_class"], memory=after)  # fmt: skip
+    run.recorder.event("checkpoint", **{k: v for k, v in result.items() if k != "by_class"},
+                       by_class=result["by_class"], memory=after)  # fmt: skip
     return result
 
 
