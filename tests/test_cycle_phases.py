@@ -373,3 +373,31 @@ def test_dead_reckoning_only_where_camera_2_sees_the_commanded_height(top_z, dea
         # 4 cm up instead of 2: it tipped; seen afresh, as a new observation.
         assert part.observation is fresh and part.where is Where.CAMERA2
         assert env.recorder.kinds() == ["dead_reckoning_refused", "located"]
+
+
+def test_home_lifts_first_when_the_planner_finds_home_blocked_and_holds_when_all_is():
+    from kinematics.exceptions import NoFeasiblePlanError
+
+    class Planner:
+        def __init__(self, blocked):
+            self.blocked, self.calls = blocked, 0
+
+        def plan_to_home(self, q):
+            self.calls += 1
+            if self.calls <= self.blocked:
+                raise NoFeasiblePlanError("the motion home collides", {"home": ["collides"]})
+            return _m("home")
+
+    controller, rec = FakeController(), FakeRecorder()
+    ex = _executor(controller, FakeTool(), rec)
+    ex.q = lambda: np.ones(2)  # away from home
+    ex.planner = Planner(blocked=1)
+    ex.checked = SimpleNamespace(straight_up=lambda q: _m("lift"))
+    assert ex.home().status is MotionStatus.DONE
+    assert controller.run == ["lift", "home"] and ex.planner.calls == 2
+    controller.run.clear()
+    ex.planner = Planner(blocked=5)
+    ex.checked = SimpleNamespace(straight_up=lambda q: None)
+    out = ex.home()
+    assert out.status is MotionStatus.ABORTED and controller.run == []  # no bare joint move
+    assert rec.kinds() == ["home_blocked"]

@@ -100,8 +100,6 @@ class PlannedMotionExecutor:
             default: the planner's.
     """
 
-    labels: dict = {}
-
     def __init__(
         self,
         world,
@@ -205,7 +203,7 @@ class PlannedMotionExecutor:
 
         return watch
 
-    def home(self, record: bool = True) -> ExecOutcome:  # noqa: C901 - one fallback chain
+    def home(self, record: bool = True) -> ExecOutcome:
         """Back to the home configuration by a collision-checked Ruckig motion.
 
         The planner's motion home (direct, or raised first) is tried first; when both collide
