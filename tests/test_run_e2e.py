@@ -107,12 +107,13 @@ def test_panda_three_parts(tmp_path):
 
 
 def test_the_first_parts_are_not_knocked_off_in_a_regrasp(tmp_path):
-    # Seed 0's first two parts both need a regrasp; the second leg's approach from home swept
+    # Seed 0's first two parts were both regrasped; the second leg's approach from home swept
     # through the part on the pedestal and pushed it off (0 of 2 before). It is now checked
-    # against the measured part and routed from above.
+    # against the measured part and routed from above. (The planner's stability rule now
+    # refuses part 0's old regrasp through an unstable end rest, so only part 1 regrasps.)
     summary, events = _run(tmp_path, parts=2, seed=0)
     _check_consistent(summary, events, 2)
-    assert summary["regrasps"] >= 2
+    assert summary["regrasps"] >= 1
     assert any(e["event"] == "approach_routed" for e in events)
     assert summary["true_successes"] == 2 and summary["parts_lost"] == 0
     assert summary["execution_success"] == 1.0
