@@ -235,6 +235,10 @@ class CellRun:
         if not self.part_types:
             raise CellConfigError("no generated parts; run `cell parts generate`")
         self.metas = {pid: load_part_meta(pid) for pid in self.part_types}
+        # The catalogue's declared shape class (regular prisms and their sides) for the planner.
+        self.prism_sides = {
+            pid: int(m.shape["sides"]) for pid, m in self.metas.items() if m.shape_kind == "prism"
+        }
         self.perception = make_perception(options.perception or config.cycle.perception)
         self._fit_backgrounds()
         memory = Path(options.memory) if options.memory else self.out / "memory.sqlite"
@@ -262,7 +266,7 @@ class CellRun:
             self.motion: MotionExecutor = PlannedMotionExecutor(
                 self.world, config, self.model, self.limits, self.planner, self.controller,
                 self.tool, self.locator, recorder, self.faults, ik=self.ik,
-                collision=self.collision,
+                collision=self.collision, prism_sides=self.prism_sides,
             )  # fmt: skip
         else:
             self.motion = motion(self)

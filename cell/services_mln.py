@@ -25,6 +25,7 @@ give (:mod:`cell.experiments.converge` builds it).
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from collections.abc import Sequence
 from pathlib import Path
@@ -121,6 +122,21 @@ def target_faces(perception, targets: Sequence, camera2=None) -> list:
     return out
 
 
+BOX_UP_COS = math.cos(math.radians(10.0))  # a goal whose up direction is this close to a box axis
+
+
+def goal_kind_of(R_world_goal: np.ndarray) -> str:
+    """The kind of rest a decided goal orientation asks for, from Θ alone.
+
+    A goal whose world up direction lies along one of the estimated box's axes rests on a box
+    face ("box"); any other goal the learner proposes is a turn about a level axis that only a
+    prism lying on a side can rest in ("prism-side": sixth and third turns). The planner then
+    accepts the side rest only for a part type declared a prism.
+    """
+    up_in_part = np.asarray(R_world_goal).T @ np.array([0.0, 0.0, 1.0])
+    return "box" if float(np.max(np.abs(up_in_part))) >= BOX_UP_COS else "prism-side"
+
+
 class MLNLearningService(LearningService):
     """Seed 000's learner behind the cell's learning interface.
 
@@ -160,7 +176,8 @@ class MLNLearningService(LearningService):
         R_world_goal = np.asarray(candidate.R_delta) @ R_pick
         source = "memory" if candidate.source == "memory" else candidate.source
         return Decision(candidate.part_type, int(candidate.hypothesis), R_world_goal, source,
-                        int(candidate.face_id), float(self.learner.last_match_score))  # fmt: skip
+                        int(candidate.face_id), float(self.learner.last_match_score),
+                        goal_kind_of(R_world_goal))  # fmt: skip
 
     def feedback(self, observation: Observation, decision: Decision, success: bool,
                  verdict=None) -> None:  # fmt: skip

@@ -118,8 +118,9 @@ def _env(motion=None, learner=None, max_attempts=3):
 
 
 def _decision(hypothesis=7):
-    return SimpleNamespace(part_type="WP1.1", hypothesis=hypothesis, source="memory", score=0.5,
-                           face_key=1, R_world_goal=np.eye(3))  # fmt: skip
+    from learning.rotation import Decision
+
+    return Decision("WP1.1", hypothesis, np.eye(3), "memory", face_key=1, score=0.5)
 
 
 def test_the_part_context_declares_every_field():

@@ -213,3 +213,19 @@ def test_yaw_hints_reach_turns_beyond_the_box_group(tmp_path, scene):
     Rz = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1.0]])
     np.testing.assert_allclose(hinted.R_world_goal, Rz @ first.R_world_goal, atol=1e-9)
     learner.close()
+
+
+def test_a_decided_goal_says_whether_it_rests_on_a_box_face_or_a_prism_side():
+    import math
+
+    from cell.services_mln import goal_kind_of
+    from kinematics.rotations import box_rotations, rpy_to_matrix
+
+    R_pick = rpy_to_matrix((0.0, 0.0, 0.7))  # any yaw of the estimated frame
+    for R in box_rotations():
+        assert goal_kind_of(R @ R_pick) == "box"
+    for deg in (60, -60, 120, -120):
+        R = rpy_to_matrix((math.radians(deg), 0.0, 0.0))
+        assert goal_kind_of(R_pick @ R) == "prism-side"
+    # A few degrees of estimation noise do not turn a box goal into a side rest.
+    assert goal_kind_of(rpy_to_matrix((math.radians(5.0), 0.0, 0.0))) == "box"

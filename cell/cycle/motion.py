@@ -114,7 +114,12 @@ class PlannedMotionExecutor:
         faults: FaultInjector | None = None,
         ik=None,
         collision=None,
+        prism_sides: dict[str, int] | None = None,
     ) -> None:
+        # The part catalogue's declared shape class of each part type that is a regular prism
+        # (sides), as a cell builder states it with the target image: a decided side rest is
+        # planned for the *believed* part type's prism, never from the arriving part's truth.
+        self.prism_sides = dict(prism_sides or {})
         self.world = world
         self.config = config
         self.model = model
@@ -244,7 +249,21 @@ class PlannedMotionExecutor:
         R_delta = part.decision.R_world_goal @ R_pick.T
         t0, c0 = time.perf_counter(), time.thread_time()
         try:
-            plan = self.planner.plan(part.estimate, [R_delta], self.q())
+            decision = part.decision
+            # A box goal is planned as today (the estimated box); the prism's own hull is used
+            # only for the side rests it alone has.
+            sides = (
+                self.prism_sides.get(decision.part_type)
+                if decision.goal_kind == "prism-side"
+                else None
+            )
+            plan = self.planner.plan(
+                part.estimate,
+                [R_delta],
+                self.q(),
+                goal_kinds=decision.goal_kind,
+                prism_sides=sides,
+            )
         except KinematicsError as error:
             # NoFeasiblePlanError, or a part pose the planner cannot use (e.g. not resting on
             # anything it knows): either way, this hypothesis cannot be tried from here.

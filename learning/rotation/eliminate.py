@@ -44,6 +44,9 @@ class Decision(NamedTuple):
         source: "memory" (a known face) or "explore" (an untried hypothesis).
         face_key: Memory row of the matched face, or -1 for a new one.
         score: Match score of the face in memory (0 for a new one).
+        goal_kind: What the goal rests on: "box" (a face of the part's box down) or
+            "prism-side" (a prism lying on a side, turned about its axis by a multiple of its
+            side angle); the planner accepts side rests only for the latter.
     """
 
     part_type: str
@@ -52,6 +55,7 @@ class Decision(NamedTuple):
     source: str
     face_key: int
     score: float
+    goal_kind: str = "box"
 
 
 _BOX = box_rotations()  # what exploring tries

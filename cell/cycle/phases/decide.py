@@ -40,5 +40,6 @@ def on_decide(env: CycleEnv, part: PartContext) -> str:
         source=decision.source,
         score=decision.score,
         face=decision.face_key,
+        goal_kind=decision.goal_kind,
     )
     return "decided"
