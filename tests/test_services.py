@@ -223,7 +223,7 @@ def test_a_decided_goal_says_whether_it_rests_on_a_box_face_or_a_prism_side():
 
     R_pick = rpy_to_matrix((0.0, 0.0, 0.7))  # any yaw of the estimated frame
     for R in box_rotations():
-        assert goal_kind_of(R @ R_pick) == "box"
+        assert goal_kind_of(R_pick @ R) == "box"
     for deg in (60, -60, 120, -120):
         R = rpy_to_matrix((math.radians(deg), 0.0, 0.0))
         assert goal_kind_of(R_pick @ R) == "prism-side"
