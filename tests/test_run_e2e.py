@@ -68,6 +68,11 @@ def _check_consistent(summary, events, parts):
     # The execution figures (ground truth, scoring only) agree with the records.
     by_part = summary["by_part"]
     assert sum(r["parts"] for r in by_part.values()) == parts
+    # Every placement that ended right names the goal kind it carried out, once.
+    placed_right = sum(e["data"]["truth"]["success"] for e in verdicts)
+    kinds = [k for r in by_part.values() for k in r.get("kinds_placed", {})]
+    assert set(kinds) <= {"0", "90", "180", "prism-side"}
+    assert sum(sum(r.get("kinds_placed", {}).values()) for r in by_part.values()) == placed_right
     assert sum(r["successes"] for r in by_part.values()) == summary["true_successes"]
     assert sum(r["placements"] for r in by_part.values()) == len(verdicts)
     assert 0 <= summary["parts_lost"] <= parts

@@ -126,7 +126,12 @@ class RunRecorder:
     def verdict_time(self, ms: float) -> None:
         self.verdict_ms.append(float(ms))
 
-    def placement(self, part: PartContext, ended_right: bool, reason: str) -> None:
+    def placement(
+        self, part: PartContext, ended_right: bool, reason: str, kind: str | None = None
+    ) -> None:
+        """One executed (or aborted) placement; ``kind`` is the goal kind it carried out:
+        the reorientation's size "0", "90", "180" (ground truth, scoring only) or
+        "prism-side" when the decision asked for a prism's side rest."""
         if part.decided_right is None:
             return
         self.placements.append(
@@ -136,6 +141,7 @@ class RunRecorder:
                 "decided_right": part.decided_right,
                 "ended_right": bool(ended_right),
                 "reason": reason,
+                "kind": kind,
             }
         )
         part.decided_right = None
@@ -192,6 +198,14 @@ class RunRecorder:
                 why = r["reason"] or "camera 2 said yes, ground truth no"
                 row["failures"][why] = row["failures"].get(why, 0) + 1
         for p in self.placements:
+            if p["ended_right"] and p["kind"] is not None:
+                # Which goal kinds each part was really turned through and placed in.
+                row = out.setdefault(
+                    str(p["part_type"]),
+                    {"parts": 0, "placements": 0, "successes": 0, "failures": {}},
+                )
+                done = row.setdefault("kinds_placed", {})
+                done[p["kind"]] = done.get(p["kind"], 0) + 1
             if not p["ended_right"] and p["reason"].startswith("aborted"):
                 row = out.setdefault(
                     str(p["part_type"]),

@@ -73,7 +73,10 @@ def on_validate(env: CycleEnv, part: PartContext) -> str:
         part.t_validated - part.t_attempt,
         env.motion.trajectory_s - part.trajectory_s_at_attempt,
     )
-    env.recorder.placement(part, truth.success, "" if truth.success else _why(truth, verdict))
+    kind = "prism-side" if part.decision.goal_kind == "prism-side" else part.truth["kind"]
+    env.recorder.placement(
+        part, truth.success, "" if truth.success else _why(truth, verdict), kind=kind
+    )
     # The rotation kind of the next attempt is measured from where the part lies now.
     part.truth["quat_rest"] = world.part_pose(part.body)[1].tolist()
     env.recorder.event(
