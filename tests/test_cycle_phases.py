@@ -144,12 +144,20 @@ def test_run_options_name_a_bad_feedback():
 
 
 def test_camera2_feedback_follows_the_option():
-    validator = SimpleNamespace(judge=lambda t, f: ("judge", t), recognise=lambda t, f: ("rec", t))
+    from perception.validation import Verdict
+
+    # Camera 2 saw another type's target face up, turned: a hint in "recognise" mode.
+    seen = Verdict(False, 0.72, 0.3, 0.95, 90.0, "turned", part_type="WP1.2")
+    validator = SimpleNamespace(recognise=lambda t, f: seen)
     env = _env()
     env.validator = validator
-    assert camera2_verdict(env, "WP1.1", None) == ("rec", "WP1.1")
+    assert camera2_verdict(env, "WP1.1", None) == seen
     env.feedback = "verdict"
-    assert camera2_verdict(env, "WP1.1", None) == ("judge", "WP1.1")
+    bare = camera2_verdict(env, "WP1.1", None)
+    # The seed's yes/no: the same answer, none of the hints.
+    assert bare.success is False and bare.score == 0.3
+    assert bare.part_type == "" and bare.yaw_offset_deg == 0.0 and not bare.no_target_up
+    assert bare.best_any_yaw == bare.score  # no "target up at another yaw" left to read
 
 
 def test_an_infeasible_plan_excludes_the_hypothesis():

@@ -18,11 +18,22 @@ def camera2_verdict(env: CycleEnv, part_type: str, frame):
 
     "recognise": whose target face is up, not only whether it is the aimed-for one (camera 2
     tells the learner a part's type when its guess was wrong, :mod:`perception.validation`);
-    "verdict": only yes or no on ``part_type``.
+    "verdict": only yes or no (seed 000's feedback). Camera 2 still answers the question as well
+    as it can (a look-alike type's target face does not make a "yes"), but the learner gets the
+    bare answer: no part type, no turn, no "no target up".
     """
+    verdict = env.validator.recognise(part_type, frame)
     if env.feedback == "verdict":
-        return env.validator.judge(part_type, frame)
-    return env.validator.recognise(part_type, frame)
+        return yes_or_no(verdict)
+    return verdict
+
+
+def yes_or_no(verdict):
+    """``verdict`` reduced to the seed's yes/no: the hints (which part type's target is up,
+    the turn at which it would be, that none is up) are taken out."""
+    return verdict._replace(
+        best_any_yaw=verdict.score, yaw_offset_deg=0.0, part_type="", no_target_up=False
+    )
 
 
 def decided_rotation_right(meta, quat_now, R_delta) -> bool:
