@@ -53,6 +53,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="ID",
         help="draw parts only from these part types (default: all)",
     )
+    parser.add_argument(
+        "--feedback",
+        default=None,
+        choices=("verdict", "recognise"),
+        help="camera 2's feedback to the learner: verdict (yes/no, seed 000's) or recognise "
+        "(the verdict also names the part type and the turn; the default)",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -112,6 +119,7 @@ def main(args: argparse.Namespace) -> int:
         gui=args.gui,
         part_ids=args.parts_from,
         progress=not args.no_progress,
+        feedback=args.feedback,
     )
     with stdout_to_stderr():
         run = CellRun(config, options)
