@@ -301,6 +301,10 @@ class CellRun:
         for name, spec in (("camera1", self.config.camera1), ("camera2", self.config.camera2)):
             empty[name] = [w.render(spec) for _ in range(EMPTY_FRAMES)]
             self.perception.fit_background(name, empty[name])
+        # Every arrival view is segmented against its own empty scene.
+        for view in self.config.arrival_views:
+            frames = [w.render_view(view) for _ in range(EMPTY_FRAMES)]
+            self.perception.fit_background(view.spec.name, frames)
         empty2 = render(w.client, self.config.camera2, Lighting("controlled"))
         # The validator keeps its own model of the empty station (any perception service may
         # be plugged in; camera 2's verdict does not depend on it).

@@ -97,9 +97,12 @@ class PerceptionService(ABC):
         """Learn the empty scene of ``camera`` ("camera1" or "camera2")."""
 
     @abstractmethod
-    def observe(self, frames: Sequence, camera: str = "camera1") -> Observation:
+    def observe(self, frames: Sequence, camera: str = "camera1", views: dict | None = None
+                ) -> Observation:  # fmt: skip
         """Describe a series of ``camera`` (camera 1's arrival series, or one frame of the part
-        where it lies) and estimate the part's pose.
+        where it lies) and estimate the part's pose. ``views``: the arrival views' frames by
+        view name (oblique cameras, the camera below the belt), each with its own background;
+        a service may use them or not.
 
         Raises:
             perception.exceptions.PerceptionError: No part in the frames (``NoObjectError``,
@@ -147,7 +150,9 @@ class DescriberPerception(PerceptionService):
             raise InvalidInputError(f"no empty-scene background for {camera}; fit it first")
         return self.backgrounds[camera]
 
-    def observe(self, frames: Sequence, camera: str = "camera1") -> Observation:
+    def observe(self, frames: Sequence, camera: str = "camera1", views: dict | None = None
+                ) -> Observation:  # fmt: skip
+        from perception.base import BoxViewDescriptor
         from perception.pose import estimate_part_pose
         from perception.segmentation import segment_series
 
@@ -156,8 +161,19 @@ class DescriberPerception(PerceptionService):
         view = series.genuine_view
         descriptor = self.describer.describe(list(frames), background)
         estimate = estimate_part_pose(view.frame, background.depth_m, mask=view.mask)
+        if views and isinstance(descriptor, BoxViewDescriptor):
+            descriptor = descriptor.with_box_views(self._box_views(camera, view, views, estimate))
         appearance = chroma_histogram(view.rgb, view.mask)
         return Observation(descriptor, estimate, view.frame_index, appearance)
+
+    def _box_views(self, camera: str, genuine, views: dict, estimate):
+        """The estimated box's faces as ``camera``'s genuine frame and the arrival views (each
+        against its own background) see them (:func:`perception.box_views.box_views`)."""
+        from perception.box_views import box_views
+
+        series = {camera: [genuine.frame], **views}
+        backgrounds = {name: self.backgrounds.get(name) for name in series}
+        return box_views(series, backgrounds, estimate.T_world_part, estimate.extents_xyz)
 
     def locate(self, camera: str, frame):
         from perception.pose import estimate_part_pose

@@ -31,6 +31,10 @@ from perception.frames import RGBDFrame
 from perception.segmentation import Background, ObjectGeometry
 
 __all__ = [
+    "BOX_FACES",
+    "BoxFace",
+    "BoxViewDescriptor",
+    "BoxViews",
     "DEFAULT_DESCRIBER",
     "ENTRY_POINT_GROUP",
     "FaceDescriber",
@@ -41,6 +45,7 @@ __all__ = [
     "LabelAligner",
     "Match",
     "SharedAtom",
+    "SurfaceColour",
     "YawEstimate",
     "YawEstimator",
     "describer_names",
@@ -116,6 +121,85 @@ class Match(NamedTuple):
     score: float
     identified: bool
     shared: tuple[SharedAtom, ...] = ()
+
+
+BOX_FACES = ("+x", "-x", "+y", "-y", "+z", "-z")  # outward normals of the estimated box
+
+
+class SurfaceColour(NamedTuple):
+    """One colour on one face of the part's estimated box, as an arrival view saw it.
+
+    Attributes:
+        label: Colour label (the describer's palette).
+        share: Its share of the face's seen pixels.
+        rgb: Mean colour [8-bit levels].
+        centroid_m: Centroid in the part's estimated frame (the box centre; z up, x along the
+            top face's longer side) [m].
+    """
+
+    label: int
+    share: float
+    rgb: tuple[float, float, float]
+    centroid_m: tuple[float, float, float]
+
+
+class BoxFace(NamedTuple):
+    """What the input station's cameras saw of one face of the part's estimated box.
+
+    Attributes:
+        face: The face's outward normal in the estimated frame, one of :data:`BOX_FACES`
+            ("+z" the top face, "-z" the face lying down, seen by the camera below the belt).
+        view: The camera whose frame shows the face best (most pixels).
+        px: Its pixels in that frame.
+        colours: The face's colours, largest share first.
+    """
+
+    face: str
+    view: str
+    px: int
+    colours: tuple[SurfaceColour, ...]
+
+    def to_list(self) -> list:
+        colours = [[c.label, c.share, list(c.rgb), list(c.centroid_m)] for c in self.colours]
+        return [self.face, self.view, int(self.px), colours]
+
+    @classmethod
+    def from_list(cls, v: list) -> BoxFace:
+        face, view, px, colours = v
+        return cls(str(face), str(view), int(px), tuple(
+            SurfaceColour(int(c[0]), float(c[1]), tuple(map(float, c[2])),
+                          tuple(map(float, c[3]))) for c in colours))  # fmt: skip
+
+
+class BoxViews(NamedTuple):
+    """The faces of the part's estimated box seen by camera 1 and the arrival views.
+
+    Attributes:
+        faces: One :class:`BoxFace` per face that some camera saw, in :data:`BOX_FACES` order.
+    """
+
+    faces: tuple[BoxFace, ...]
+
+    def face(self, name: str) -> BoxFace | None:
+        return next((f for f in self.faces if f.face == name), None)
+
+    def to_list(self) -> list:
+        return [f.to_list() for f in self.faces]
+
+    @classmethod
+    def from_list(cls, v: list) -> BoxViews:
+        return cls(tuple(BoxFace.from_list(f) for f in v))
+
+
+@runtime_checkable
+class BoxViewDescriptor(Protocol):
+    """A descriptor that holds what the side views and the camera below the belt saw, face by
+    face of the part's estimated box (``None`` when it was made from camera 1 alone)."""
+
+    @property
+    def box_views(self) -> BoxViews | None: ...
+
+    def with_box_views(self, box_views: BoxViews | None) -> BoxViewDescriptor: ...
 
 
 class FaceDescriptor(ABC):

@@ -53,7 +53,7 @@ from __future__ import annotations
 import math
 from collections import defaultdict
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from typing import NamedTuple
 
@@ -62,6 +62,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from perception.base import (
+    BoxViews,
     FaceDescriber,
     FaceDescriptor,
     Match,
@@ -345,6 +346,8 @@ class MLNDescriptor(FaceDescriptor):
             side faces; learning uses them too).
         genuine: Index into ``frames`` of the genuine frame.
         palette: The colour palette the labels come from.
+        box_views: What the arrival views saw of each face of the part's estimated box
+            (:class:`perception.base.BoxViews`; ``None`` from camera 1 alone).
     """
 
     describer = "mln"
@@ -353,6 +356,11 @@ class MLNDescriptor(FaceDescriptor):
     frames: tuple[tuple[AtomRecord, ...], ...]
     genuine: int
     palette: Palette = field(default=GLOBAL_PALETTE)
+    box_views: BoxViews | None = None
+
+    def with_box_views(self, box_views: BoxViews | None) -> MLNDescriptor:
+        """This descriptor holding ``box_views`` (the :class:`BoxViewDescriptor` interface)."""
+        return replace(self, box_views=box_views)
 
     @property
     def key_atoms(self) -> tuple[AtomRecord, ...]:
@@ -478,6 +486,7 @@ class MLNDescriptor(FaceDescriptor):
                 }
                 for f in self.formulas
             ],
+            "box_views": None if self.box_views is None else self.box_views.to_list(),
         }
 
     @classmethod
@@ -503,6 +512,9 @@ class MLNDescriptor(FaceDescriptor):
                 frames=frames,
                 genuine=int(d["genuine"]),
                 palette=Palette.from_dict(d["palette"]),
+                box_views=None
+                if d.get("box_views") is None
+                else BoxViews.from_list(d["box_views"]),
             )
         except (KeyError, IndexError, TypeError, ValueError) as exc:
             raise InvalidInputError(f"MLNDescriptor.from_dict: malformed dict ({exc!r})") from None

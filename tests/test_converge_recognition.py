@@ -164,21 +164,20 @@ def test_curves_are_averaged_at_the_checkpoints_every_repeat_reached():
 
 def test_checkpoint_decisions_leave_the_memory_alone_and_are_the_learners(tmp_path):
     import cell.services_mln  # noqa: F401 - registers the MLN learners
-    from cell.experiments.converge import _placed_run_class
+    from cell.experiments.converge import _placed_executor
     from cell.experiments.recognition import (
         _show_test_part,
         evaluate_checkpoint,
         live_digest,
         snapshot_learner,
-        with_between_parts,
     )
     from cell.layout import load_cell_config
     from cell.parts import part_ids
-    from cell.run import RunOptions
+    from cell.run import CellRun, RunOptions
 
     options = RunOptions(parts=3, seed=2, out=tmp_path / "r", perception="mln", learning="mln",
                          part_ids=part_ids("WP3"))  # fmt: skip
-    run = with_between_parts(_placed_run_class())(load_cell_config(), options)
+    run = CellRun(load_cell_config(), options, motion=_placed_executor)
     arrivals = draw_test_arrivals(run.part_types, run.metas, 3, seed=2)
     seen = {}
 
@@ -194,8 +193,9 @@ def test_checkpoint_decisions_leave_the_memory_alone_and_are_the_learners(tmp_pa
         seen["unchanged"] = (live_digest(run.learner) == before,
                              run.learner.memory.state("window", []) == window)  # fmt: skip
         # The snapshot decides as the live learner would on a new part.
-        frames, _ = _show_test_part(run, arrivals[0])
-        observation = run.perception.observe(frames)
+        capture, _ = _show_test_part(run, arrivals[0])
+        observation = run.perception.observe(capture.frames, views=capture.views)
+        seen["box_views"] = observation.descriptor.box_views
         with snapshot_learner(run, "mln") as copy:
             from_copy = copy.decide(observation)
         live = run.learner.decide(observation)
@@ -212,6 +212,10 @@ def test_checkpoint_decisions_leave_the_memory_alone_and_are_the_learners(tmp_pa
     assert seen["unchanged"] == (True, True)
     assert seen["result"]["memory_unchanged"] and seen["result"]["n"] == 3
     assert seen["same"]
+    # The arrival views were captured with camera 1's series and reached the descriptor: the
+    # top face (camera 1) and the face lying down (the camera below the belt) at least.
+    faces = {f.face: f.view for f in seen["box_views"].faces}
+    assert faces.get("+z") == "camera1" and faces.get("-z") == "below"
     assert not list((tmp_path / "r").glob("checkpoint-*"))  # the snapshot is deleted
 
 

@@ -60,6 +60,8 @@ class PartContext:
         trajectory_s_at_attempt: The executor's executed trajectory time when the current
             attempt began [s] (the attempt's trajectory time is the difference at its verdict).
         frames: Camera 1's arrival series.
+        views: The arrival views' frames by view name (oblique cameras, the camera below the
+            belt), taken with camera 1's series (:func:`cell.cycle.phases.arrive.capture_arrival`).
         strip: The strip's tiles of this part (camera 1's genuine frame, camera 2's verdicts).
         strip_labels: One label per strip tile (part, attempt, verdict).
         on_station: Camera 2 sees the part on the pedestal after the last placement.
@@ -95,6 +97,7 @@ class PartContext:
     t_released: float = float("-inf")
     trajectory_s_at_attempt: float = 0.0
     frames: list = field(default_factory=list)
+    views: dict = field(default_factory=dict)
     strip: list[np.ndarray] = field(default_factory=list)
     strip_labels: list[str] = field(default_factory=list)
     on_station: bool = False

@@ -85,4 +85,9 @@ class PartLocator:
                 if name == "camera2":
                     self.validator.background = Background.fit(frames)
                 self.recorder.event("background_refit", camera=name)
+                if name == "camera1":
+                    # The input station's other cameras see the same debris.
+                    for view in self.config.arrival_views:
+                        frames = [self.world.render_view(view) for _ in range(3)]
+                        self.perception.fit_background(view.spec.name, frames)
         self._found_at = -1

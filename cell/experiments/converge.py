@@ -61,7 +61,6 @@ from cell.experiments.converge_outputs import (
 )
 from cell.experiments.recognition import (
     Checkpoints,
-    arrival_series,
     average_curves,
     bound_for,
     draw_test_arrivals,
@@ -203,6 +202,7 @@ def _prior_faces(run) -> list:
     Used only by ``--prior with`` (the comparison condition): the rotation comes from the
     catalogue (ground truth) by design of that condition.
     """
+    from cell.cycle.phases.arrive import capture_arrival
     from cell.parts import orientation_with_face_down, orientation_with_face_up
     from kinematics.rotations import quat_xyzw_to_matrix
     from learning.rotation import PriorFace
@@ -218,10 +218,10 @@ def _prior_faces(run) -> list:
             run.world.wrap_belt_home()
             body = run.world.spawn_part(pid, (*conv.start_xy, z), quat)
             run.world.wait(run.config.cycle.settle_s)
-            frames = arrival_series(run)
+            capture = capture_arrival(run.world, run.config)
             _, q_rest = run.world.part_pose(body)
             try:
-                obs = run.perception.observe(frames)
+                obs = run.perception.observe(capture.frames, views=capture.views)
             except Exception:  # noqa: BLE001 - a face perception cannot see has no prior entry
                 run.world.remove_part(body)
                 continue

@@ -4,9 +4,10 @@ recognized result").
 Where it sits: :mod:`cell.experiments.converge` runs the cell's learning stream; between two of
 its parts (every ``eval_every`` parts, at 0 and after the last part) a :class:`Checkpoints`
 hook makes the learner decide on a fixed, seeded set of test arrivals, with no feedback and no
-motion: each test part is spawned on the belt, carried into camera 1's view (the same arrival
-series as a learning part), observed, decided on, and removed. The decided rotation is scored by
-ground truth only here (:func:`score_rotation`); nothing of it flows back into the cell.
+motion: each test part is spawned on the belt, carried into the input station's cameras (the
+same arrival capture as a learning part), observed, decided on, and removed. The decided
+rotation is scored by ground truth only here (:func:`score_rotation`); nothing of it flows
+back into the cell.
 
 Why the decisions use a copy of the memory: a learner's ``decide`` is not free of side effects.
 The MLN learner opens a per-part cycle on every new descriptor and closes the previous part's
@@ -43,7 +44,6 @@ __all__ = [
     "Checkpoints",
     "RotationScore",
     "TestArrival",
-    "arrival_series",
     "average_curves",
     "bound_for",
     "decided_rotation",
@@ -137,33 +137,14 @@ def draw_test_arrivals(part_types: Sequence[str], metas: dict, n: int, seed: int
     return out
 
 
-# ---------------------------------------------------------------------- camera 1 only
-
-
-def arrival_series(run) -> list:
-    """Camera 1's arrival series of the part now at the belt's start: the frames at fixed belt
-    travel as the belt carries it into view, the last one at rest (as :mod:`cell.run` takes it).
-    """
-    w, cfg = run.world, run.config
-    n = cfg.camera1_frames
-    spacing = cfg.cycle.arrival_spacing
-    marks = [w.belt_length - spacing * (n - 1 - k) for k in range(n - 1)]
-    frames = []
-    w.run_belt()
-    for mark in marks:
-        while w.belt_position < mark:
-            w.step()
-        frames.append(w.render(cfg.camera1))
-    while w.belt_position < w.belt_length - 1e-4:
-        w.step()
-    w.stop_belt()
-    w.wait(0.15)
-    frames.append(w.render(cfg.camera1))
-    return frames
+# ---------------------------------------------------------------------- the arrival
 
 
 def _show_test_part(run, arrival: TestArrival):
-    """Spawn the test part, carry it into camera 1's view; its frames and true resting pose."""
+    """Spawn the test part, carry it into the input station's cameras; the capture
+    (:class:`cell.cycle.phases.arrive.ArrivalCapture`: camera 1's series and the arrival
+    views) and its true resting pose."""
+    from cell.cycle.phases.arrive import capture_arrival
     from cell.parts import orientation_with_face_down
 
     meta = run.metas[arrival.part_type]
@@ -176,11 +157,11 @@ def _show_test_part(run, arrival: TestArrival):
     body = run.world.spawn_part(arrival.part_type, (xy[0], xy[1], z), quat)
     try:
         run.world.wait(run.config.cycle.settle_s)
-        frames = arrival_series(run)
+        capture = capture_arrival(run.world, run.config)
         _, quat_rest = run.world.part_pose(body)
     finally:
         run.world.remove_part(body)
-    return frames, quat_rest
+    return capture, quat_rest
 
 
 # ---------------------------------------------------------------------- the memory snapshot
@@ -248,10 +229,10 @@ def evaluate_checkpoint(run, arrivals: Sequence[TestArrival], learning: str, par
     type_right = []
     with snapshot_learner(run, learning) as learner:
         for arrival in arrivals:
-            frames, quat_rest = _show_test_part(run, arrival)
+            capture, quat_rest = _show_test_part(run, arrival)
             ok = False
             try:
-                observation = run.perception.observe(frames)
+                observation = run.perception.observe(capture.frames, views=capture.views)
             except PerceptionError:
                 errors["not_seen"] += 1
                 observation = None
@@ -280,7 +261,8 @@ def evaluate_checkpoint(run, arrivals: Sequence[TestArrival], learning: str, par
         "wall_s": time.perf_counter() - t0,
         "sim_s": run.world.sim_time - sim0,
     }
-    event = getattr(run, "_event", None)
+    recorder = getattr(run, "recorder", None)
+    event = recorder.event if recorder is not None else getattr(run, "_event", None)
     if event is not None:
         event("checkpoint", **{k: v for k, v in result.items() if k != "by_class"},
               by_class=result["by_class"], memory=after)  # fmt: skip

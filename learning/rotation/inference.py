@@ -116,6 +116,7 @@ from learning.rotation.hypotheses import (
     tilts,
 )
 from learning.rotation.memory import RotationMemory, rotation_angle_deg
+from learning.rotation.views import FaceModels, box_views_of, target_colours, view_agreement
 from learning.rotation.window import WindowAccuracy, WindowState
 
 __all__ = [
@@ -131,6 +132,11 @@ __all__ = [
     "rot_z",
     "tilts",
 ]
+
+
+FACE_MODELS_KEY = "face_models"  # the memory state holding :class:`FaceModels`
+# A memory match is overtaken by an inferred hypothesis whose views agree this much better.
+VIEW_OVERTAKE = 0.6
 
 
 class RotationLearner:
@@ -197,6 +203,8 @@ class RotationLearner:
         self._cycle: Cycle | None = None
         self.last_match_score = 0.0  # best memory match of the last ranking (for the logs)
         self._faces_cache: tuple | None = None
+        self.face_models = FaceModels(memory.state(FACE_MODELS_KEY, {}))
+        self._target_colours = {t.part_type: target_colours(t.descriptor) for t in self.targets}
 
     # ------------------------------------------------------------------ cycles
 
@@ -343,6 +351,9 @@ class RotationLearner:
         memory_cands = self._memory_candidates(descriptor, cycle, stored_failures)
         self.last_match_score = max((m[2] for m in cycle.match), default=0.0)
         inferred = self.infer(observation)
+        box = box_views_of(descriptor)
+        if box is not None:
+            memory_cands, inferred = self._by_views(box, observation, memory_cands, inferred)
         out, seen = [], set(int(e) for e in exclude)
         for c in [*cycle.hints, *memory_cands, *inferred]:
             if c.hypothesis in seen or self._rejected(cycle, c.part_type, c.R_delta,
@@ -351,6 +362,35 @@ class RotationLearner:
             seen.add(c.hypothesis)
             out.append(c)
         return out
+
+    def _by_views(self, box, observation, memory_cands: list, inferred: list) -> tuple:
+        """Memory matches and inferred hypotheses re-ranked by how well the side views and the
+        camera below the belt agree with what each predicts (:func:`view_agreement`); a memory
+        match the views contradict gives way to an inferred hypothesis they support."""
+        R_pick = np.asarray(observation.estimate.T_world_part)[:3, :3]
+        w = self.weights
+
+        def score(c: Candidate) -> float:
+            R_world_goal = np.asarray(c.R_delta) @ R_pick
+            target = self._target_colours.get(c.part_type)
+            return view_agreement(box, R_world_goal, c.part_type, target, self.face_models).score
+
+        m_scores = {id(c): score(c) for c in memory_cands}
+        i_scores = {id(c): score(c) for c in inferred}
+        memory_cands = sorted(
+            memory_cands, key=lambda c: c.cost - w.view_memory_weight * m_scores[id(c)]
+        )
+        inferred = sorted(inferred, key=lambda c: c.cost - w.view_weight * i_scores[id(c)])
+        if not memory_cands or not inferred:
+            return memory_cands, inferred
+        merged: list[Candidate] = []
+        m, i = list(memory_cands), list(inferred)
+        while m and i:
+            if i_scores[id(i[0])] - m_scores[id(m[0])] > VIEW_OVERTAKE:
+                merged.append(i.pop(0))
+            else:
+                merged.append(m.pop(0))
+        return [*merged, *m], i
 
     def infer(self, observation) -> list[Candidate]:
         """Inference for an unknown face: every (part type, tilt, yaw) ranked by cost."""
@@ -490,6 +530,14 @@ class RotationLearner:
         if learning and not weak:
             with self.memory.transaction():
                 self._learn(cycle, descriptor, candidate, success)
+                box = box_views_of(descriptor)
+                if success and box is not None:
+                    # Top + sides + the face lying down pin the pose: every seen face of the
+                    # part goes into its type's model, by the direction it faces at the goal.
+                    R_pick = np.asarray(observation.estimate.T_world_part)[:3, :3]
+                    self.face_models.add(candidate.part_type, box,
+                                         np.asarray(candidate.R_delta) @ R_pick)  # fmt: skip
+                    self.memory.set_state(FACE_MODELS_KEY, self.face_models.to_json())
             self._faces_cache = None
         if success:
             cycle.success = True

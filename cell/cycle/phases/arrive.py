@@ -7,6 +7,7 @@ then moves only by physics; ground truth is kept in ``truth`` for scoring.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
@@ -37,26 +38,47 @@ def on_await_part(env: CycleEnv, part: PartContext | None) -> str:
     env.recorder.event("spawn", truth=part.truth, memory=env.learner.memory_digest)
     world.wait(config.cycle.settle_s)
     part.truth["quat_rest"] = world.part_pose(part.body)[1].tolist()
-    part.frames = arrival_series(world, config)
+    capture = capture_arrival(world, config)
+    part.frames, part.views = capture.frames, capture.views
     part.t_arrived = world.sim_time
     return "part_arrived"
 
 
-def arrival_series(world, config) -> list:
+class ArrivalCapture(NamedTuple):
+    """What the cameras at the input station take of one arrival.
+
+    Attributes:
+        frames: Camera 1's serial frames at fixed belt travel, the last one at rest.
+        views: Each arrival view's frames (``[arrival_views.NAME]``), by view name, in the
+            layout's order: the last ``frames`` marks of the series (the last one at rest).
+    """
+
+    frames: list
+    views: dict[str, list]
+
+
+def capture_arrival(world, config) -> ArrivalCapture:
     """The belt carries the part into camera 1's view; the series is taken at fixed belt
-    travel (the belt's encoder), the last frame with the part at rest."""
-    frames = []
+    travel (the belt's encoder), the last frame with the part at rest. At each mark the arrival
+    views that take it are rendered too (:func:`cell.world.render_arrival_views`): the one
+    capture of an arrival that the cycle and the experiments share."""
+    from cell.world import render_arrival_views
+
+    frames: list = []
+    views: dict[str, list] = {}
     n = config.camera1_frames
     spacing = config.cycle.arrival_spacing
     marks = [world.belt_length - spacing * (n - 1 - k) for k in range(n - 1)]
     world.run_belt()
-    for mark in marks:
+    for k, mark in enumerate(marks):
         while world.belt_position < mark:
             world.step()
         frames.append(world.render(config.camera1))
+        render_arrival_views(world, config, k, into=views)
     while world.belt_position < world.belt_length - 1e-4:
         world.step()
     world.stop_belt()
     world.wait(0.15)
     frames.append(world.render(config.camera1))
-    return frames
+    render_arrival_views(world, config, n - 1, into=views)
+    return ArrivalCapture(frames, views)

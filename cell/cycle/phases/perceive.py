@@ -24,7 +24,7 @@ def on_perceive(env: CycleEnv, part: PartContext) -> str:
     part.trajectory_s_at_attempt = env.motion.trajectory_s
     if part.observation is None:
         try:
-            part.observation = env.perception.observe(part.frames)
+            part.observation = env.perception.observe(part.frames, views=part.views)
         except PerceptionError as error:
             rec.event("not_seen", reason=str(error))
             part.reject_reason = f"not seen: {error}"

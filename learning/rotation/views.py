@@ -1,0 +1,196 @@
+"""What the side views and the camera below the belt say about a rotation hypothesis.
+
+Where it sits: the cell's perception puts into a descriptor what the input station's cameras saw
+of each face of the part's estimated box (:class:`perception.base.BoxViews`, read through the
+:class:`perception.base.BoxViewDescriptor` Protocol). A hypothesis is a goal orientation of the
+estimated frame, ``R_world_goal``: it sends each seen face's outward normal n to the world
+direction ``g = R_world_goal n`` it will face once placed. It predicts what that face shows:
+
+* the face it sends up (g = +z) is the target face, whose colours camera 2's target image shows;
+* every face of a part type identified before (a success pins the whole pose: camera 1 the top,
+  the oblique cameras the sides, the camera below the belt the face lying down) is kept in a
+  per-type model by the direction it faced at the goal (:class:`FaceModels`, in the memory's
+  state); a hypothesis that sends a seen face to a direction the model knows predicts its colours.
+
+:func:`view_agreement` scores a hypothesis by how well the seen faces agree with its
+predictions: colours are compared by chromaticity (shading of a side changes its brightness, not
+its hue), share-weighted, both ways.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from typing import NamedTuple
+
+import numpy as np
+
+from perception.base import BoxViewDescriptor, BoxViews, KeyAtomDescriptor
+
+__all__ = [
+    "FaceModels",
+    "ViewScore",
+    "box_views_of",
+    "colour_agreement",
+    "target_colours",
+    "view_agreement",
+]
+
+CHROMA_SIGMA = 0.05  # chromaticity difference of one colour seen twice [1]
+POSITION_SIGMA_M = 0.012  # offset of one colour's centroid seen twice (partial views) [m]
+SAME_DIRECTION = 0.8  # cosine from which two goal directions are the same face
+MIN_FACE_PX = 40  # fewer seen pixels: the face says nothing
+MODEL_KEEP = 6  # observations kept per part type and goal direction
+
+_NORMALS = {
+    "+x": (1.0, 0.0, 0.0), "-x": (-1.0, 0.0, 0.0), "+y": (0.0, 1.0, 0.0),
+    "-y": (0.0, -1.0, 0.0), "+z": (0.0, 0.0, 1.0), "-z": (0.0, 0.0, -1.0),
+}  # fmt: skip
+
+# (share, chromaticity, centroid in the goal's world axes [m]; NaN where unknown)
+Colours = list[tuple[float, tuple[float, float, float], tuple[float, float, float]]]
+_NO_POSITION = (math.nan, math.nan, math.nan)
+
+
+class ViewScore(NamedTuple):
+    """How a hypothesis' predictions fare against the seen faces.
+
+    Attributes:
+        score: Mean over the compared faces of ``2 a - 1`` (a in [0, 1] the agreement); 0 when
+            nothing could be compared.
+        compared: Faces compared.
+    """
+
+    score: float
+    compared: int
+
+
+def _chroma(rgb) -> tuple[float, float, float]:
+    r, g, b = (float(v) for v in rgb)
+    s = max(r + g + b, 1.0)
+    return (r / s, g / s, b / s)
+
+
+def box_views_of(descriptor) -> BoxViews | None:
+    if isinstance(descriptor, BoxViewDescriptor):
+        return descriptor.box_views
+    return None
+
+
+def _face_colours(face, R_world_goal: np.ndarray | None = None) -> Colours:
+    """A seen face's colours, each centroid turned into the goal's world axes (the hypothesis
+    ``R_world_goal`` applied to the estimated frame)."""
+    out = []
+    for c in face.colours:
+        pos = _NO_POSITION
+        if R_world_goal is not None:
+            pos = tuple(float(v) for v in np.asarray(R_world_goal) @ np.asarray(c.centroid_m))
+        out.append((float(c.share), _chroma(c.rgb), pos))
+    return out
+
+
+def target_colours(descriptor) -> Colours | None:
+    """The target face's colours (its genuine frame's key atoms, by area)."""
+    if not isinstance(descriptor, KeyAtomDescriptor) or not descriptor.frames:
+        return None
+    atoms = list(descriptor.frames[descriptor.genuine])
+    total = float(sum(a.area_px for a in atoms))
+    if total <= 0:
+        return None
+    # The target image shows the face up at the goal: its atoms' (x, y) are goal positions.
+    return [
+        (a.area_px / total, _chroma(a.rgb), (*map(float, a.centroid_m), math.nan)) for a in atoms
+    ]
+
+
+def colour_agreement(a: Colours, b: Colours, sigma: float = CHROMA_SIGMA,
+                     sigma_m: float = POSITION_SIGMA_M) -> float:  # fmt: skip
+    """Share-weighted agreement of two colour sets in [0, 1]: each colour of one set scored by
+    the best colour of the other, ``exp(-dc^2 / 2 sigma^2) exp(-dp^2 / 2 sigma_m^2)`` (dc the
+    chromaticity difference, dp the centroids' offset over the coordinates both know),
+    averaged both ways. Where a face shows marks, their place tells its turns apart."""
+    if not a or not b:
+        return 0.0
+
+    def one_way(src: Colours, dst: Colours) -> float:
+        dst_c = np.array([c for _, c, _ in dst])
+        dst_p = np.array([p for _, _, p in dst], float)
+        total = 0.0
+        for share, c, p in src:
+            kc = np.exp(-0.5 * np.sum((dst_c - np.asarray(c)) ** 2, axis=1) / sigma**2)
+            dp = dst_p - np.asarray(p, float)
+            d2 = np.sum(np.where(np.isfinite(dp), dp, 0.0) ** 2, axis=1)
+            total += share * float(np.max(kc * np.exp(-0.5 * d2 / sigma_m**2)))
+        return total / max(sum(s for s, _, _ in src), 1e-9)
+
+    return 0.5 * (one_way(a, b) + one_way(b, a))
+
+
+class FaceModels:
+    """Per part type, the colours of its faces by the world direction each faced at the goal
+    (target face up at the target yaw), from every identified part (JSON-able for the memory's
+    state)."""
+
+    def __init__(self, data: dict | None = None) -> None:
+        self.data: dict[str, list] = {k: list(v) for k, v in (data or {}).items()}
+
+    def to_json(self) -> dict:
+        return self.data
+
+    def add(self, part_type: str, box: BoxViews, R_world_goal: np.ndarray) -> None:
+        """Every seen face of an identified part, by the direction ``R_world_goal`` sends it."""
+        entries = self.data.setdefault(part_type, [])
+        R = np.asarray(R_world_goal, float)
+        for face in box.faces:
+            if face.px < MIN_FACE_PX or not face.colours:
+                continue
+            g = R @ np.asarray(_NORMALS[face.face])
+            same = [e for e in entries if float(np.dot(e[0], g)) > SAME_DIRECTION]
+            if len(same) >= MODEL_KEEP:
+                entries.remove(same[0])
+            colours = [[round(s, 4), [round(v, 4) for v in c], [round(v, 5) for v in p]]
+                       for s, c, p in _face_colours(face, R)]  # fmt: skip
+            entries.append([[round(float(v), 4) for v in g], colours])
+
+    def predicted(self, part_type: str, g: np.ndarray) -> list[Colours]:
+        return [
+            [(float(s), tuple(c), tuple(p)) for s, c, p in e[1]]
+            for e in self.data.get(part_type, ())
+            if float(np.dot(e[0], g)) > SAME_DIRECTION
+        ]
+
+    def known(self, part_type: str) -> bool:
+        return bool(self.data.get(part_type))
+
+
+def view_agreement(
+    box: BoxViews | None,
+    R_world_goal: np.ndarray,
+    part_type: str,
+    target: Colours | None,
+    models: FaceModels,
+    faces: Iterable[str] | None = None,
+) -> ViewScore:
+    """How well the seen faces agree with what the hypothesis ``R_world_goal`` (part type
+    ``part_type``) predicts for them (see the module docstring)."""
+    if box is None:
+        return ViewScore(0.0, 0)
+    R = np.asarray(R_world_goal, float)
+    total, n = 0.0, 0
+    wanted = None if faces is None else set(faces)
+    for face in box.faces:
+        if face.px < MIN_FACE_PX or not face.colours or (wanted and face.face not in wanted):
+            continue
+        seen = _face_colours(face, R)
+        g = R @ np.asarray(_NORMALS[face.face])
+        if g[2] > SAME_DIRECTION and target:
+            total += 2.0 * colour_agreement(seen, target) - 1.0
+            n += 1
+        predictions = models.predicted(part_type, g)
+        if predictions:
+            # The mean over the observations: one look-alike accepted by camera 2 in a wrong
+            # turn must not outvote the rest.
+            agree = [colour_agreement(seen, p) for p in predictions]
+            total += 2.0 * float(np.mean(agree)) - 1.0
+            n += 1
+    return ViewScore(total / n if n else 0.0, n)
