@@ -147,28 +147,44 @@ class BoxFace(NamedTuple):
     """What the input station's cameras saw of one face of the part's estimated box.
 
     Attributes:
-        face: The face's outward normal in the estimated frame, one of :data:`BOX_FACES`
-            ("+z" the top face, "-z" the face lying down, seen by the camera below the belt).
+        face: The face's name: one of :data:`BOX_FACES` for a box axis ("+z" the top face,
+            "-z" the face lying down, seen by the camera below the belt), else its normal.
         view: The camera whose frame shows the face best (most pixels).
         px: Its pixels in that frame.
         colours: The face's colours, largest share first.
+        normal: Its outward normal in the estimated frame (a prism's slanted and standing
+            sides are faces too; ``None``: the box axis named by ``face``).
     """
 
     face: str
     view: str
     px: int
     colours: tuple[SurfaceColour, ...]
+    normal: tuple[float, float, float] | None = None
+
+    @property
+    def normal_xyz(self) -> tuple[float, float, float]:
+        """The outward normal in the estimated frame."""
+        if self.normal is not None:
+            return self.normal
+        k = BOX_FACES.index(self.face)
+        axis = [0.0, 0.0, 0.0]
+        axis[k // 2] = 1.0 if k % 2 == 0 else -1.0
+        return (axis[0], axis[1], axis[2])
 
     def to_list(self) -> list:
         colours = [[c.label, c.share, list(c.rgb), list(c.centroid_m)] for c in self.colours]
-        return [self.face, self.view, int(self.px), colours]
+        normal = None if self.normal is None else list(self.normal)
+        return [self.face, self.view, int(self.px), colours, normal]
 
     @classmethod
     def from_list(cls, v: list) -> BoxFace:
-        face, view, px, colours = v
+        face, view, px, colours = v[:4]
+        normal = v[4] if len(v) > 4 and v[4] is not None else None
         return cls(str(face), str(view), int(px), tuple(
             SurfaceColour(int(c[0]), float(c[1]), tuple(map(float, c[2])),
-                          tuple(map(float, c[3]))) for c in colours))  # fmt: skip
+                          tuple(map(float, c[3]))) for c in colours),
+            None if normal is None else tuple(map(float, normal)))  # fmt: skip
 
 
 class BoxViews(NamedTuple):

@@ -61,7 +61,8 @@ class CostWeights:
         measured_yaw_bonus: The target face is up and the shared atoms measured its yaw: that
             hypothesis comes before the tilt's footprint yaws.
         view_weight: Weight of the side views' agreement with an inferred hypothesis'
-            predictions (:func:`learning.rotation.views.view_agreement`, in [-1, 1]).
+            predictions (:func:`learning.rotation.views.view_agreement`, in [-1, 1] per face
+            compared, summed over the faces).
         view_memory_weight: The same for the rotations of a matched memory face.
         up_faces: Faces a part type is assumed to have in eq. 11's per-type elimination.
 
@@ -82,7 +83,7 @@ class CostWeights:
     prism_cap_cost: float = 3.5
     prism_cap_seen_cost: float = 0.5
     view_weight: float = 6.0
-    view_memory_weight: float = 1.0
+    view_memory_weight: float = 6.0
     wrong_tilt_cost: float = 3.0
     top_share_like_target: float = 0.3
     top_not_target_cost: float = 2.0

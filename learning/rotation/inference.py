@@ -135,8 +135,6 @@ __all__ = [
 
 
 FACE_MODELS_KEY = "face_models"  # the memory state holding :class:`FaceModels`
-# A memory match is overtaken by an inferred hypothesis whose views agree this much better.
-VIEW_OVERTAKE = 0.6
 
 
 class RotationLearner:
@@ -353,7 +351,7 @@ class RotationLearner:
         inferred = self.infer(observation)
         box = box_views_of(descriptor)
         if box is not None:
-            memory_cands, inferred = self._by_views(box, observation, memory_cands, inferred)
+            memory_cands, inferred = self._by_views(box, observation, memory_cands, inferred), []
         out, seen = [], set(int(e) for e in exclude)
         for c in [*cycle.hints, *memory_cands, *inferred]:
             if c.hypothesis in seen or self._rejected(cycle, c.part_type, c.R_delta,
@@ -363,34 +361,24 @@ class RotationLearner:
             out.append(c)
         return out
 
-    def _by_views(self, box, observation, memory_cands: list, inferred: list) -> tuple:
-        """Memory matches and inferred hypotheses re-ranked by how well the side views and the
-        camera below the belt agree with what each predicts (:func:`view_agreement`); a memory
-        match the views contradict gives way to an inferred hypothesis they support."""
+    def _by_views(self, box, observation, memory_cands: list, inferred: list) -> list:
+        """Memory matches and inferred hypotheses in one ranking, each shifted by how well the
+        side views and the camera below the belt agree with what it predicts
+        (:func:`view_agreement`, summed over the faces compared): a memory match the views
+        contradict gives way to an inferred hypothesis they support."""
         R_pick = np.asarray(observation.estimate.T_world_part)[:3, :3]
         w = self.weights
 
-        def score(c: Candidate) -> float:
+        def key(c: Candidate) -> float:
             R_world_goal = np.asarray(c.R_delta) @ R_pick
             target = self._target_colours.get(c.part_type)
-            return view_agreement(box, R_world_goal, c.part_type, target, self.face_models).score
+            v = view_agreement(box, R_world_goal, c.part_type, target, self.face_models)
+            weight = w.view_memory_weight if c.source == "memory" else w.view_weight
+            return c.cost - weight * v.score * v.compared
 
-        m_scores = {id(c): score(c) for c in memory_cands}
-        i_scores = {id(c): score(c) for c in inferred}
-        memory_cands = sorted(
-            memory_cands, key=lambda c: c.cost - w.view_memory_weight * m_scores[id(c)]
-        )
-        inferred = sorted(inferred, key=lambda c: c.cost - w.view_weight * i_scores[id(c)])
-        if not memory_cands or not inferred:
-            return memory_cands, inferred
-        merged: list[Candidate] = []
-        m, i = list(memory_cands), list(inferred)
-        while m and i:
-            if i_scores[id(i[0])] - m_scores[id(m[0])] > VIEW_OVERTAKE:
-                merged.append(i.pop(0))
-            else:
-                merged.append(m.pop(0))
-        return [*merged, *m], i
+        keyed = [(key(c), k, c) for k, c in enumerate([*memory_cands, *inferred])]
+        keyed.sort(key=lambda t: (t[0], t[1]))
+        return [c for _, _, c in keyed]
 
     def infer(self, observation) -> list[Candidate]:
         """Inference for an unknown face: every (part type, tilt, yaw) ranked by cost."""

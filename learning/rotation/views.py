@@ -32,20 +32,17 @@ __all__ = [
     "ViewScore",
     "box_views_of",
     "colour_agreement",
+    "face_agreement",
     "target_colours",
     "view_agreement",
 ]
 
 CHROMA_SIGMA = 0.05  # chromaticity difference of one colour seen twice [1]
 POSITION_SIGMA_M = 0.012  # offset of one colour's centroid seen twice (partial views) [m]
-SAME_DIRECTION = 0.8  # cosine from which two goal directions are the same face
+SAME_DIRECTION = 0.9  # cosine from which two goal directions are the same face (30 deg apart: not)
 MIN_FACE_PX = 40  # fewer seen pixels: the face says nothing
 MODEL_KEEP = 6  # observations kept per part type and goal direction
 
-_NORMALS = {
-    "+x": (1.0, 0.0, 0.0), "-x": (-1.0, 0.0, 0.0), "+y": (0.0, 1.0, 0.0),
-    "-y": (0.0, -1.0, 0.0), "+z": (0.0, 0.0, 1.0), "-z": (0.0, 0.0, -1.0),
-}  # fmt: skip
 
 # (share, chromaticity, centroid in the goal's world axes [m]; NaN where unknown)
 Colours = list[tuple[float, tuple[float, float, float], tuple[float, float, float]]]
@@ -126,6 +123,43 @@ def colour_agreement(a: Colours, b: Colours, sigma: float = CHROMA_SIGMA,
     return 0.5 * (one_way(a, b) + one_way(b, a))
 
 
+def _base_colour(box: BoxViews) -> tuple[float, float, float] | None:
+    """The part's body colour: the chromaticity with the most seen pixels over all faces."""
+    best, best_px = None, 0.0
+    for face in box.faces:
+        for c in face.colours:
+            px = c.share * face.px
+            if px > best_px:
+                best, best_px = _chroma(c.rgb), px
+    return best
+
+
+def _marks(colours: Colours, base, sigma: float = CHROMA_SIGMA) -> Colours:
+    """The colours of a face that are not the body colour (its marks)."""
+    if base is None:
+        return list(colours)
+    b = np.asarray(base)
+    return [x for x in colours if float(np.sum((np.asarray(x[1]) - b) ** 2)) > (2 * sigma) ** 2]
+
+
+def face_agreement(seen: Colours, predicted: Colours, base, min_share: float = 0.05) -> float:
+    """Agreement of a seen face with a predicted one in [0, 1]: half the whole colour sets'
+    (:func:`colour_agreement`), half their marks' (the colours other than the body colour
+    ``base``): both plain agree, marks against a plain face do not, marks against marks by
+    colour and place. The body colour covers most of a face, so without the second half a
+    part's faces would all look alike."""
+    whole = colour_agreement(seen, predicted)
+    ms, mp = _marks(seen, base), _marks(predicted, base)
+    ss, sp = sum(x[0] for x in ms), sum(x[0] for x in mp)
+    if ss < min_share and sp < min_share:
+        marks = 1.0
+    elif ss < min_share or sp < min_share:
+        marks = 0.0
+    else:
+        marks = colour_agreement(ms, mp)
+    return 0.5 * (whole + marks)
+
+
 class FaceModels:
     """Per part type, the colours of its faces by the world direction each faced at the goal
     (target face up at the target yaw), from every identified part (JSON-able for the memory's
@@ -144,7 +178,7 @@ class FaceModels:
         for face in box.faces:
             if face.px < MIN_FACE_PX or not face.colours:
                 continue
-            g = R @ np.asarray(_NORMALS[face.face])
+            g = R @ np.asarray(face.normal_xyz)
             same = [e for e in entries if float(np.dot(e[0], g)) > SAME_DIRECTION]
             if len(same) >= MODEL_KEEP:
                 entries.remove(same[0])
@@ -176,21 +210,22 @@ def view_agreement(
     if box is None:
         return ViewScore(0.0, 0)
     R = np.asarray(R_world_goal, float)
+    base = _base_colour(box)
     total, n = 0.0, 0
     wanted = None if faces is None else set(faces)
     for face in box.faces:
         if face.px < MIN_FACE_PX or not face.colours or (wanted and face.face not in wanted):
             continue
         seen = _face_colours(face, R)
-        g = R @ np.asarray(_NORMALS[face.face])
+        g = R @ np.asarray(face.normal_xyz)
         if g[2] > SAME_DIRECTION and target:
-            total += 2.0 * colour_agreement(seen, target) - 1.0
+            total += 2.0 * face_agreement(seen, target, base) - 1.0
             n += 1
         predictions = models.predicted(part_type, g)
         if predictions:
             # The mean over the observations: one look-alike accepted by camera 2 in a wrong
             # turn must not outvote the rest.
-            agree = [colour_agreement(seen, p) for p in predictions]
+            agree = [face_agreement(seen, p, base) for p in predictions]
             total += 2.0 * float(np.mean(agree)) - 1.0
             n += 1
     return ViewScore(total / n if n else 0.0, n)
