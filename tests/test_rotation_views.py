@@ -70,8 +70,12 @@ def test_identified_faces_tell_the_half_turn_and_survive_json():
     wrong = view_agreement(turned, np.eye(3), "P", None, models)
     assert right.score > 0.9 and right.compared == 3
     assert wrong.score < right.score - 1.0
-    # Another part type's model says nothing.
-    assert view_agreement(turned, np.eye(3), "Q", None, models).compared == 0
+    # A signature is not filed under its type only: a look-alike accepted under another
+    # type's name still tells the turn (camera 2's yes/no verdict does not name the type).
+    assert view_agreement(turned, rot_z(math.pi), "Q", None, models).score > 0.9
+    # A part that looks like no signature (all blue) takes no support from it beyond chance.
+    other = _box(pz=BLUE, px=BLUE, mx=BLUE)
+    assert view_agreement(other, np.eye(3), "P", None, models).score < 0.0
 
 
 def test_small_faces_and_no_views_say_nothing():

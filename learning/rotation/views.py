@@ -7,10 +7,11 @@ estimated frame, ``R_world_goal``: it sends each seen face's outward normal n to
 direction ``g = R_world_goal n`` it will face once placed. It predicts what that face shows:
 
 * the face it sends up (g = +z) is the target face, whose colours camera 2's target image shows;
-* every face of a part type identified before (a success pins the whole pose: camera 1 the top,
-  the oblique cameras the sides, the camera below the belt the face lying down) is kept in a
-  per-type model by the direction it faced at the goal (:class:`FaceModels`, in the memory's
-  state); a hypothesis that sends a seen face to a direction the model knows predicts its colours.
+* every identified part (a success pins the whole pose: camera 1 the top, the oblique cameras
+  the sides, the camera below the belt the face lying down) is kept as a signature, its faces
+  by the direction each faced at the goal (:class:`FaceModels`, in the memory's state); a
+  hypothesis predicts each seen face to look like the face of the best-matching signature
+  that faced the direction the hypothesis sends it to.
 
 :func:`view_agreement` scores a hypothesis by how well the seen faces agree with its
 predictions: colours are compared by chromaticity (shading of a side changes its brightness, not
@@ -41,7 +42,6 @@ CHROMA_SIGMA = 0.05  # chromaticity difference of one colour seen twice [1]
 POSITION_SIGMA_M = 0.012  # offset of one colour's centroid seen twice (partial views) [m]
 SAME_DIRECTION = 0.9  # cosine from which two goal directions are the same face (30 deg apart: not)
 MIN_FACE_PX = 40  # fewer seen pixels: the face says nothing
-MODEL_KEEP = 6  # observations kept per part type and goal direction
 
 
 # (share, chromaticity, centroid in the goal's world axes [m]; NaN where unknown)
@@ -161,40 +161,69 @@ def face_agreement(seen: Colours, predicted: Colours, base, min_share: float = 0
 
 
 class FaceModels:
-    """Per part type, the colours of its faces by the world direction each faced at the goal
-    (target face up at the target yaw), from every identified part (JSON-able for the memory's
-    state)."""
+    """What every identified part looked like, face by face, by the world direction each face
+    faced at the goal (target face up at the target yaw): one signature per part, with the
+    part type the learner held (JSON-able for the memory's state).
 
-    def __init__(self, data: dict | None = None) -> None:
-        self.data: dict[str, list] = {k: list(v) for k, v in (data or {}).items()}
+    A signature is not filed under its type alone: with camera 2's yes/no verdict a part of a
+    look-alike type can be accepted under another type's name, and its faces at the goal are
+    still what they were. A hypothesis is compared with the signatures that look most like the
+    part whatever its orientation (:meth:`shortlist`), any type.
+    """
+
+    def __init__(self, data: dict | None = None, keep: int = 400, shortlist: int = 4) -> None:
+        parts = (data or {}).get("parts", []) if isinstance(data, dict) else []
+        self.parts: list[dict] = [p for p in parts if isinstance(p, dict) and "faces" in p]
+        self.keep = int(keep)
+        self.k = int(shortlist)
+        self._shortlist: tuple | None = None
 
     def to_json(self) -> dict:
-        return self.data
+        return {"parts": self.parts}
+
+    def __len__(self) -> int:
+        return len(self.parts)
 
     def add(self, part_type: str, box: BoxViews, R_world_goal: np.ndarray) -> None:
         """Every seen face of an identified part, by the direction ``R_world_goal`` sends it."""
-        entries = self.data.setdefault(part_type, [])
         R = np.asarray(R_world_goal, float)
+        faces = []
         for face in box.faces:
             if face.px < MIN_FACE_PX or not face.colours:
                 continue
             g = R @ np.asarray(face.normal_xyz)
-            same = [e for e in entries if float(np.dot(e[0], g)) > SAME_DIRECTION]
-            if len(same) >= MODEL_KEEP:
-                entries.remove(same[0])
             colours = [[round(s, 4), [round(v, 4) for v in c], [round(v, 5) for v in p]]
                        for s, c, p in _face_colours(face, R)]  # fmt: skip
-            entries.append([[round(float(v), 4) for v in g], colours])
+            faces.append([[round(float(v), 4) for v in g], colours])
+        if len(faces) >= 2:
+            self.parts.append({"type": part_type, "faces": faces})
+            del self.parts[: max(0, len(self.parts) - self.keep)]
+        self._shortlist = None
 
-    def predicted(self, part_type: str, g: np.ndarray) -> list[Colours]:
+    def _signature(self, k: int) -> list[tuple[np.ndarray, Colours]]:
         return [
-            [(float(s), tuple(c), tuple(p)) for s, c, p in e[1]]
-            for e in self.data.get(part_type, ())
-            if float(np.dot(e[0], g)) > SAME_DIRECTION
+            (np.asarray(g, float), [(float(s), tuple(c), tuple(p)) for s, c, p in cols])
+            for g, cols in self.parts[k]["faces"]
         ]
 
-    def known(self, part_type: str) -> bool:
-        return bool(self.data.get(part_type))
+    def shortlist(self, box: BoxViews) -> list[list[tuple[np.ndarray, Colours]]]:
+        """The signatures most like ``box`` whatever the orientation: each seen face scored by
+        the best face of the signature (colours only, no places), averaged."""
+        if self._shortlist is not None and self._shortlist[0] is box:
+            return self._shortlist[1]
+        base = _base_colour(box)
+        seen = [_face_colours(f) for f in box.faces if f.px >= MIN_FACE_PX and f.colours]
+        scored = []
+        for k in range(len(self.parts)):
+            sig = [[(s, c, _NO_POSITION) for s, c, _ in cols] for _, cols in self._signature(k)]
+            if not seen or not sig:
+                continue
+            a = np.mean([max(face_agreement(f, g, base) for g in sig) for f in seen])
+            scored.append((float(a), k))
+        scored.sort(key=lambda t: -t[0])
+        out = [self._signature(k) for _, k in scored[: self.k]]
+        self._shortlist = (box, out)
+        return out
 
 
 def view_agreement(
@@ -206,26 +235,37 @@ def view_agreement(
     faces: Iterable[str] | None = None,
 ) -> ViewScore:
     """How well the seen faces agree with what the hypothesis ``R_world_goal`` (part type
-    ``part_type``) predicts for them (see the module docstring)."""
+    ``part_type``) predicts for them (see the module docstring): the face it sends up against
+    the target's colours and places, and every seen face against the face of the best of the
+    shortlisted signatures (:meth:`FaceModels.shortlist`) that faced the same way at the goal.
+    ``score`` is the mean of ``2 a - 1`` over the faces compared."""
     if box is None:
         return ViewScore(0.0, 0)
     R = np.asarray(R_world_goal, float)
     base = _base_colour(box)
-    total, n = 0.0, 0
     wanted = None if faces is None else set(faces)
+    seen = []
     for face in box.faces:
         if face.px < MIN_FACE_PX or not face.colours or (wanted and face.face not in wanted):
             continue
-        seen = _face_colours(face, R)
-        g = R @ np.asarray(face.normal_xyz)
-        if g[2] > SAME_DIRECTION and target:
-            total += 2.0 * face_agreement(seen, target, base) - 1.0
-            n += 1
-        predictions = models.predicted(part_type, g)
-        if predictions:
-            # The mean over the observations: one look-alike accepted by camera 2 in a wrong
-            # turn must not outvote the rest.
-            agree = [face_agreement(seen, p, base) for p in predictions]
-            total += 2.0 * float(np.mean(agree)) - 1.0
-            n += 1
+        seen.append((_face_colours(face, R), R @ np.asarray(face.normal_xyz)))
+    total, n = 0.0, 0
+    if target:
+        for colours, g in seen:
+            if g[2] > SAME_DIRECTION:
+                total += 2.0 * face_agreement(colours, target, base) - 1.0
+                n += 1
+    best, best_n = None, 0
+    for sig in models.shortlist(box) if len(models) else ():
+        t, m = 0.0, 0
+        for colours, g in seen:
+            match = [cols for gs, cols in sig if float(np.dot(gs, g)) > SAME_DIRECTION]
+            if match:
+                t += 2.0 * face_agreement(colours, match[0], base) - 1.0
+                m += 1
+        if m >= 2 and (best is None or t > best):
+            best, best_n = t, m
+    if best is not None:
+        total += best
+        n += best_n
     return ViewScore(total / n if n else 0.0, n)
