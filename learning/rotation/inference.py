@@ -135,6 +135,7 @@ __all__ = [
 
 
 FACE_MODELS_KEY = "face_models"  # the memory state holding :class:`FaceModels`
+VIEW_UNCOMPARED = 0.5  # a seen face a hypothesis predicts nothing for: half a disagreement
 
 
 class RotationLearner:
@@ -369,14 +370,23 @@ class RotationLearner:
         R_pick = np.asarray(observation.estimate.T_world_part)[:3, :3]
         w = self.weights
 
-        def key(c: Candidate) -> float:
+        def agreement(c: Candidate):
             R_world_goal = np.asarray(c.R_delta) @ R_pick
             target = self._target_colours.get(c.part_type)
-            v = view_agreement(box, R_world_goal, c.part_type, target, self.face_models)
-            weight = w.view_memory_weight if c.source == "memory" else w.view_weight
-            return c.cost - weight * v.score * v.compared
+            return view_agreement(box, R_world_goal, c.part_type, target, self.face_models)
 
-        keyed = [(key(c), k, c) for k, c in enumerate([*memory_cands, *inferred])]
+        every = [*memory_cands, *inferred]
+        scores = [agreement(c) for c in every]
+        most = max((v.compared for v in scores), default=0)
+
+        def key(c: Candidate, v) -> float:
+            weight = w.view_memory_weight if c.source == "memory" else w.view_weight
+            # A face the hypothesis predicts nothing for (it sends no face up, or a face where
+            # no identified part had one: a box turned by a prism's sixth turn) counts as half
+            # a disagreement: predicting nothing must not beat predicting right.
+            return c.cost - weight * (v.score * v.compared - VIEW_UNCOMPARED * (most - v.compared))
+
+        keyed = [(key(c, v), k, c) for k, (c, v) in enumerate(zip(every, scores, strict=True))]
         keyed.sort(key=lambda t: (t[0], t[1]))
         return [c for _, _, c in keyed]
 
