@@ -607,14 +607,6 @@ def _frame_atoms(view: ObjectView, labels: np.ndarray, min_px: int) -> list[Atom
     atoms, segments = segment_atoms(labels, min_px)
     if not atoms:
         return []
-    if view.cut_px:
-        # The part runs off the image: a segment reaching the cut is only partly seen (its
-        # area, centroid and neighbours are not the segment's), so it is no key atom.
-        rim = np.concatenate([segments[0], segments[-1], segments[:, 0], segments[:, -1]])
-        cut = set(np.unique(rim[rim > 0]).tolist())
-        atoms = [a for a in atoms if a.segment not in cut]
-        if not atoms:
-            return []
     K = view.frame.K
     flat = segments.ravel()
     n = int(segments.max()) + 1
