@@ -192,8 +192,9 @@ def test_checkpoint_decisions_leave_the_memory_alone_and_are_the_learners(tmp_pa
         seen["unchanged"] = (live_digest(run.learner) == before,
                              run.learner.memory.state("window", []) == window)  # fmt: skip
         # The snapshot decides as the live learner would on a new part.
-        frames, _ = _show_test_part(run, arrivals[0])
-        observation = run.perception.observe(frames)
+        capture, _ = _show_test_part(run, arrivals[0])
+        observation = run.perception.observe(capture.frames, views=capture.views)
+        seen["box_views"] = observation.descriptor.box_views
         with snapshot_learner(run, "mln") as copy:
             from_copy = copy.decide(observation)
         live = run.learner.decide(observation)
@@ -210,6 +211,10 @@ def test_checkpoint_decisions_leave_the_memory_alone_and_are_the_learners(tmp_pa
     assert seen["unchanged"] == (True, True)
     assert seen["result"]["memory_unchanged"] and seen["result"]["n"] == 3
     assert seen["same"]
+    # The arrival views were captured with camera 1's series and reached the descriptor: the
+    # top face (camera 1) and the face lying down (the camera below the belt) at least.
+    faces = {f.face: f.view for f in seen["box_views"].faces}
+    assert faces.get("+z") == "camera1" and faces.get("-z") == "below"
     assert not list((tmp_path / "r").glob("checkpoint-*"))  # the snapshot is deleted
 
 

@@ -1,0 +1,271 @@
+"""What the side views and the camera below the belt say about a rotation hypothesis.
+
+Where it sits: the cell's perception puts into a descriptor what the input station's cameras saw
+of each face of the part's estimated box (:class:`perception.base.BoxViews`, read through the
+:class:`perception.base.BoxViewDescriptor` Protocol). A hypothesis is a goal orientation of the
+estimated frame, ``R_world_goal``: it sends each seen face's outward normal n to the world
+direction ``g = R_world_goal n`` it will face once placed. It predicts what that face shows:
+
+* the face it sends up (g = +z) is the target face, whose colours camera 2's target image shows;
+* every identified part (a success pins the whole pose: camera 1 the top, the oblique cameras
+  the sides, the camera below the belt the face lying down) is kept as a signature, its faces
+  by the direction each faced at the goal (:class:`FaceModels`, in the memory's state); a
+  hypothesis predicts each seen face to look like the face of the best-matching signature
+  that faced the direction the hypothesis sends it to.
+
+:func:`view_agreement` scores a hypothesis by how well the seen faces agree with its
+predictions: colours are compared by chromaticity (shading of a side changes its brightness, not
+its hue), share-weighted, both ways.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from typing import NamedTuple
+
+import numpy as np
+
+from perception.base import BoxViewDescriptor, BoxViews, KeyAtomDescriptor
+
+__all__ = [
+    "FaceModels",
+    "ViewScore",
+    "box_views_of",
+    "colour_agreement",
+    "face_agreement",
+    "target_colours",
+    "view_agreement",
+]
+
+CHROMA_SIGMA = 0.05  # chromaticity difference of one colour seen twice [1]
+POSITION_SIGMA_M = 0.012  # offset of one colour's centroid seen twice (partial views) [m]
+SAME_DIRECTION = 0.9  # cosine from which two goal directions are the same face (30 deg apart: not)
+MIN_FACE_PX = 40  # fewer seen pixels: the face says nothing
+
+
+# (share, chromaticity, centroid in the goal's world axes [m]; NaN where unknown)
+Colours = list[tuple[float, tuple[float, float, float], tuple[float, float, float]]]
+_NO_POSITION = (math.nan, math.nan, math.nan)
+
+
+class ViewScore(NamedTuple):
+    """How a hypothesis' predictions fare against the seen faces.
+
+    Attributes:
+        score: Mean over the compared faces of ``2 a - 1`` (a in [0, 1] the agreement); 0 when
+            nothing could be compared.
+        compared: Faces compared.
+    """
+
+    score: float
+    compared: int
+
+
+def _chroma(rgb) -> tuple[float, float, float]:
+    r, g, b = (float(v) for v in rgb)
+    s = max(r + g + b, 1.0)
+    return (r / s, g / s, b / s)
+
+
+def box_views_of(descriptor) -> BoxViews | None:
+    if isinstance(descriptor, BoxViewDescriptor):
+        return descriptor.box_views
+    return None
+
+
+def _face_colours(face, R_world_goal: np.ndarray | None = None) -> Colours:
+    """A seen face's colours, each centroid turned into the goal's world axes (the hypothesis
+    ``R_world_goal`` applied to the estimated frame)."""
+    out = []
+    for c in face.colours:
+        pos = _NO_POSITION
+        if R_world_goal is not None:
+            pos = tuple(float(v) for v in np.asarray(R_world_goal) @ np.asarray(c.centroid_m))
+        out.append((float(c.share), _chroma(c.rgb), pos))
+    return out
+
+
+def target_colours(descriptor) -> Colours | None:
+    """The target face's colours (its genuine frame's key atoms, by area)."""
+    if not isinstance(descriptor, KeyAtomDescriptor) or not descriptor.frames:
+        return None
+    atoms = list(descriptor.frames[descriptor.genuine])
+    total = float(sum(a.area_px for a in atoms))
+    if total <= 0:
+        return None
+    # The target image shows the face up at the goal: its atoms' (x, y) are goal positions.
+    return [
+        (a.area_px / total, _chroma(a.rgb), (*map(float, a.centroid_m), math.nan)) for a in atoms
+    ]
+
+
+def colour_agreement(a: Colours, b: Colours, sigma: float = CHROMA_SIGMA,
+                     sigma_m: float = POSITION_SIGMA_M) -> float:  # fmt: skip
+    """Share-weighted agreement of two colour sets in [0, 1]: each colour of one set scored by
+    the best colour of the other, ``exp(-dc^2 / 2 sigma^2) exp(-dp^2 / 2 sigma_m^2)`` (dc the
+    chromaticity difference, dp the centroids' offset over the coordinates both know),
+    averaged both ways. Where a face shows marks, their place tells its turns apart."""
+    if not a or not b:
+        return 0.0
+
+    def one_way(src: Colours, dst: Colours) -> float:
+        dst_c = np.array([c for _, c, _ in dst])
+        dst_p = np.array([p for _, _, p in dst], float)
+        total = 0.0
+        for share, c, p in src:
+            kc = np.exp(-0.5 * np.sum((dst_c - np.asarray(c)) ** 2, axis=1) / sigma**2)
+            dp = dst_p - np.asarray(p, float)
+            d2 = np.sum(np.where(np.isfinite(dp), dp, 0.0) ** 2, axis=1)
+            total += share * float(np.max(kc * np.exp(-0.5 * d2 / sigma_m**2)))
+        return total / max(sum(s for s, _, _ in src), 1e-9)
+
+    return 0.5 * (one_way(a, b) + one_way(b, a))
+
+
+def _base_colour(box: BoxViews) -> tuple[float, float, float] | None:
+    """The part's body colour: the chromaticity with the most seen pixels over all faces."""
+    best, best_px = None, 0.0
+    for face in box.faces:
+        for c in face.colours:
+            px = c.share * face.px
+            if px > best_px:
+                best, best_px = _chroma(c.rgb), px
+    return best
+
+
+def _marks(colours: Colours, base, sigma: float = CHROMA_SIGMA) -> Colours:
+    """The colours of a face that are not the body colour (its marks)."""
+    if base is None:
+        return list(colours)
+    b = np.asarray(base)
+    return [x for x in colours if float(np.sum((np.asarray(x[1]) - b) ** 2)) > (2 * sigma) ** 2]
+
+
+def face_agreement(seen: Colours, predicted: Colours, base, min_share: float = 0.05) -> float:
+    """Agreement of a seen face with a predicted one in [0, 1]: half the whole colour sets'
+    (:func:`colour_agreement`), half their marks' (the colours other than the body colour
+    ``base``): both plain agree, marks against a plain face do not, marks against marks by
+    colour and place. The body colour covers most of a face, so without the second half a
+    part's faces would all look alike."""
+    whole = colour_agreement(seen, predicted)
+    ms, mp = _marks(seen, base), _marks(predicted, base)
+    ss, sp = sum(x[0] for x in ms), sum(x[0] for x in mp)
+    if ss < min_share and sp < min_share:
+        marks = 1.0
+    elif ss < min_share or sp < min_share:
+        marks = 0.0
+    else:
+        marks = colour_agreement(ms, mp)
+    return 0.5 * (whole + marks)
+
+
+class FaceModels:
+    """What every identified part looked like, face by face, by the world direction each face
+    faced at the goal (target face up at the target yaw): one signature per part, with the
+    part type the learner held (JSON-able for the memory's state).
+
+    A signature is not filed under its type alone: with camera 2's yes/no verdict a part of a
+    look-alike type can be accepted under another type's name, and its faces at the goal are
+    still what they were. A hypothesis is compared with the signatures that look most like the
+    part whatever its orientation (:meth:`shortlist`), any type.
+    """
+
+    def __init__(self, data: dict | None = None, keep: int = 400, shortlist: int = 4) -> None:
+        parts = (data or {}).get("parts", []) if isinstance(data, dict) else []
+        self.parts: list[dict] = [p for p in parts if isinstance(p, dict) and "faces" in p]
+        self.keep = int(keep)
+        self.k = int(shortlist)
+        self._shortlist: tuple | None = None
+
+    def to_json(self) -> dict:
+        return {"parts": self.parts}
+
+    def __len__(self) -> int:
+        return len(self.parts)
+
+    def add(self, part_type: str, box: BoxViews, R_world_goal: np.ndarray) -> None:
+        """Every seen face of an identified part, by the direction ``R_world_goal`` sends it."""
+        R = np.asarray(R_world_goal, float)
+        faces = []
+        for face in box.faces:
+            if face.px < MIN_FACE_PX or not face.colours:
+                continue
+            g = R @ np.asarray(face.normal_xyz)
+            colours = [[round(s, 4), [round(v, 4) for v in c], [round(v, 5) for v in p]]
+                       for s, c, p in _face_colours(face, R)]  # fmt: skip
+            faces.append([[round(float(v), 4) for v in g], colours])
+        if len(faces) >= 2:
+            self.parts.append({"type": part_type, "faces": faces})
+            del self.parts[: max(0, len(self.parts) - self.keep)]
+        self._shortlist = None
+
+    def _signature(self, k: int) -> list[tuple[np.ndarray, Colours]]:
+        return [
+            (np.asarray(g, float), [(float(s), tuple(c), tuple(p)) for s, c, p in cols])
+            for g, cols in self.parts[k]["faces"]
+        ]
+
+    def shortlist(self, box: BoxViews) -> list[list[tuple[np.ndarray, Colours]]]:
+        """The signatures most like ``box`` whatever the orientation: each seen face scored by
+        the best face of the signature (colours only, no places), averaged."""
+        if self._shortlist is not None and self._shortlist[0] is box:
+            return self._shortlist[1]
+        base = _base_colour(box)
+        seen = [_face_colours(f) for f in box.faces if f.px >= MIN_FACE_PX and f.colours]
+        scored = []
+        for k in range(len(self.parts)):
+            sig = [[(s, c, _NO_POSITION) for s, c, _ in cols] for _, cols in self._signature(k)]
+            if not seen or not sig:
+                continue
+            a = np.mean([max(face_agreement(f, g, base) for g in sig) for f in seen])
+            scored.append((float(a), k))
+        scored.sort(key=lambda t: -t[0])
+        out = [self._signature(k) for _, k in scored[: self.k]]
+        self._shortlist = (box, out)
+        return out
+
+
+def view_agreement(
+    box: BoxViews | None,
+    R_world_goal: np.ndarray,
+    part_type: str,
+    target: Colours | None,
+    models: FaceModels,
+    faces: Iterable[str] | None = None,
+) -> ViewScore:
+    """How well the seen faces agree with what the hypothesis ``R_world_goal`` (part type
+    ``part_type``) predicts for them (see the module docstring): the face it sends up against
+    the target's colours and places, and every seen face against the face of the best of the
+    shortlisted signatures (:meth:`FaceModels.shortlist`) that faced the same way at the goal.
+    ``score`` is the mean of ``2 a - 1`` over the faces compared."""
+    if box is None:
+        return ViewScore(0.0, 0)
+    R = np.asarray(R_world_goal, float)
+    base = _base_colour(box)
+    wanted = None if faces is None else set(faces)
+    seen = []
+    for face in box.faces:
+        if face.px < MIN_FACE_PX or not face.colours or (wanted and face.face not in wanted):
+            continue
+        seen.append((_face_colours(face, R), R @ np.asarray(face.normal_xyz)))
+    total, n = 0.0, 0
+    if target:
+        for colours, g in seen:
+            if g[2] > SAME_DIRECTION:
+                total += 2.0 * face_agreement(colours, target, base) - 1.0
+                n += 1
+    best, best_n = None, 0
+    for sig in models.shortlist(box) if len(models) else ():
+        t, m = 0.0, 0
+        for colours, g in seen:
+            match = [cols for gs, cols in sig if float(np.dot(gs, g)) > SAME_DIRECTION]
+            if match:
+                t += 2.0 * face_agreement(colours, match[0], base) - 1.0
+                m += 1
+        if m >= 2 and (best is None or t > best):
+            best, best_n = t, m
+    if best is not None:
+        total += best
+        n += best_n
+    return ViewScore(total / n if n else 0.0, n)
