@@ -64,6 +64,9 @@ class CostWeights:
             predictions (:func:`learning.rotation.views.view_agreement`, in [-1, 1] per face
             compared, summed over the faces).
         view_memory_weight: The same for the rotations of a matched memory face.
+        unseen_prism_goal_cost: Extra cost, after the views' term, of a goal only a prism can
+            rest in (its up direction along no box axis) when the image shows no prism: the
+            views compare colours, they cannot argue a box onto a prism's side.
         up_faces: Faces a part type is assumed to have in eq. 11's per-type elimination.
 
     Raises:
@@ -84,6 +87,7 @@ class CostWeights:
     prism_cap_seen_cost: float = 0.5
     view_weight: float = 6.0
     view_memory_weight: float = 6.0
+    unseen_prism_goal_cost: float = 50.0
     wrong_tilt_cost: float = 3.0
     top_share_like_target: float = 0.3
     top_not_target_cost: float = 2.0

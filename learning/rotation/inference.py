@@ -138,6 +138,9 @@ FACE_MODELS_KEY = "face_models"  # the memory state holding :class:`FaceModels`
 VIEW_UNCOMPARED = 0.5  # a seen face a hypothesis predicts nothing for: half a disagreement
 
 
+BOX_UP_COS = math.cos(math.radians(10.0))  # a goal this close to a box axis rests on a box face
+
+
 class RotationLearner:
     """The MLN learner: memory, inference, feedback (see the module docstring).
 
@@ -369,6 +372,14 @@ class RotationLearner:
         contradict gives way to an inferred hypothesis they support."""
         R_pick = np.asarray(observation.estimate.T_world_part)[:3, :3]
         w = self.weights
+        top = np.asarray(observation.estimate.extents_xyz, float)
+        _, prism_side, prism_cap = box_from_views(top, R_pick, observation.descriptor)
+        prism_seen = prism_side or prism_cap
+
+        def box_goal(c: Candidate) -> bool:
+            # Up along one of the estimated box's axes at the goal (within 10 degrees).
+            up_in_part = (np.asarray(c.R_delta) @ R_pick).T @ np.array([0.0, 0.0, 1.0])
+            return float(np.max(np.abs(up_in_part))) >= BOX_UP_COS
 
         def agreement(c: Candidate):
             R_world_goal = np.asarray(c.R_delta) @ R_pick
@@ -384,7 +395,12 @@ class RotationLearner:
             # A face the hypothesis predicts nothing for (it sends no face up, or a face where
             # no identified part had one: a box turned by a prism's sixth turn) counts as half
             # a disagreement: predicting nothing must not beat predicting right.
-            return c.cost - weight * (v.score * v.compared - VIEW_UNCOMPARED * (most - v.compared))
+            shifted = c.cost - weight * (
+                v.score * v.compared - VIEW_UNCOMPARED * (most - v.compared)
+            )
+            if not prism_seen and not box_goal(c):
+                shifted += w.unseen_prism_goal_cost
+            return shifted
 
         keyed = [(key(c, v), k, c) for k, (c, v) in enumerate(zip(every, scores, strict=True))]
         keyed.sort(key=lambda t: (t[0], t[1]))

@@ -110,15 +110,18 @@ def colour_agreement(a: Colours, b: Colours, sigma: float = CHROMA_SIGMA,
         return 0.0
 
     def one_way(src: Colours, dst: Colours) -> float:
-        dst_c = np.array([c for _, c, _ in dst])
+        # Every (source, destination) colour pair at once: this runs thousands of times per
+        # decision (every hypothesis against every seen face).
+        share = np.array([s for s, _, _ in src], float)
+        src_c = np.array([c for _, c, _ in src], float)
+        src_p = np.array([p for _, _, p in src], float)
+        dst_c = np.array([c for _, c, _ in dst], float)
         dst_p = np.array([p for _, _, p in dst], float)
-        total = 0.0
-        for share, c, p in src:
-            kc = np.exp(-0.5 * np.sum((dst_c - np.asarray(c)) ** 2, axis=1) / sigma**2)
-            dp = dst_p - np.asarray(p, float)
-            d2 = np.sum(np.where(np.isfinite(dp), dp, 0.0) ** 2, axis=1)
-            total += share * float(np.max(kc * np.exp(-0.5 * d2 / sigma_m**2)))
-        return total / max(sum(s for s, _, _ in src), 1e-9)
+        dc2 = np.sum((src_c[:, None, :] - dst_c[None, :, :]) ** 2, axis=2)
+        dp = dst_p[None, :, :] - src_p[:, None, :]
+        d2 = np.sum(np.where(np.isfinite(dp), dp, 0.0) ** 2, axis=2)
+        k = np.exp(-0.5 * dc2 / sigma**2 - 0.5 * d2 / sigma_m**2)
+        return float(share @ k.max(axis=1)) / max(float(share.sum()), 1e-9)
 
     return 0.5 * (one_way(a, b) + one_way(b, a))
 
