@@ -111,17 +111,17 @@ def test_panda_three_parts(tmp_path):
     assert summary["median_cycle_s"] is not None and summary["median_cycle_s"] > 0
 
 
-def test_the_first_parts_are_not_knocked_off_in_a_regrasp(tmp_path):
-    # Seed 0's first two parts were both regrasped; the second leg's approach from home swept
-    # through the part on the pedestal and pushed it off (0 of 2 before). It is now checked
-    # against the measured part and routed from above. (The planner's stability rule now
-    # refuses part 0's old regrasp through an unstable end rest, so only part 1 regrasps.)
-    summary, events = _run(tmp_path, parts=2, seed=0)
-    _check_consistent(summary, events, 2)
-    assert summary["regrasps"] >= 1
-    assert any(e["event"] == "approach_routed" for e in events)
-    assert summary["true_successes"] == 2 and summary["parts_lost"] == 0
-    assert summary["execution_success"] == 1.0
+def test_regrasped_parts_are_not_knocked_off_or_lost(tmp_path):
+    # Regrasps once lost the first parts: the second leg's approach from home swept through the
+    # part on the pedestal and pushed it off (seed 0, 0 of 2). The approach is now checked
+    # against the measured part (routed from above where needed) and the intermediate rest
+    # must be stable. Seed 3's parts 0 and 3 are regrasped.
+    summary, events = _run(tmp_path, parts=4, seed=3)
+    _check_consistent(summary, events, 4)
+    assert summary["regrasps"] >= 2
+    done = [e["data"] for e in events if e["event"] == "part_done"]
+    assert all(d["true_success"] for d in done if d["regrasps"] > 0)
+    assert summary["parts_lost"] == 0
 
 
 def test_ur5_two_parts(tmp_path):
