@@ -180,6 +180,7 @@ class FaceModels:
         self.keep = int(keep)
         self.k = int(shortlist)
         self._shortlist: tuple | None = None
+        self._by_goal: tuple | None = None  # (box, {goal key: seen faces and signature score})
 
     def to_json(self) -> dict:
         return {"parts": self.parts}
@@ -202,6 +203,15 @@ class FaceModels:
             self.parts.append({"type": part_type, "faces": faces})
             del self.parts[: max(0, len(self.parts) - self.keep)]
         self._shortlist = None
+        self._by_goal = None
+
+    def goal_cache(self, box: BoxViews) -> dict:
+        """Per-sighting cache of what only the goal orientation decides (the seen faces turned
+        to the goal and the best signature's agreement): every part type's hypothesis with the
+        same tilt and yaw shares it, and a decision ranks thousands of them."""
+        if self._by_goal is None or self._by_goal[0] is not box:
+            self._by_goal = (box, {})
+        return self._by_goal[1]
 
     def _signature(self, k: int) -> list[tuple[np.ndarray, Colours]]:
         return [
@@ -247,27 +257,32 @@ def view_agreement(
     R = np.asarray(R_world_goal, float)
     base = _base_colour(box)
     wanted = None if faces is None else set(faces)
-    seen = []
-    for face in box.faces:
-        if face.px < MIN_FACE_PX or not face.colours or (wanted and face.face not in wanted):
-            continue
-        seen.append((_face_colours(face, R), R @ np.asarray(face.normal_xyz)))
+    cache = models.goal_cache(box)
+    key = (np.round(R, 9).tobytes(), None if wanted is None else tuple(sorted(wanted)))
+    if key not in cache:
+        seen = []
+        for face in box.faces:
+            if face.px < MIN_FACE_PX or not face.colours or (wanted and face.face not in wanted):
+                continue
+            seen.append((_face_colours(face, R), R @ np.asarray(face.normal_xyz)))
+        best, best_n = None, 0
+        for sig in models.shortlist(box) if len(models) else ():
+            t, m = 0.0, 0
+            for colours, g in seen:
+                match = [cols for gs, cols in sig if float(np.dot(gs, g)) > SAME_DIRECTION]
+                if match:
+                    t += 2.0 * face_agreement(colours, match[0], base) - 1.0
+                    m += 1
+            if m >= 2 and (best is None or t > best):
+                best, best_n = t, m
+        cache[key] = (seen, best, best_n)
+    seen, best, best_n = cache[key]
     total, n = 0.0, 0
     if target:
         for colours, g in seen:
             if g[2] > SAME_DIRECTION:
                 total += 2.0 * face_agreement(colours, target, base) - 1.0
                 n += 1
-    best, best_n = None, 0
-    for sig in models.shortlist(box) if len(models) else ():
-        t, m = 0.0, 0
-        for colours, g in seen:
-            match = [cols for gs, cols in sig if float(np.dot(gs, g)) > SAME_DIRECTION]
-            if match:
-                t += 2.0 * face_agreement(colours, match[0], base) - 1.0
-                m += 1
-        if m >= 2 and (best is None or t > best):
-            best, best_n = t, m
     if best is not None:
         total += best
         n += best_n
