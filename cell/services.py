@@ -34,7 +34,7 @@ import numpy as np
 
 from cell.exceptions import CellConfigError, UnknownServiceError
 from learning.rotation.eliminate import Decision, EliminateLearner
-from learning.rotation.inference import TargetFace
+from learning.rotation.hypotheses import TargetFace
 from perception.colour import chroma_histogram
 
 __all__ = [

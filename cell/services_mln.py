@@ -25,7 +25,6 @@ give (:mod:`cell.experiments.converge` builds it).
 
 from __future__ import annotations
 
-import math
 from collections import Counter
 from collections.abc import Sequence
 from pathlib import Path
@@ -33,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from cell.services import Decision, LearningService, Observation
+from learning.rotation.hypotheses import goal_kind_of
 
 __all__ = [
     "MLNLearningService",
@@ -120,21 +120,6 @@ def target_faces(perception, targets: Sequence, camera2=None) -> list:
                 descriptor = None  # no eq. 9 evidence for this part type, sizes still rank
         out.append(t._replace(descriptor=descriptor))
     return out
-
-
-BOX_UP_COS = math.cos(math.radians(10.0))  # a goal whose up direction is this close to a box axis
-
-
-def goal_kind_of(R_world_goal: np.ndarray) -> str:
-    """The kind of rest a decided goal orientation asks for, from Θ alone.
-
-    A goal whose world up direction lies along one of the estimated box's axes rests on a box
-    face ("box"); any other goal the learner proposes is a turn about a level axis that only a
-    prism lying on a side can rest in ("prism-side": sixth and third turns). The planner then
-    accepts the side rest only for a part type declared a prism.
-    """
-    up_in_part = np.asarray(R_world_goal).T @ np.array([0.0, 0.0, 1.0])
-    return "box" if float(np.max(np.abs(up_in_part))) >= BOX_UP_COS else "prism-side"
 
 
 class MLNLearningService(LearningService):

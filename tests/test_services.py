@@ -218,8 +218,8 @@ def test_yaw_hints_reach_turns_beyond_the_box_group(tmp_path, scene):
 def test_a_decided_goal_says_whether_it_rests_on_a_box_face_or_a_prism_side():
     import math
 
-    from cell.services_mln import goal_kind_of
     from kinematics.rotations import box_rotations, rpy_to_matrix
+    from learning.rotation.hypotheses import goal_kind_of
 
     R_pick = rpy_to_matrix((0.0, 0.0, 0.7))  # any yaw of the estimated frame
     for R in box_rotations():

@@ -28,7 +28,7 @@ import numpy as np
 
 from kinematics.rotations import box_rotations
 from learning.exceptions import MemoryFileError, RotationInputError
-from learning.rotation.inference import TargetFace
+from learning.rotation.hypotheses import TargetFace
 
 __all__ = ["Decision", "EliminateLearner", "YAW_STEP_DEG", "rotation_hypotheses"]
 

@@ -25,6 +25,7 @@ __all__ = [
     "TILTS",
     "TargetFace",
     "Tilt",
+    "goal_kind_of",
     "in_plane_yaws",
     "rot_x",
     "rot_y",
@@ -233,3 +234,17 @@ class Candidate(NamedTuple):
     def id(self) -> HypothesisId:
         """The hypothesis as a tuple (:meth:`HypothesisId.decode` of ``hypothesis``)."""
         return HypothesisId.decode(self.hypothesis)
+
+
+BOX_UP_COS = math.cos(math.radians(10.0))  # a goal this close to a box axis rests on a box face
+
+
+def goal_kind_of(R_world_goal: np.ndarray) -> str:
+    """The kind of rest a goal orientation (of the estimated part frame) asks for, from Θ alone.
+
+    A goal whose world up direction lies along one of the estimated box's axes rests on a box
+    face ("box"); any other goal is a turn about a level axis that only a prism lying on a side
+    can rest in ("prism-side": the sixth and third turns of :data:`TILTS`).
+    """
+    up_in_part = np.asarray(R_world_goal).T @ np.array([0.0, 0.0, 1.0])
+    return "box" if float(np.max(np.abs(up_in_part))) >= BOX_UP_COS else "prism-side"

@@ -109,36 +109,19 @@ from learning.rotation.hypotheses import (
     HypothesisId,
     TargetFace,
     Tilt,
+    goal_kind_of,
     in_plane_yaws,
-    rot_x,
-    rot_y,
     rot_z,
-    tilts,
 )
 from learning.rotation.memory import RotationMemory, rotation_angle_deg
 from learning.rotation.views import FaceModels, box_views_of, target_colours, view_agreement
 from learning.rotation.window import WindowAccuracy, WindowState
 
-__all__ = [
-    "Candidate",
-    "CostWeights",
-    "HypothesisId",
-    "RotationLearner",
-    "TargetFace",
-    "Tilt",
-    "in_plane_yaws",
-    "rot_x",
-    "rot_y",
-    "rot_z",
-    "tilts",
-]
+__all__ = ["RotationLearner"]
 
 
 FACE_MODELS_KEY = "face_models"  # the memory state holding :class:`FaceModels`
 VIEW_UNCOMPARED = 0.5  # a seen face a hypothesis predicts nothing for: half a disagreement
-
-
-BOX_UP_COS = math.cos(math.radians(10.0))  # a goal this close to a box axis rests on a box face
 
 
 class RotationLearner:
@@ -376,11 +359,6 @@ class RotationLearner:
         _, prism_side, prism_cap = box_from_views(top, R_pick, observation.descriptor)
         prism_seen = prism_side or prism_cap
 
-        def box_goal(c: Candidate) -> bool:
-            # Up along one of the estimated box's axes at the goal (within 10 degrees).
-            up_in_part = (np.asarray(c.R_delta) @ R_pick).T @ np.array([0.0, 0.0, 1.0])
-            return float(np.max(np.abs(up_in_part))) >= BOX_UP_COS
-
         def agreement(c: Candidate):
             R_world_goal = np.asarray(c.R_delta) @ R_pick
             target = self._target_colours.get(c.part_type)
@@ -398,7 +376,7 @@ class RotationLearner:
             shifted = c.cost - weight * (
                 v.score * v.compared - VIEW_UNCOMPARED * (most - v.compared)
             )
-            if not prism_seen and not box_goal(c):
+            if not prism_seen and goal_kind_of(np.asarray(c.R_delta) @ R_pick) != "box":
                 shifted += w.unseen_prism_goal_cost
             return shifted
 
