@@ -15,11 +15,12 @@ __all__ = ["CheckedMotions"]
 
 
 def _first_hit(checker, trajectory, step: float) -> float | None:
-    """Time [s] of the first sample of ``trajectory`` that ``checker`` finds colliding."""
+    """Time [s] of the first sample of ``trajectory`` that ``checker`` finds colliding (the
+    planner's samples, :func:`kinematics.reorient.checks.checked_samples`)."""
+    from kinematics.reorient.checks import checked_samples
+
     q = np.asarray(trajectory.q)
-    travel = np.concatenate([[0.0], np.cumsum(np.max(np.abs(np.diff(q, axis=0)), axis=1))])
-    picks = np.flatnonzero(np.diff(np.floor(travel / step)) > 0) + 1
-    for i in [*picks.tolist(), len(q) - 1]:
+    for i in checked_samples(q, step):
         if checker.in_collision(q[i]):
             return float(trajectory.t[i])
     return None
@@ -55,13 +56,12 @@ class CheckedMotions:
         """
         if self.collision is None:
             return None
+        from kinematics.reorient.checks import checked_samples
+
         q = np.asarray(trajectory.q)
-        step = getattr(getattr(self.planner, "options", None), "collision_step", 0.05)
-        travel = np.concatenate([[0.0], np.cumsum(np.max(np.abs(np.diff(q, axis=0)), axis=1))])
-        picks = np.flatnonzero(np.diff(np.floor(travel / step)) > 0) + 1
         escaping = leaving and self.collision.in_collision(q[0])
         last = len(q) - 1
-        for i in [*picks.tolist(), last]:
+        for i in checked_samples(q, self._step()):
             hit = self.collision.in_collision(q[i])
             # A recovery must get out: its end is clear even when its start is not.
             if hit and (not escaping or i == last):
@@ -113,7 +113,7 @@ class CheckedMotions:
             from kinematics.trajectory import plan_chain
 
             q0, q_pre = approach.trajectory.q[0], approach.trajectory.q[-1]
-            height = getattr(getattr(self.planner, "options", None), "transfer_via_height", 0.12)
+            height = self.planner.options.transfer_via_height
             for h in (height, 2 * height):
                 T_above = self.model.fk(q_pre).copy()
                 T_above[2, 3] += h
@@ -131,7 +131,7 @@ class CheckedMotions:
             return None
 
     def _step(self) -> float:
-        return getattr(getattr(self.planner, "options", None), "collision_step", 0.05)
+        return self.planner.options.collision_step
 
     def straight_up(self, q, heights=(0.06, 0.12, 0.2)):
         """A checked segment that lifts the tool straight up from ``q`` (the lowest clear

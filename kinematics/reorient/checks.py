@@ -124,7 +124,7 @@ def check_goal_kinds(
     return kinds
 
 
-def _checked_samples(q: np.ndarray, step: float) -> list[int]:
+def checked_samples(q: np.ndarray, step: float) -> list[int]:
     """Indices of the samples checked along a joint path: one each time the joint travel (max
     over joints, summed along the samples, an upper bound of the distance moved) passes a
     multiple of ``step``, and the last."""
@@ -170,7 +170,7 @@ class MotionChecks:
             return None
         q = trajectory.q
         escaping = leaving and self.collision.in_collision(q[0])
-        for i in _checked_samples(q, self.options.collision_step):
+        for i in checked_samples(q, self.options.collision_step):
             if self.collision.in_collision(q[i]):
                 if not escaping:
                     return float(trajectory.t[i])
@@ -202,7 +202,7 @@ class MotionChecks:
         hi_site = np.asarray(site.xy) + 0.5 * np.asarray(size) + clearance
         points = np.asarray(points_part, float)
         q = trajectory.q
-        for i in [0, *_checked_samples(q, o.collision_step)]:
+        for i in [0, *checked_samples(q, o.collision_step)]:
             T = self.model.fk(q[i]) @ T_tool_part
             world = points @ T[:3, :3].T + T[:3, 3]
             z_low = float(world[:, 2].min())
