@@ -59,7 +59,6 @@ from typing import NamedTuple
 
 import cv2
 import numpy as np
-from scipy.optimize import minimize
 
 from perception.base import (
     BoxViews,
@@ -72,6 +71,13 @@ from perception.base import (
 )
 from perception.exceptions import InvalidInputError
 from perception.frames import RGBDFrame
+from perception.mln_weights import (
+    CompiledMLN,
+    blanket_terms,
+    compile_formulas,
+    learn_weights,
+    pseudo_log_likelihood,
+)
 from perception.predicates import segment_atoms
 from perception.quantize import (
     GLOBAL_PALETTE,
@@ -217,124 +223,6 @@ def _mapped_keys(descriptor, mapping: dict[int, int]) -> dict:
     return out
 
 
-class _Model(NamedTuple):
-    """A compiled MLN: ground atoms, formula-atom incidence, weights."""
-
-    atoms: tuple[tuple[int, int], ...]
-    index: dict[tuple[int, int], int]
-    inc_formula: np.ndarray  # (P,) formula of each incidence entry
-    inc_atom: np.ndarray  # (P,) atom of each incidence entry
-    sizes: np.ndarray  # (I,) atoms per formula
-    weights: np.ndarray  # (I,)
-
-
-def _compile(formula_pairs: Sequence[Sequence[tuple[int, int]]], weights: np.ndarray) -> _Model:
-    atoms = tuple(sorted({p for pairs in formula_pairs for p in pairs}))
-    index = {p: j for j, p in enumerate(atoms)}
-    inc_f = np.array([i for i, pairs in enumerate(formula_pairs) for _ in pairs], np.int64)
-    inc_a = np.array([index[p] for pairs in formula_pairs for p in pairs], np.int64)
-    sizes = np.array([len(pairs) for pairs in formula_pairs], np.int64)
-    return _Model(atoms, index, inc_f, inc_a, sizes, np.asarray(weights, float))
-
-
-def _blanket_terms(model: _Model, worlds: np.ndarray):
-    """For each world k and incidence entry p: m_kp = n_i(x with X_j = 1), and n_i(x^k)."""
-    worlds = worlds.astype(np.int64)
-    counts = np.zeros((worlds.shape[0], len(model.sizes)), np.int64)
-    for k in range(worlds.shape[0]):
-        counts[k] = np.bincount(
-            model.inc_formula, weights=worlds[k, model.inc_atom], minlength=len(model.sizes)
-        ).astype(np.int64)
-    x_p = worlds[:, model.inc_atom]  # (K, P)
-    others = counts[:, model.inc_formula] - x_p
-    m = (others == (model.sizes[model.inc_formula] - 1)[None, :]).astype(float)
-    return m, x_p.astype(float)
-
-
-def pseudo_log_likelihood(
-    weights: np.ndarray,
-    formula_pairs: Sequence[Sequence[tuple[int, int]]],
-    worlds: np.ndarray,
-    prior_var: float = 1.0,
-) -> tuple[float, np.ndarray]:
-    """Pseudo-log-likelihood of worlds (eq. 5) and its gradient (eq. 6), with a Gaussian prior.
-
-    Args:
-        weights: (I,) formula weights.
-        formula_pairs: Ground atoms (label pairs) of each formula, in the order of the weights.
-        worlds: (K, J) bool, truth of each ground atom (sorted label pairs, as
-            :func:`_compile` orders them) in each world.
-        prior_var: Variance sigma^2 of the zero-mean Gaussian prior on each weight
-            (``inf`` for none).
-
-    Returns:
-        (PLL, dPLL/dw).
-    """
-    model = _compile(formula_pairs, weights)
-    worlds = np.asarray(worlds, bool)
-    if worlds.ndim != 2 or worlds.shape[1] != len(model.atoms):
-        raise InvalidInputError(
-            f"worlds: expected shape (K, {len(model.atoms)}), got {worlds.shape}"
-        )
-    m, x_p = _blanket_terms(model, worlds)
-    w = np.asarray(weights, float)
-    return _pll_from_terms(w, model, m, x_p, worlds.astype(float), prior_var)
-
-
-def _pll_from_terms(w, model, m, x_p, worlds_f, prior_var):
-    n_atoms = len(model.atoms)
-    s = np.zeros(worlds_f.shape)
-    wm = m * w[model.inc_formula][None, :]
-    for k in range(worlds_f.shape[0]):
-        s[k] = np.bincount(model.inc_atom, weights=wm[k], minlength=n_atoms)
-    # log P(X_j = x | MB) = x s - log(1 + e^s), since the s of X_j = 0 is 0 (conjunctions)
-    pll = float(np.sum(worlds_f * s - np.logaddexp(0.0, s)))
-    p1 = 1.0 / (1.0 + np.exp(-s))  # P(X_j = 1 | MB), (K, J)
-    # eq. 6: n_i(x) - P(X_j=0) * 0 - P(X_j=1) * n_i(X_j=1) per (world, atom of F_i)
-    per_entry = x_p * m - p1[:, model.inc_atom] * m
-    grad = np.bincount(model.inc_formula, weights=per_entry.sum(axis=0), minlength=len(w))
-    if math.isfinite(prior_var):
-        pll -= float(np.dot(w, w)) / (2.0 * prior_var)
-        grad = grad - w / prior_var
-    return pll, grad
-
-
-def learn_weights(
-    formula_pairs: Sequence[Sequence[tuple[int, int]]],
-    worlds: np.ndarray,
-    prior_var: float = 1.0,
-) -> np.ndarray:
-    """Maximise the pseudo-log-likelihood (eq. 5) with L-BFGS and the analytic gradient (eq. 6).
-
-    Args:
-        formula_pairs: Ground atoms of each formula.
-        worlds: (K, J) bool truth of each ground atom (sorted pairs) in each frame.
-        prior_var: Gaussian prior variance on the weights.
-
-    Returns:
-        (I,) weights.
-    """
-    if not formula_pairs:
-        return np.zeros(0)
-    model = _compile(formula_pairs, np.zeros(len(formula_pairs)))
-    worlds = np.asarray(worlds, bool)
-    m, x_p = _blanket_terms(model, worlds)
-    worlds_f = worlds.astype(float)
-
-    def negative(w):
-        value, grad = _pll_from_terms(w, model, m, x_p, worlds_f, prior_var)
-        return -value, -grad
-
-    result = minimize(
-        negative,
-        np.zeros(len(formula_pairs)),
-        jac=True,
-        method="L-BFGS-B",
-        options={"maxiter": 200},
-    )
-    return np.asarray(result.x, float)
-
-
 @dataclass(frozen=True, eq=False)
 class MLNDescriptor(FaceDescriptor):
     """The MLN-based descriptor of one face (one arrival series).
@@ -391,8 +279,8 @@ class MLNDescriptor(FaceDescriptor):
         )
 
     @cached_property
-    def model(self) -> _Model:
-        return _compile([f.pairs for f in self.formulas], [f.weight for f in self.formulas])
+    def model(self) -> CompiledMLN:
+        return compile_formulas([f.pairs for f in self.formulas], [f.weight for f in self.formulas])
 
     @cached_property
     def by_key(self) -> dict:
@@ -775,7 +663,7 @@ class MLNDescriber(FaceDescriber):
         if not keys:
             return ()
         pairs = [tuple(_pair(label, b) for b in nb) for label, nb in keys]
-        model = _compile(pairs, np.zeros(len(keys)))
+        model = compile_formulas(pairs, np.zeros(len(keys)))
         worlds = np.zeros((len(frame_atoms), len(model.atoms)), bool)
         for k, atoms in enumerate(frame_atoms):
             for a in atoms:
@@ -845,7 +733,7 @@ class MLNDescriber(FaceDescriber):
                     outside[k] += 1
                 else:
                     worlds[k, j] = True
-        m, _ = _blanket_terms(model, worlds)
+        m, _ = blanket_terms(model, worlds)
         wm = m * model.weights[model.inc_formula][None, :]
         total = 0.0
         for k in range(worlds.shape[0]):
