@@ -22,7 +22,7 @@ _FACE_EXPORTS = {
     "Background": "perception.segmentation",
     "ObjectGeometry": "perception.segmentation",
     "segment_series": "perception.segmentation",
-    "MLNDescriber": "perception.mln",
+    "MLNDescriber": "perception.mln_describer",
     "MLNDescriptor": "perception.mln",
     "YawEstimate": "perception.mln",
     "relative_yaw": "perception.mln",

@@ -58,7 +58,7 @@ ENTRY_POINT_GROUP = "robot_cell.perception"
 DEFAULT_DESCRIBER = "mln"  # the cell's perception unless its config names another
 
 _BUILTIN_MODULES = (
-    "perception.mln",
+    "perception.mln_describer",
     "perception.baselines.sift",
     "perception.baselines.brisk",
     "perception.baselines.orb",

@@ -11,13 +11,9 @@ import numpy as np
 import pytest
 
 from perception.exceptions import InvalidInputError
-from perception.mln import (
-    MLNDescriber,
-    MLNDescriptor,
-    learn_weights,
-    pseudo_log_likelihood,
-    relative_yaw,
-)
+from perception.mln import MLNDescriptor, relative_yaw
+from perception.mln_describer import MLNDescriber
+from perception.mln_weights import learn_weights, pseudo_log_likelihood
 from perception.segmentation import Background
 
 RED, BLUE, YELLOW, GREEN = (190, 45, 45), (45, 75, 190), (205, 185, 45), (45, 150, 65)

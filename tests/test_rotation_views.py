@@ -93,7 +93,8 @@ def test_points_go_to_the_face_of_the_box_they_lie_on():
 
 
 def test_box_views_round_trip_through_the_mln_descriptor():
-    from perception.mln import MLNDescriber, MLNDescriptor
+    from perception.mln import MLNDescriptor
+    from perception.mln_describer import MLNDescriber
 
     frames = synth.arrival_series(synth.plain((200, 30, 30)), (0.04, 0.03), n=2)
     d = MLNDescriber().describe(frames)
