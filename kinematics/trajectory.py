@@ -32,18 +32,29 @@ switches and segment joins.
 
 from __future__ import annotations
 
-import functools
 import math
 import operator
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
-from typing import Literal, NamedTuple
+from typing import Literal
 
 import numpy as np
 import ruckig
 from numpy.typing import ArrayLike, NDArray
 
 from kinematics.exceptions import TrajectoryError
+from kinematics.joint_trajectory import (
+    JointLimits,
+    LimitViolation,
+    Trajectory,
+    check_limits,
+    float_vector,
+)
+from kinematics.profiles import (
+    ChainEvaluator,
+    JointPhases,
+    PhaseTable,
+    TrajectoryState,
+    is_monotone,
+)
 
 __all__ = [
     "DEFAULT_DT",
@@ -60,534 +71,11 @@ __all__ = [
 
 DEFAULT_DT = 1.0 / 240.0  # [s] PyBullet's default simulation step, the cell's control period.
 
-# check_limits tolerance: a value counts as a violation when it exceeds its limit by more than
-# ATOL + RTOL * |limit|. Ruckig meets its limits to about 1e-12 relative; the closed-form sampling
-# adds a few ulps. Anything larger is a real violation.
-RTOL = 1e-9
-ATOL = 1e-12
 
 PassThrough = Literal["zero", "mean_velocity"]
 PASS_THROUGH_CHOICES: tuple[str, ...] = ("zero", "mean_velocity")
 # Mean-speed multiples tried at inner waypoints, in order (see plan_chain).
 PASS_THROUGH_SCALES: tuple[float, ...] = (3.0, 1.0)
-
-
-def _float_vector(value: object, size: int | None, name: str) -> NDArray[np.float64]:
-    try:
-        array = np.array(value, dtype=float, ndmin=1)
-    except (TypeError, ValueError) as error:
-        raise TrajectoryError("must be a vector of numbers", field=name, value=value) from error
-    if array.ndim != 1 or (size is not None and array.shape[0] != size):
-        want = f"({size},)" if size is not None else "(n,)"
-        raise TrajectoryError(f"must have shape {want}, not {array.shape}", field=name)
-    if np.any(np.isnan(array)):
-        raise TrajectoryError("must not contain NaN", field=name, value=array.tolist())
-    return array
-
-
-def _readonly(array: NDArray[np.float64]) -> NDArray[np.float64]:
-    array.setflags(write=False)
-    return array
-
-
-@dataclass(frozen=True)
-class JointLimits:
-    """Per-joint kinematic limits, in the joint order of the robot model.
-
-    Attributes:
-        q_min: Lower position limits [rad] (``-inf`` allowed for unbounded joints), shape (nq,).
-        q_max: Upper position limits [rad], ``> q_min``, shape (nq,).
-        v_max: Velocity limits [rad/s], finite and ``> 0``.
-        a_max: Acceleration limits [rad/s^2], finite and ``> 0``.
-        j_max: Jerk limits [rad/s^3], finite and ``> 0``.
-
-    Raises:
-        TrajectoryError: mismatched sizes, NaN, ``q_min >= q_max``, or a non-positive or infinite
-            velocity, acceleration or jerk limit (the error names the field and joint).
-    """
-
-    q_min: NDArray[np.float64]
-    q_max: NDArray[np.float64]
-    v_max: NDArray[np.float64]
-    a_max: NDArray[np.float64]
-    j_max: NDArray[np.float64]
-
-    def __post_init__(self) -> None:
-        q_min = _float_vector(self.q_min, None, "limits.q_min")
-        nq = q_min.shape[0]
-        if nq == 0:
-            raise TrajectoryError("must have at least one joint", field="limits.q_min")
-        for name in ("q_min", "q_max", "v_max", "a_max", "j_max"):
-            array = _float_vector(getattr(self, name), nq, f"limits.{name}")
-            if name in ("v_max", "a_max", "j_max"):
-                bad = np.flatnonzero(~(np.isfinite(array) & (array > 0.0)))
-                if bad.size:
-                    raise TrajectoryError(
-                        f"joint {int(bad[0])} limit must be finite and > 0",
-                        field=f"limits.{name}",
-                        value=float(array[bad[0]]),
-                    )
-            object.__setattr__(self, name, _readonly(array))
-        bad = np.flatnonzero(~(self.q_min < self.q_max))
-        if bad.size:
-            i = int(bad[0])
-            raise TrajectoryError(
-                f"joint {i} needs q_min < q_max",
-                field="limits.q_max",
-                value=(float(self.q_min[i]), float(self.q_max[i])),
-            )
-
-    @property
-    def nq(self) -> int:
-        """Number of joints."""
-        return int(self.q_min.shape[0])
-
-    @functools.cached_property
-    def _zeros(self) -> NDArray[np.float64]:
-        return _readonly(np.zeros(self.nq))
-
-    @functools.cached_property
-    def _state_bounds(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Lower and upper bounds, with tolerance, of the rows (q_start, q_goal, v_start,
-        a_start, v_goal) of a segment's boundary states."""
-        span = self.q_max - self.q_min
-        slack = RTOL * np.where(np.isfinite(span), span, 0.0)
-        v_tol = self.v_max * (1.0 + RTOL)
-        upper = np.stack(
-            [self.q_max + slack, self.q_max + slack, v_tol, self.a_max * (1.0 + RTOL), v_tol]
-        )
-        lower = np.stack(
-            [self.q_min - slack, self.q_min - slack, -v_tol, -self.a_max * (1.0 + RTOL), -v_tol]
-        )
-        # Finite bounds (unbounded joints get +-float max) so that Inf states fail the check.
-        big = np.finfo(float).max
-        return _readonly(np.maximum(lower, -big)), _readonly(np.minimum(upper, big))
-
-    @functools.cached_property
-    def _state_bounds_lists(self) -> tuple[list[list[float]], list[list[float]]]:
-        lower, upper = self._state_bounds
-        return lower.tolist(), upper.tolist()
-
-    @functools.cached_property
-    def _zeros_list(self) -> list[float]:
-        return [0.0] * self.nq
-
-    @functools.cached_property
-    def _j_max_list(self) -> list[float]:
-        return self.j_max.tolist()
-
-    @functools.cached_property
-    def _brake_free_lists(self) -> tuple[list[float], list[float]]:
-        """Speeds and accelerations below which Ruckig never brakes (see ``_may_brake``)."""
-        keep = 1.0 - _BRAKE_MARGIN
-        return (self.v_max * keep).tolist(), (self.a_max * keep).tolist()
-
-    @functools.cached_property
-    def _position_bounds(self) -> tuple[list[float], list[float]]:
-        """The position rows of :attr:`_state_bounds` as plain lists (for the extrema check)."""
-        lower, upper = self._state_bounds
-        return lower[0].tolist(), upper[0].tolist()
-
-    @classmethod
-    def from_model(cls, model: object) -> JointLimits:
-        """Limits of a :class:`kinematics.model.RobotModel` (its ``q_min`` ... ``j_max``)."""
-        return cls(model.q_min, model.q_max, model.v_max, model.a_max, model.j_max)
-
-    def scaled(
-        self, velocity: float = 1.0, acceleration: float = 1.0, jerk: float = 1.0
-    ) -> JointLimits:
-        """Copy with velocity, acceleration and jerk limits multiplied by factors in (0, 1]."""
-        for name, factor in (
-            ("velocity", velocity),
-            ("acceleration", acceleration),
-            ("jerk", jerk),
-        ):
-            if not 0.0 < factor <= 1.0:
-                raise TrajectoryError("scale factor must be in (0, 1]", field=name, value=factor)
-        return JointLimits(
-            self.q_min, self.q_max, self.v_max * velocity, self.a_max * acceleration,
-            self.j_max * jerk,
-        )  # fmt: skip
-
-
-class TrajectoryState(NamedTuple):
-    """Joint state at one instant: ``q`` [rad], ``qd`` [rad/s], ``qdd`` [rad/s^2],
-    ``qddd`` [rad/s^3], each shape (nq,) (or (N, nq) for N instants)."""
-
-    q: NDArray[np.float64]
-    qd: NDArray[np.float64]
-    qdd: NDArray[np.float64]
-    qddd: NDArray[np.float64]
-
-
-Evaluator = Callable[[NDArray[np.float64]], TrajectoryState]
-
-
-@dataclass(frozen=True, eq=False)
-class Trajectory:
-    """A joint trajectory sampled at the control period.
-
-    Attributes:
-        t: Sample times [s], shape (N,), starting at 0, strictly increasing.
-        q: Positions [rad], shape (N, nq).
-        qd: Velocities [rad/s], shape (N, nq).
-        qdd: Accelerations [rad/s^2], shape (N, nq).
-        qddd: Jerks [rad/s^3], shape (N, nq). At an instant where the jerk switches (a Ruckig
-            phase boundary) this is the jerk of the phase that starts there.
-        knot_times: Times [s] of the waypoints the trajectory passes (start, ..., end).
-        evaluator: Exact continuous-time evaluation, when the trajectory was built from an
-            analytic model (every planner here does); ``None`` for sample-only trajectories.
-    """
-
-    t: NDArray[np.float64]
-    q: NDArray[np.float64]
-    qd: NDArray[np.float64]
-    qdd: NDArray[np.float64]
-    qddd: NDArray[np.float64]
-    knot_times: tuple[float, ...] = ()
-    evaluator: Evaluator | None = field(default=None, repr=False)
-
-    def __post_init__(self) -> None:
-        t = np.asarray(self.t, dtype=float)
-        if t.ndim != 1 or t.shape[0] < 1:
-            raise TrajectoryError("must be a non-empty 1-D array", field="t")
-        if not np.all(np.isfinite(t)) or t[0] != 0.0 or np.any(np.diff(t) <= 0.0):
-            raise TrajectoryError("must start at 0 and increase strictly", field="t")
-        object.__setattr__(self, "t", _readonly(t))
-        shape = None
-        for name in ("q", "qd", "qdd", "qddd"):
-            array = np.asarray(getattr(self, name), dtype=float)
-            if array.ndim != 2 or array.shape[0] != t.shape[0]:
-                raise TrajectoryError(
-                    f"must have shape ({t.shape[0]}, nq), not {array.shape}", field=name
-                )
-            if shape is not None and array.shape != shape:
-                raise TrajectoryError(f"must have shape {shape}, not {array.shape}", field=name)
-            shape = array.shape
-            if not np.all(np.isfinite(array)):
-                raise TrajectoryError("must be finite", field=name)
-            object.__setattr__(self, name, _readonly(array))
-        object.__setattr__(self, "knot_times", tuple(float(k) for k in self.knot_times))
-
-    @property
-    def duration(self) -> float:
-        """Duration [s]."""
-        return float(self.t[-1])
-
-    @property
-    def nq(self) -> int:
-        """Number of joints."""
-        return int(self.q.shape[1])
-
-    def __len__(self) -> int:
-        return int(self.t.shape[0])
-
-    def sample(self, t: float | ArrayLike) -> TrajectoryState:
-        """State at time(s) ``t`` [s] in ``[0, duration]``.
-
-        Exact (closed form) when the trajectory has an evaluator; otherwise linear interpolation
-        between the stored samples.
-
-        Args:
-            t: A time or an array of times [s].
-
-        Returns:
-            A :class:`TrajectoryState`; arrays of shape (nq,) for a scalar ``t``, else (N, nq).
-
-        Raises:
-            TrajectoryError: a time outside ``[0, duration]`` or not finite.
-        """
-        times = np.asarray(t, dtype=float)
-        scalar = times.ndim == 0
-        times = np.atleast_1d(times)
-        slack = 1e-9 * max(1.0, self.duration)
-        if (
-            not np.all(np.isfinite(times))
-            or np.any(times < -slack)
-            or np.any(times > self.duration + slack)
-        ):
-            raise TrajectoryError(
-                f"sample time must be within [0, {self.duration:.6g}] s", field="t", value=t
-            )
-        times = np.clip(times, 0.0, self.duration)
-        if self.evaluator is not None:
-            state = self.evaluator(times)
-        else:
-            state = TrajectoryState(
-                *(
-                    np.stack([np.interp(times, self.t, a[:, i]) for i in range(self.nq)], axis=1)
-                    for a in (self.q, self.qd, self.qdd, self.qddd)
-                )
-            )
-        if scalar:
-            return TrajectoryState(*(a[0] for a in state))
-        return state
-
-    @classmethod
-    def from_evaluator(
-        cls, evaluator: Evaluator, duration: float, dt: float, knot_times: Sequence[float] = ()
-    ) -> Trajectory:
-        """Sample an exact evaluator on the grid ``0, dt, 2 dt, ...``, ending exactly at
-        ``duration`` (the last interval is shorter than ``dt`` unless ``duration`` is a multiple
-        of ``dt``)."""
-        # A positive duration always gets its end sample, however short (Ruckig returns
-        # durations like 1e-244 for a start acceleration that small): the grid is then (0, T).
-        n = max(int(math.ceil(duration / dt - 1e-9)), 1 if duration > 0 else 0)
-        times = np.arange(n + 1, dtype=float) * dt
-        times[-1] = duration  # exact end, free of the rounding in n * dt
-        state = evaluator(times)
-        return cls(times, *state, knot_times=tuple(knot_times), evaluator=evaluator)
-
-
-class LimitViolation(NamedTuple):
-    """One sample of one joint beyond one limit.
-
-    Attributes:
-        kind: ``"position"``, ``"velocity"``, ``"acceleration"`` or ``"jerk"``.
-        joint: Joint index (model order).
-        index: Sample index.
-        time: Sample time [s].
-        value: The offending value (position, or signed velocity/acceleration/jerk).
-        limit: The bound it crossed (``q_min`` or ``q_max`` for positions, ``+-v_max`` ...).
-        excess: How far beyond the bound, in the quantity's unit, ``> 0``.
-    """
-
-    kind: str
-    joint: int
-    index: int
-    time: float
-    value: float
-    limit: float
-    excess: float
-
-
-def check_limits(
-    trajectory: Trajectory, limits: JointLimits, rtol: float = RTOL, atol: float = ATOL
-) -> list[LimitViolation]:
-    """Every sample of every joint that breaks a position, velocity, acceleration or jerk limit.
-
-    A value ``x`` violates a limit ``L`` when it lies beyond it by more than ``atol + rtol |L|``
-    (for positions, ``rtol`` scales the joint range). Jerk is the trajectory's own ``qddd``
-    (exact from the planner), not a finite difference.
-
-    Args:
-        trajectory: The trajectory to check.
-        limits: The limits, same joint count.
-        rtol: Relative tolerance (default :data:`RTOL`).
-        atol: Absolute tolerance (default :data:`ATOL`).
-
-    Returns:
-        The violations, ordered by kind, then joint, then sample; empty when there are none.
-
-    Raises:
-        TrajectoryError: the joint counts differ.
-    """
-    if trajectory.nq != limits.nq:
-        raise TrajectoryError(
-            f"trajectory has {trajectory.nq} joints but the limits have {limits.nq}",
-            field="limits",
-        )
-    violations: list[LimitViolation] = []
-    span = np.where(np.isfinite(limits.q_max - limits.q_min), limits.q_max - limits.q_min, 0.0)
-    pos_tol = atol + rtol * span
-    for name, values, lower, upper, tol in (
-        ("position", trajectory.q, limits.q_min, limits.q_max, pos_tol),
-        ("velocity", trajectory.qd, -limits.v_max, limits.v_max, atol + rtol * limits.v_max),
-        ("acceleration", trajectory.qdd, -limits.a_max, limits.a_max, atol + rtol * limits.a_max),
-        ("jerk", trajectory.qddd, -limits.j_max, limits.j_max, atol + rtol * limits.j_max),
-    ):
-        below = lower - values
-        above = values - upper
-        bad_rows, bad_joints = np.nonzero((below > tol) | (above > tol))
-        for row, joint in sorted(zip(bad_rows.tolist(), bad_joints.tolist(), strict=True),
-                                 key=lambda rj: (rj[1], rj[0])):  # fmt: skip
-            is_low = below[row, joint] > tol[joint]
-            violations.append(
-                LimitViolation(
-                    kind=name,
-                    joint=joint,
-                    index=row,
-                    time=float(trajectory.t[row]),
-                    value=float(values[row, joint]),
-                    limit=float(lower[joint] if is_low else upper[joint]),
-                    excess=float(below[row, joint] if is_low else above[row, joint]),
-                )
-            )
-    return violations
-
-
-# --------------------------------------------------------------------------------------------
-# Closed-form evaluation of Ruckig profiles
-
-
-_EPS_V = 1e-12  # [rad/s] velocity residue treated as zero by the extrema fast path
-_EPS_A = 1e-9  # [rad/s^2] acceleration residue treated as zero by the extrema fast path
-
-
-def _is_monotone(v: list[float], a: list[float]) -> bool:
-    """Whether the boundary states prove the motion monotone (extremes at its two ends).
-
-    If no boundary velocity is negative, a dip below zero needs an interior velocity minimum,
-    i.e. an acceleration crossing from - to + inside a phase (it is linear there); without one
-    the motion is monotone. Likewise mirrored. Ruckig leaves ~1e-15 residues at the ends
-    (v = -3e-16, a = 1e-17 at rest), so signs are judged with the tolerances EPS_V, EPS_A; what
-    they can hide is a motion below EPS_V * duration + EPS_A^2 / (2 j), far below RTOL. This is
-    the common case, and it needs neither positions nor phase durations.
-    """
-    if min(v) >= -_EPS_V:
-        previous = a[0]
-        for current in a:
-            if previous < -_EPS_A and current > _EPS_A:
-                return False
-            previous = current
-        return True
-    if max(v) <= _EPS_V:
-        previous = a[0]
-        for current in a:
-            if previous > _EPS_A and current < -_EPS_A:
-                return False
-            previous = current
-        return True
-    return False
-
-
-class _JointPhases(NamedTuple):
-    """One joint's solved motion as plain lists: phase durations ``t`` and jerks ``j`` (n each),
-    and the states ``p``, ``v``, ``a`` at the n + 1 phase boundaries.
-
-    Plain Python on purpose: for 7 joints and ~8 phases, list arithmetic is several times faster
-    than numpy's per-call overhead, and this runs inside every timed segment calculation.
-    """
-
-    t: list[float]
-    j: list[float]
-    p: list[float]
-    v: list[float]
-    a: list[float]
-
-    @staticmethod
-    def from_profile(profile: ruckig.Profile, may_brake: bool) -> _JointPhases:
-        """Read one joint's Ruckig profile; ``may_brake=False`` (a start at rest, which never
-        needs a brake pre-trajectory) skips reading the brake profile."""
-        brake = profile.brake if may_brake else None
-        if brake is not None and brake.duration > 0.0:  # the start state had to be braked
-            p, v, a = brake.p, brake.v, brake.a
-            return _JointPhases(
-                [*brake.t, *profile.t],
-                [*brake.j, *profile.j],
-                [p[0], p[1], *profile.p],
-                [v[0], v[1], *profile.v],
-                [a[0], a[1], *profile.a],
-            )
-        return _JointPhases(profile.t, profile.j, profile.p, profile.v, profile.a)
-
-    def position_range(self) -> tuple[float, float]:
-        """Exact minimum and maximum position over the motion.
-
-        Extremes lie at phase boundaries or where the velocity ``v + a tau + j tau^2 / 2``
-        crosses zero inside a phase: either its sign differs at the two ends, or the
-        acceleration (linear in the phase) crosses zero inside and the velocity extreme there
-        has the other sign. (Ruckig 0.19.4's own ``position_extrema`` misses extremes inside
-        constant-acceleration phases, so it is not used.)
-        """
-        if _is_monotone(self.v, self.a):
-            return min(self.p), max(self.p)
-        return self._phase_range()
-
-    def _phase_range(self) -> tuple[float, float]:
-        p, v, a = self.p, self.v, self.a
-        low, high = min(p), max(p)
-        v0, a0 = v[0], a[0]
-        # zip: phase k's duration, jerk, start position and end velocity/acceleration.
-        for d, jk, pk, v1, a1 in zip(self.t, self.j, p, v[1:], a[1:]):  # noqa: B905
-            crossing = (v0 < 0.0) != (v1 < 0.0)
-            if not crossing and (a0 < 0.0) != (a1 < 0.0) and jk != 0.0:
-                crossing = (v0 - a0 * a0 / (2.0 * jk) < 0.0) != (v0 + v1 < 0.0)
-            if crossing:
-                if jk == 0.0:
-                    roots = (-v0 / a0,) if a0 != 0.0 else ()
-                else:
-                    disc = a0 * a0 - 2.0 * jk * v0
-                    root = math.sqrt(disc) if disc > 0.0 else 0.0
-                    roots = ((-a0 + root) / jk, (-a0 - root) / jk)
-                for tau in roots:
-                    if 0.0 < tau < d:
-                        x = pk + tau * (v0 + tau * (a0 / 2.0 + tau * jk / 6.0))
-                        low, high = min(low, x), max(high, x)
-            v0, a0 = v1, a1
-        return low, high
-
-
-class _PhaseTable:
-    """Piecewise-constant-jerk motion of every joint: phase start times and start states.
-
-    For joint ``i`` and phase ``k`` starting at ``start[i, k]`` with state ``(p, v, a)`` and jerk
-    ``j``, the motion at ``tau = t - start`` is ``p + v tau + a tau^2/2 + j tau^3/6`` (Ruckig's
-    ``integrate``). Start times are absolute (the segment's offset within its chain added).
-    """
-
-    def __init__(self, start, p, v, a, j) -> None:
-        self.start, self.p, self.v, self.a, self.j = start, p, v, a, j
-
-    @classmethod
-    def from_phases(cls, phases: Sequence[_JointPhases], t_offset: float) -> _PhaseTable:
-        """Stack per-joint phase lists; shorter ones (no brake) are padded at the end with
-        zero-length copies of the final state, which are never selected."""
-        width = max(len(ph.t) for ph in phases) + 1  # phases + the held final state
-        start = np.empty((len(phases), width))
-        p, v, a, j = (np.empty((len(phases), width)) for _ in range(4))
-        for i, ph in enumerate(phases):
-            n = len(ph.t)
-            start[i, 0] = t_offset
-            start[i, 1 : n + 1] = np.cumsum(ph.t) + t_offset
-            start[i, n + 1 :] = start[i, n]
-            p[i, : n + 1], v[i, : n + 1], a[i, : n + 1] = ph.p, ph.v, ph.a
-            p[i, n + 1 :], v[i, n + 1 :], a[i, n + 1 :] = ph.p[-1], ph.v[-1], ph.a[-1]
-            j[i, :n] = ph.j
-            j[i, n:] = 0.0
-        return cls(start, p, v, a, j)
-
-    @classmethod
-    def at_rest(cls, q: NDArray[np.float64], t_offset: float) -> _PhaseTable:
-        """A joint configuration held still (a zero-length segment)."""
-        column = np.zeros((q.shape[0], 1))
-        return cls(column + t_offset, q[:, None].copy(), column, column.copy(), column.copy())
-
-    def __call__(self, times: NDArray[np.float64]) -> TrajectoryState:
-        # Phase index per joint and time: the last phase starting at or before t (Ruckig's
-        # upper_bound, so at a switching instant the phase that starts there, and zero-length
-        # phases are skipped). Counting by broadcasting evaluates every joint in one pass.
-        k = np.count_nonzero(self.start[:, :, None] <= times[None, None, :], axis=1) - 1
-        np.maximum(k, 0, out=k)
-        tau = times[None, :] - np.take_along_axis(self.start, k, axis=1)
-        p, v, a, j = (np.take_along_axis(x, k, axis=1) for x in (self.p, self.v, self.a, self.j))
-        return TrajectoryState(
-            (p + tau * (v + tau * (a / 2.0 + tau * j / 6.0))).T,
-            (v + tau * (a + tau * j / 2.0)).T,
-            (a + tau * j).T,
-            np.ascontiguousarray(j.T),
-        )
-
-
-class _ChainEvaluator:
-    """Exact evaluation of consecutive segments: each time goes to the segment it falls in."""
-
-    def __init__(self, tables: Sequence[_PhaseTable], knot_times: NDArray[np.float64]) -> None:
-        self.tables = list(tables)
-        self.knot_times = knot_times
-
-    def __call__(self, times: NDArray[np.float64]) -> TrajectoryState:
-        # A knot time belongs to the segment that starts there (its state equals the previous
-        # segment's end state; the jerk is the new segment's).
-        which = np.searchsorted(self.knot_times[1:-1], times, side="right")
-        nq = self.tables[0].start.shape[0]
-        out = [np.empty((times.shape[0], nq)) for _ in range(4)]
-        for s, table in enumerate(self.tables):
-            mask = which == s
-            if mask.any():
-                for target, part in zip(out, table(times[mask]), strict=True):
-                    target[mask] = part
-        return TrajectoryState(*out)
 
 
 # --------------------------------------------------------------------------------------------
@@ -638,7 +126,7 @@ def _check_dt(dt: float) -> float:
 
 
 def _state(value: object, nq: int, name: str) -> NDArray[np.float64]:
-    array = _float_vector(value, nq, name)
+    array = float_vector(value, nq, name)
     if not np.all(np.isfinite(array)):
         raise TrajectoryError("must be finite", field=name, value=array.tolist())
     return array
@@ -716,15 +204,12 @@ def _calculate_with_shaved_limits(
     raise TrajectoryError(f"Ruckig found no trajectory: {message[:300]}", field="q_goal")
 
 
-_BRAKE_MARGIN = 1e-6  # relative: start states this close to a limit may get a Ruckig brake
-
-
 def _may_brake(v_start: list[float], a_start: list[float], limits: JointLimits) -> bool:
     """Whether Ruckig may prepend a brake pre-trajectory for this (validated) start state.
 
     Ruckig brakes when ``|a| > a_max``, ``|v| > v_max`` or ``|v + a|a|/(2 j)| > v_max``.
     Validation allows these up to a relative 1e-9 (rounding), so only a start within
-    ``_BRAKE_MARGIN`` of a threshold can be braked; only then are the brake profiles read.
+    ``BRAKE_MARGIN`` of a threshold can be braked; only then are the brake profiles read.
     """
     v_keep, a_keep = limits._brake_free_lists
     if any(map(operator.gt, map(abs, v_start), v_keep)):
@@ -815,21 +300,21 @@ class Segment:
         self._profiles = profiles  # Ruckig's per-joint profiles, or None for a zero-length motion
         self._may_brake = may_brake
         self._q_rest = np.asarray(q_rest, dtype=float) if profiles is None else q_rest
-        self._table: _PhaseTable | None = None
+        self._table: PhaseTable | None = None
         self.duration = duration
         self.t_offset = t_offset
 
-    def _phases(self) -> list[_JointPhases]:
-        return [_JointPhases.from_profile(pr, self._may_brake) for pr in self._profiles]
+    def _phases(self) -> list[JointPhases]:
+        return [JointPhases.from_profile(pr, self._may_brake) for pr in self._profiles]
 
     @property
-    def table(self) -> _PhaseTable:
+    def table(self) -> PhaseTable:
         """The closed-form description for sampling (built on first use)."""
         if self._table is None:
             if self._profiles is None:
-                self._table = _PhaseTable.at_rest(self._q_rest, self.t_offset)
+                self._table = PhaseTable.at_rest(self._q_rest, self.t_offset)
             else:
-                self._table = _PhaseTable.from_phases(self._phases(), self.t_offset)
+                self._table = PhaseTable.from_phases(self._phases(), self.t_offset)
         return self._table
 
     def position_range(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -892,15 +377,15 @@ def compute_segment(
     q_low, q_high = limits._position_bounds
     for i, profile in enumerate(profiles):
         if may_brake and profile.brake.duration > 0.0:
-            low, high = _JointPhases.from_profile(profile, True).position_range()
+            low, high = JointPhases.from_profile(profile, True).position_range()
         else:
             p, v, a = profile.p, profile.v, profile.a
-            if _is_monotone(v, a):
+            if is_monotone(v, a):
                 # Extremes at the ends; Ruckig's end point (not q_goal: it can differ by ~1e-8
                 # when arriving with a velocity) is what the samples will show.
                 low, high = (p[0], p[-1]) if p[0] <= p[-1] else (p[-1], p[0])
             else:
-                low, high = _JointPhases(profile.t, profile.j, p, v, a)._phase_range()
+                low, high = JointPhases(profile.t, profile.j, p, v, a)._phase_range()
         if low < q_low[i] or high > q_high[i]:
             culprit = "v_start" if v_start_[i] != 0.0 else "v_goal"
             raise TrajectoryError(
@@ -1094,5 +579,5 @@ def plan_chain(
                 best, best_duration = flowing, total
         segments = best
     knots = np.concatenate([[0.0], np.cumsum([s.duration for s in segments])])
-    evaluator = _ChainEvaluator([s.table for s in segments], knots)
+    evaluator = ChainEvaluator([s.table for s in segments], knots)
     return Trajectory.from_evaluator(evaluator, float(knots[-1]), dt, tuple(knots))
