@@ -17,9 +17,13 @@ The summary's figures: ``median_cycle_s`` and ``cycle_s_median`` (by reorientati
 perceive, plan, pick, transfer, place and camera 2's verdict, in simulated seconds;
 ``planning_ms_median`` is per planner call (wall clock; ``planning_cpu_ms_median`` on CPU time);
 ``window_accuracy`` is the true success rate over the last 100 parts after each part;
-``executed_over_planned`` is, per attempt, the cycle time over the planned durations of every
-trajectory it executed (``executed_over_reorientation_plan``: over the reorientation plan's own
-duration, without the motions home); ``phase_sim_s`` is the sim time spent in each state.
+``executed_over_planned`` is, per attempt, the cycle time over its plan's planned duration (the
+plan is the whole cycle's motion: from the arm's configuration at planning to the pick, the
+place and back to the start pose, a regrasp's second leg added; retries, recoveries and waits
+are what it does not contain); ``cycle_breakdown_s`` says where the cycles' seconds go (mean per
+cycle: each motion kind, ``regrasp_*`` a regrasp's second leg, ``retry_*`` and ``recovery_*``
+motions the plan did not contain, ``grip`` the tool closing, ``wait`` the rest);
+``phase_sim_s`` is the sim time spent in each state.
 Scored on ground truth only: ``execution_success`` (of the attempts whose commanded rotation was
 right, the share where the part ended right; an aborted attempt ends wrong), ``parts_lost``
 (parts neither in the reject bin nor taken away when their cycle ended), ``by_part`` (per part
@@ -440,11 +444,10 @@ class CellRun:
             "median_cycle_s": median(rec.cycle_s),
             "cycle_s_median": {k: median(v) for k, v in rec.cycle_by_kind.items()},
             "planning_ms_median": median(rec.planning_ms),
-            # Per attempt, cycle time over the planned durations of every trajectory it
-            # executed (the homes and recoveries included); and over the reorientation plan's
-            # duration only (what executed_over_planned counted before).
+            # Per attempt, cycle time over its plan's planned duration (the plan holds every
+            # motion of the cycle, its return to the start pose included).
             "executed_over_planned": median(rec.exec_over_planned),
-            "executed_over_reorientation_plan": median(rec.exec_over_plan),
+            "cycle_breakdown_s": rec.cycle_breakdown(),
             "cycles": rec.attempt_cycles,
             # Where the simulated time goes: each state's handler, and of the motions, the
             # planned trajectories, their execution and the settling after them.

@@ -33,7 +33,7 @@ class FakeRecorder:
     def event(self, kind, **data):
         self.events.append((kind, data))
 
-    def cycle(self, part, kind, cycle_s, trajectory_s=0.0):
+    def cycle(self, part, kind, cycle_s, trajectory_s=0.0, breakdown=None):
         self.events.append(("cycle", {"kind": kind}))
 
     def part_done(self, part, outcome, lost=False):
@@ -57,6 +57,7 @@ class FakeMotion:
 
     labels = {}
     trajectory_s = 0.0
+    motion_s = {}
 
     def __init__(self, **results):
         self.results = results
@@ -410,3 +411,14 @@ def test_home_lifts_first_when_the_planner_finds_home_blocked_and_holds_when_all
     out = ex.home()
     assert out.status is MotionStatus.ABORTED and controller.run == []  # no bare joint move
     assert rec.kinds() == ["home_blocked"]
+
+
+def test_cycle_breakdown_is_the_attempts_share_and_the_rest_is_waiting():
+    from cell.cycle.phases.validate import cycle_breakdown
+
+    before = {"approach": 1.0, "return": 2.0}
+    now = {"approach": 1.5, "return": 2.75, "transfer": 1.0, "grip": 0.0}
+    out = cycle_breakdown(now, before, 2.5)
+    # Only what moved in this attempt, by kind; the cycle's remaining seconds are waits.
+    assert out == {"approach": 0.5, "return": 0.75, "transfer": 1.0, "wait": 0.25}
+    assert cycle_breakdown(now, now, 0.5) == {"wait": 0.5}

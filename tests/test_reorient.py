@@ -26,6 +26,7 @@ from kinematics.reorient import (
     LIFT,
     PLACE,
     RETREAT,
+    RETURN,
     TRANSFER,
     PartBox,
     PickPlacePlan,
@@ -100,17 +101,22 @@ def panda():
 def check_plan(s: Setup, plan: PickPlacePlan, q_start: np.ndarray) -> None:
     """Properties every plan must have: continuity, limits, waypoint accuracy, no collision."""
     kinds = [m.kind for m in plan.motions]
-    assert kinds == [APPROACH, GRASP, LIFT, TRANSFER, PLACE, RETREAT]
-    assert [m.tool_action for m in plan.motions] == [None, "attach", None, None, "detach", None]
+    # The plan is the whole cycle: it ends back at home, where the next cycle starts.
+    assert kinds == [APPROACH, GRASP, LIFT, TRANSFER, PLACE, RETREAT, RETURN]
+    assert [m.tool_action for m in plan.motions] == [None, "attach", None, None, "detach"] + [
+        None
+    ] * 2
+    np.testing.assert_allclose(plan.motions[-1].trajectory.q[-1], s.model.q_home, atol=1e-9)
     q = q_start
     for motion in plan.motions:
         trajectory = motion.trajectory
         np.testing.assert_allclose(trajectory.q[0], q, atol=1e-9)
         assert check_limits(trajectory, s.limits) == []
         # Every waypoint reaches its target pose by FK to 1 mm (and 1 mrad-ish).
-        T = s.model.fk(trajectory.q[-1])
-        assert np.linalg.norm(T[:3, 3] - motion.T_world_tool_goal[:3, 3]) < 1e-3
-        assert rotation_distance(T[:3, :3], motion.T_world_tool_goal[:3, :3]) < 2e-3
+        if motion.kind != RETURN:  # the return has a joint goal: home
+            T = s.model.fk(trajectory.q[-1])
+            assert np.linalg.norm(T[:3, 3] - motion.T_world_tool_goal[:3, 3]) < 1e-3
+            assert rotation_distance(T[:3, :3], motion.T_world_tool_goal[:3, :3]) < 2e-3
         assert np.allclose(trajectory.qd[-1], 0, atol=1e-9)
         for qs in trajectory.q[::3]:
             assert not s.collision.in_collision(qs)
@@ -245,7 +251,8 @@ def test_reject_drops_into_the_bin(panda):
 
 def test_plan_to_home(panda):
     plan = panda.plan(rpy_to_matrix([0, 0, 0.5]))
-    motion = panda.planner.plan_to_home(plan.q_end)
+    q_retreat = plan.motions[-2].trajectory.q[-1]  # where the plan's own return starts
+    motion = panda.planner.plan_to_home(q_retreat)
     np.testing.assert_allclose(motion.trajectory.q[-1], panda.model.q_home, atol=1e-9)
     assert check_limits(motion.trajectory, panda.limits) == []
     q_table = (

@@ -26,6 +26,7 @@ from kinematics.reorient import (
     LIFT,
     PLACE,
     RETREAT,
+    RETURN,
     TRANSFER,
     PartBox,
     PlacementSite,
@@ -89,9 +90,13 @@ def s():
 
 def check_gripper_plan(s: Setup, plan, q_start, box: PartBox) -> None:
     kinds = [m.kind for m in plan.motions]
-    assert kinds == [APPROACH, GRASP, LIFT, TRANSFER, PLACE, RETREAT]
+    # The plan is the whole cycle: it ends back at home, where the next cycle starts.
+    assert kinds == [APPROACH, GRASP, LIFT, TRANSFER, PLACE, RETREAT, RETURN]
     # Gripper: "attach" closes the fingers (Tool.grip), "detach" opens them (Tool.release).
-    assert [m.tool_action for m in plan.motions] == [None, "attach", None, None, "detach", None]
+    assert [m.tool_action for m in plan.motions] == [None, "attach", None, None, "detach"] + [
+        None
+    ] * 2
+    np.testing.assert_allclose(plan.motions[-1].trajectory.q[-1], s.model.q_home, atol=1e-9)
     q = q_start
     for motion in plan.motions:
         trajectory = motion.trajectory
@@ -99,9 +104,10 @@ def check_gripper_plan(s: Setup, plan, q_start, box: PartBox) -> None:
         assert check_limits(trajectory, s.limits) == []  # every sample within the limits
         assert np.all(trajectory.q >= s.model.q_min - 1e-9)
         assert np.all(trajectory.q <= s.model.q_max + 1e-9)
-        T = s.model.fk(trajectory.q[-1])
-        assert np.linalg.norm(T[:3, 3] - motion.T_world_tool_goal[:3, 3]) < 1e-3
-        assert rotation_distance(T[:3, :3], motion.T_world_tool_goal[:3, :3]) < 2e-3
+        if motion.kind != RETURN:  # the return has a joint goal: home
+            T = s.model.fk(trajectory.q[-1])
+            assert np.linalg.norm(T[:3, 3] - motion.T_world_tool_goal[:3, 3]) < 1e-3
+            assert rotation_distance(T[:3, :3], motion.T_world_tool_goal[:3, :3]) < 2e-3
         for qs in trajectory.q[::3]:
             # The open fingers (and the rest of the arm) keep clear of table, belt and pedestal.
             hits = s.collision.contacts(qs)

@@ -81,6 +81,17 @@ def _check_consistent(summary, events, parts):
     if verdicts:
         assert summary["verdict_ms_median"] > 0
     assert set(summary["limit_violations_by_kind"]) == {"position", "velocity", "acceleration"}
+    # Where each cycle's seconds go adds up to the cycle; the plan is the whole cycle: a cycle
+    # with no retry or recovery motion takes its plan's duration (the motors track it to the
+    # sample, nothing waits), so executed over planned is 1 there.
+    for c in summary["cycles"]:
+        assert sum(c["breakdown_s"].values()) == pytest.approx(c["cycle_s"], abs=2e-3)
+        unplanned = [k for k in c["breakdown_s"] if k.startswith(("retry", "recovery"))]
+        if not unplanned:
+            assert c["cycle_s"] == pytest.approx(c["planned_s"], abs=0.05), c
+    if summary["cycles"]:
+        mean_cycle = sum(c["cycle_s"] for c in summary["cycles"]) / len(summary["cycles"])
+        assert sum(summary["cycle_breakdown_s"].values()) == pytest.approx(mean_cycle, abs=2e-3)
     for e in events:
         if e["event"] == "rejected":
             assert e["data"]["reason"], "a reject says why"

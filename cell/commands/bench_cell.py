@@ -5,9 +5,11 @@ Runs the cell headless (cameras included) on a fresh memory and reports the real
 machine does not distort), the median cycle time in simulated seconds by reorientation kind (0,
 90 and 180 degrees of face change, from ground truth), the median planning time of a plan call
 (wall clock, and ``planning_cpu_ms_median`` on CPU time), the limit violations of every
-commanded joint sample (positions, velocities, accelerations), and the executed cycle time over
-the planned trajectory time. A cycle is one attempt: perceive, plan, pick, transfer, place and
-camera 2's verdict.
+commanded joint sample (positions, velocities, accelerations), the executed cycle time over the
+plan's planned duration (``executed_over_planned``; the plan holds the whole cycle's motion, its
+return to the start pose included) and where the cycles' seconds go (``cycle_breakdown_s``, mean
+per cycle by motion kind, and waits). A cycle is one attempt: perceive, plan, pick, transfer,
+place and camera 2's verdict.
 
 Scored on ground truth (never fed back): ``execution_success`` (of the attempts whose commanded
 rotation was right, the share where the part ended right), ``parts_lost`` (parts neither in the
@@ -66,7 +68,7 @@ def main(args: argparse.Namespace) -> int:
         "planning_cpu_ms_median": summary["planning_cpu_ms_median"],
         "limit_violations": summary["limit_violations"],
         "executed_over_planned": summary["executed_over_planned"],
-        "executed_over_reorientation_plan": summary["executed_over_reorientation_plan"],
+        "cycle_breakdown_s": summary["cycle_breakdown_s"],
         "phase_sim_s": summary["phase_sim_s"],
         "parts": summary["parts"],
         "true_successes": summary["true_successes"],

@@ -59,6 +59,8 @@ class PartContext:
         t_released: Sim time the part was last let go of on the place station [s].
         trajectory_s_at_attempt: The executor's executed trajectory time when the current
             attempt began [s] (the attempt's trajectory time is the difference at its verdict).
+        motion_s_at_attempt: The executor's sim time per motion kind when the current attempt
+            began [s] (the attempt's cycle breakdown is the difference at its verdict).
         frames: Camera 1's arrival series.
         views: The arrival views' frames by view name (oblique cameras, the camera below the
             belt), taken with camera 1's series (:func:`cell.cycle.phases.arrive.capture_arrival`).
@@ -96,6 +98,7 @@ class PartContext:
     t_validated: float = 0.0
     t_released: float = float("-inf")
     trajectory_s_at_attempt: float = 0.0
+    motion_s_at_attempt: dict[str, float] = field(default_factory=dict)
     frames: list = field(default_factory=list)
     views: dict = field(default_factory=dict)
     strip: list[np.ndarray] = field(default_factory=list)

@@ -12,6 +12,7 @@ a :class:`~cell.cycle.ports.MotionStatus`.
 
 from __future__ import annotations
 
+import contextlib
 import time
 from collections.abc import Callable
 from typing import Any, NamedTuple
@@ -135,6 +136,10 @@ class PlannedMotionExecutor:
         self.checked = CheckedMotions(model, limits, planner, ik, self.collision, recorder)
         self.labels = {}
         self.t_released = float("-inf")  # sim time of the last release [s]
+        # Sim time spent in each kind of motion so far [s] (``approach``, ``retreat``,
+        # ``regrasp_home`` ...; ``grip`` for the tool's own closing): each attempt's share of it
+        # is its cycle breakdown (``cycle_breakdown_s`` in the summary).
+        self.motion_s: dict[str, float] = {}
 
     # ------------------------------------------------------------------ the one loop
 
@@ -155,6 +160,7 @@ class PlannedMotionExecutor:
         part: PartContext | None = None,
         contacts: bool = True,
         record: bool = True,
+        label: str = "",
     ) -> ExecOutcome:
         """Run ``motions`` in order, switching the tool at the end of each.
 
@@ -166,6 +172,8 @@ class PlannedMotionExecutor:
                 none is injected (only the transfer injects a failing vacuum).
             contacts: Put the arm's contacts into the ``tracking_error`` event.
             record: Write the ``tracking_error`` event at all.
+            label: Prefix of the motions' kinds in :attr:`motion_s` (``"regrasp"``: a
+                regrasp's second leg; ``"recovery"``: a recovery's motions).
         """
         grip = None
         try:
@@ -174,9 +182,11 @@ class PlannedMotionExecutor:
                 if watched(motion):
                     at = self.faults.vacuum_fails_at(part, motion) if part is not None else None
                     watch = self._watch_hold(at)
-                self.controller.execute(motion.trajectory, watch)
+                with self._timed(f"{label}_{motion.kind}" if label else motion.kind):
+                    self.controller.execute(motion.trajectory, watch)
                 if motion.tool_action == "attach":
-                    grip = self.tool.grip(list(self.world.parts))
+                    with self._timed("grip"):
+                        grip = self.tool.grip(list(self.world.parts))
                     if not grip.success:
                         return ExecOutcome(MotionStatus.MISSED, grip)
                 elif motion.tool_action == "detach":
@@ -185,7 +195,7 @@ class PlannedMotionExecutor:
         except PartDroppedError as error:
             self.tool.release()
             self.world.wait(0.8)
-            self.home()
+            self.home(label="recovery")
             return ExecOutcome(MotionStatus.DROPPED, grip, str(error))
         except TrackingError as error:
             if record:
@@ -199,6 +209,16 @@ class PlannedMotionExecutor:
             return ExecOutcome(MotionStatus.ABORTED, grip, str(error))
         return ExecOutcome(MotionStatus.DONE, grip)
 
+    @contextlib.contextmanager
+    def _timed(self, kind: str):
+        """Adds the sim time spent inside the block to ``motion_s[kind]`` (a motion that
+        raises counts up to where it stopped)."""
+        t0 = self.world.sim_time
+        try:
+            yield
+        finally:
+            self.motion_s[kind] = self.motion_s.get(kind, 0.0) + self.world.sim_time - t0
+
     def _watch_hold(self, inject_at: int | None):
         def watch(k: int) -> None:
             if inject_at is not None and k == inject_at:
@@ -208,7 +228,7 @@ class PlannedMotionExecutor:
 
         return watch
 
-    def home(self, record: bool = True) -> ExecOutcome:
+    def home(self, record: bool = True, label: str = "") -> ExecOutcome:
         """Back to the home configuration by a collision-checked Ruckig motion.
 
         The planner's motion home (direct, or raised first) is tried first; when both collide
@@ -231,7 +251,7 @@ class PlannedMotionExecutor:
                         "home_blocked", reasons=getattr(error, "reasons", str(error))
                     )
                 return ExecOutcome(MotionStatus.ABORTED, None, "the way home is blocked")
-            outcome = self.execute_motions([lift], record=record)
+            outcome = self.execute_motions([lift], record=record, label=label)
             if outcome.status is not MotionStatus.DONE:
                 return outcome
             try:
@@ -240,7 +260,7 @@ class PlannedMotionExecutor:
                 if record:
                     self.recorder.event("home_blocked", reasons="blocked after the lift")
                 return ExecOutcome(MotionStatus.ABORTED, None, "the way home is blocked")
-        return self.execute_motions([motion], record=record)
+        return self.execute_motions([motion], record=record, label=label)
 
     def plan(self, part: PartContext) -> PlanOutcome:
         from kinematics.exceptions import KinematicsError, NoFeasiblePlanError
@@ -284,7 +304,7 @@ class PlannedMotionExecutor:
                     "grip", success=False, reason="no clear way back up", retry=True
                 )
                 return MotionResult(MotionStatus.MISSED, "no clear way back up")
-            outcome = self.execute_motions([up, grasp])
+            outcome = self.execute_motions([up, grasp], label="retry")
         else:
             outcome = self.execute_motions(grasp_motions)
         if outcome.status is MotionStatus.ABORTED:
@@ -306,16 +326,14 @@ class PlannedMotionExecutor:
         from kinematics.exceptions import KinematicsError
         from perception.exceptions import PerceptionError
 
-        outcome = self.execute_motions(
-            motions_between(part.plan, "place", None),
-            watched=lambda m: m.tool_action == "detach",
-        )
+        done = motions_between(part.plan, "place", None)
+        outcome = self.execute_motions(done, watched=lambda m: m.tool_action == "detach")
         if outcome.status is not MotionStatus.DONE:
             return MotionResult(outcome.status, outcome.reason)
         plan = part.plan
         if plan.needs_regrasp:
             # Leg 2 of a regrasp: re-measure with camera 2, plan the rest, execute it whole.
-            outcome = self.home()
+            outcome = self.home_unless_returned(plan.motions, "regrasp")
             if outcome.status is not MotionStatus.DONE:
                 return MotionResult(outcome.status, outcome.reason)
             rest_after_release(self.world, self.t_released)
@@ -349,7 +367,7 @@ class PlannedMotionExecutor:
             part.planned_s += leg2.duration + extra
             part.attempt_planned_s += leg2.duration + extra
             outcome = self.execute_motions(
-                motions, watched=lambda m: m.kind in ("lift", "transfer")
+                motions, watched=lambda m: m.kind in ("lift", "transfer"), label="regrasp"
             )
             if outcome.status is MotionStatus.MISSED:
                 self.recorder.event("grip", success=False, reason=outcome.grip.reason, leg=2)
@@ -357,9 +375,19 @@ class PlannedMotionExecutor:
             if outcome.status is not MotionStatus.DONE:
                 return MotionResult(outcome.status, outcome.reason)
             part.plan = plan._replace(T_world_part_goal=leg2.T_world_part_goal)
+            done = motions
         part.t_released = self.t_released
-        outcome = self.home()
+        outcome = self.home_unless_returned(done)
         return MotionResult(outcome.status, outcome.reason)
+
+    def home_unless_returned(self, motions, label: str = "") -> ExecOutcome:
+        """Nothing when the last of the plan's ``motions`` (just executed) was its return
+        home; else the motion home (:meth:`home`), a motion the plan did not contain."""
+        from kinematics.reorient import RETURN
+
+        if motions and motions[-1].kind == RETURN:
+            return ExecOutcome(MotionStatus.DONE)
+        return self.home(label=label)
 
     def _drop_to_bin(self, part: PartContext, estimate) -> ExecOutcome | None:
         """Pick the part seen at ``estimate`` and drop it into the bin; ``None`` when no plan."""
@@ -373,10 +401,10 @@ class PlannedMotionExecutor:
             self.recorder.event("reject_infeasible", reasons=reasons)
             return None
         part.planning_ms.append(1000 * plan.planning_time)
-        outcome = self.execute_motions(plan.motions, contacts=False)
+        outcome = self.execute_motions(plan.motions, contacts=False, label="reject")
         if outcome.status is MotionStatus.ABORTED:
             return outcome
-        home = self.home()
+        home = self.home(label="reject")
         if home.status is MotionStatus.ABORTED:
             return home
         return outcome
@@ -399,7 +427,7 @@ class PlannedMotionExecutor:
             outcome = self._drop_to_bin(part, estimate)
             if outcome is not None and outcome.status is MotionStatus.ABORTED:
                 self.tool.release()
-                self.home()
+                self.home(label="recovery")
             done = outcome is not None and outcome.status is MotionStatus.DONE
         if not done and where == Where.CAMERA1.value:
             # Out of reach on the belt: the belt carries it off its end.
@@ -412,7 +440,7 @@ class PlannedMotionExecutor:
         self.tool.release()
         self.faults.clear()
         self.world.wait(0.5)
-        self.home(record=False)
+        self.home(record=False, label="recovery")
 
     def part_done(self, part: PartContext) -> None:
         return None

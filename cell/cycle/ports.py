@@ -82,11 +82,13 @@ class MotionExecutor(Protocol):
 
     ``labels`` are added to the ``planned``, ``cleared`` and ``rejected`` events (the placed
     mode says ``motion="placed"`` there). ``trajectory_s`` is the running total of the planned
-    durations of every trajectory executed so far [s] (0 in the placed mode).
+    durations of every trajectory executed so far [s] (0 in the placed mode); ``motion_s`` the
+    sim time spent so far per motion kind [s] (empty in the placed mode).
     """
 
     labels: dict
     trajectory_s: float
+    motion_s: dict[str, float]
 
     def plan(self, part: PartContext) -> PlanOutcome:
         """Plan the decided rotation of the part from where it lies."""
@@ -117,8 +119,16 @@ class Recorder(Protocol):
     def event(self, kind: str, **data: Any) -> None:
         """One event of the current state and part."""
 
-    def cycle(self, part: PartContext, kind: str, cycle_s: float) -> None:
-        """One attempt's cycle time [s] of rotation kind ``kind``."""
+    def cycle(
+        self,
+        part: PartContext,
+        kind: str,
+        cycle_s: float,
+        trajectory_s: float = 0.0,
+        breakdown: dict[str, float] | None = None,
+    ) -> None:
+        """One attempt's cycle time [s] of rotation kind ``kind``, its time in trajectories
+        and where it went by motion kind (``breakdown``)."""
 
     def part_done(self, part: PartContext, outcome: str, lost: bool = False) -> dict:
         """The part's record (written as a ``part_done`` event); returns it. ``lost``: ground

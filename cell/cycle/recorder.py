@@ -60,10 +60,9 @@ class RunRecorder:
         self.records: list[dict] = []
         self.cycle_s: list[float] = []
         self.cycle_by_kind: dict[str, list[float]] = {"0": [], "90": [], "180": []}
-        # Per attempt: cycle time over every planned trajectory it executed, and over the
-        # reorientation plan's own duration (the figure before the homes were counted).
+        # Per attempt: cycle time over the planned duration of its plan (the plan's motions,
+        # its return to the start pose and a regrasp's second leg included).
         self.exec_over_planned: list[float] = []
-        self.exec_over_plan: list[float] = []
         self.attempt_cycles: list[dict] = []
         self.planning_ms: list[float] = []
         self.planning_cpu_ms: list[float] = []
@@ -108,20 +107,35 @@ class RunRecorder:
         )
 
     def cycle(
-        self, part: PartContext, kind: str, cycle_s: float, trajectory_s: float = 0.0
+        self,
+        part: PartContext,
+        kind: str,
+        cycle_s: float,
+        trajectory_s: float = 0.0,
+        breakdown: dict[str, float] | None = None,
     ) -> None:
-        """One attempt: ``cycle_s`` of sim time, ``trajectory_s`` of it planned trajectories
-        (every one executed: the plan's, a regrasp's second leg, the motions home)."""
+        """One attempt: ``cycle_s`` of sim time, ``trajectory_s`` of it in trajectories (every
+        one executed, planned or a recovery's), ``breakdown`` where it went by motion kind
+        (:func:`cell.cycle.phases.validate.cycle_breakdown`)."""
         self.attempt_cycles.append(
             {"part": part.index, "kind": kind, "cycle_s": cycle_s,
-             "planned_s": part.attempt_planned_s, "trajectory_s": trajectory_s}
+             "planned_s": part.attempt_planned_s, "trajectory_s": trajectory_s,
+             "breakdown_s": dict(breakdown or {})}
         )  # fmt: skip
         self.cycle_s.append(cycle_s)
         self.cycle_by_kind.setdefault(kind, []).append(cycle_s)
-        if trajectory_s > 0:
-            self.exec_over_planned.append(cycle_s / trajectory_s)
         if part.attempt_planned_s > 0:
-            self.exec_over_plan.append(cycle_s / part.attempt_planned_s)
+            self.exec_over_planned.append(cycle_s / part.attempt_planned_s)
+
+    def cycle_breakdown(self) -> dict[str, float]:
+        """Mean seconds per cycle in each motion kind and in waits (the per-cycle breakdowns
+        averaged: they add up to the mean cycle time)."""
+        n = len(self.attempt_cycles)
+        total: dict[str, float] = {}
+        for c in self.attempt_cycles:
+            for k, v in c["breakdown_s"].items():
+                total[k] = total.get(k, 0.0) + v
+        return {k: round(v / n, 4) for k, v in sorted(total.items(), key=lambda kv: -kv[1])}
 
     def verdict_time(self, ms: float) -> None:
         self.verdict_ms.append(float(ms))

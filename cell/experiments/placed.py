@@ -48,6 +48,7 @@ class PlacedMotionExecutor:
         self.config = config
         self.labels = {"motion": "placed"}
         self.trajectory_s = 0.0  # no arm motion
+        self.motion_s: dict[str, float] = {}
 
     def plan(self, part: PartContext) -> PlanOutcome:
         R_est = np.asarray(part.estimate.T_world_part)[:3, :3]

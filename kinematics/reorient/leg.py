@@ -45,6 +45,7 @@ from kinematics.reorient.types import (
     LIFT,
     PLACE,
     RETREAT,
+    RETURN,
     TRANSFER,
     Candidate,
     Grasp,
@@ -326,6 +327,10 @@ class LegSearch:
             qs.append(q)
         chain = [q_start, *qs]
         straight = [False, True, True, False] if drop else [False, True, True, False, True, True]
+        if not drop and o.return_home:
+            # The way back to the cycle's start is part of the cycle: ranked with the rest.
+            chain.append(self.model.q_home)
+            straight.append(False)
         try:
             total = sum(
                 self.straight.estimate(a, b) if line else self.straight.duration(a, b)
@@ -362,6 +367,34 @@ class LegSearch:
         if held is not None and self.checks.held_clash(trajectory, *held) is not None:
             return None
         return trajectory
+
+    def motion_to(self, q_start: np.ndarray, q_goal: np.ndarray) -> Trajectory | list[str]:
+        """A collision-checked joint motion ``q_start -> q_goal``, or why there is none.
+
+        When the direct motion collides (a retreat beside the pedestal, say), the tool first
+        rises ``transfer_via_height`` straight up, and the motion goes on from there.
+        """
+        o = self.options
+        trajectory = plan_segment(q_start, q_goal, self.limits, o.dt)
+        where = self.checks.trajectory_collision(trajectory, leaving=True)
+        if where is None:
+            return trajectory
+        reasons = [f"the direct motion collides at t={where:.3f} s"]
+        T_up = translate(self.model.fk(q_start), np.array([0.0, 0.0, o.transfer_via_height]))
+        q_up = self.seeds.solve(T_up, q_start)
+        if q_up is None or not self.checks.free(q_up):
+            reasons.append("no clear configuration straight above the start")
+            return reasons
+        try:
+            trajectory = plan_chain(np.array([q_start, q_up, q_goal]), self.limits, o.dt)
+        except TrajectoryError as error:
+            reasons.append(f"the raised motion has no trajectory: {error}")
+            return reasons
+        where = self.checks.trajectory_collision(trajectory, leaving=True)
+        if where is None:
+            return trajectory
+        reasons.append(f"the raised motion collides at t={where:.3f} s")
+        return reasons
 
     def build(
         self,
@@ -412,6 +445,11 @@ class LegSearch:
             motions.append(Motion(kind, trajectory, action, T_goal))
             # A tracked straight move ends within the IK tolerance of its goal: go on from there.
             q_now, T_now = np.array(trajectory.q[-1]), T_goal
+        if not drop and o.return_home:
+            back = self.motion_to(q_now, self.model.q_home)
+            if isinstance(back, list):
+                raise InfeasibleMotionError(f"the return home: {'; '.join(back)}")
+            motions.append(Motion(RETURN, back, None, None))
         return PickPlacePlan(
             motions=tuple(motions),
             T_world_part_goal=cand.T_goal,

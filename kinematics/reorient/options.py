@@ -72,6 +72,11 @@ class PlannerOptions:
         max_com_offset: Gripper: in a leg that tilts the part (its up direction turns by more
             than 30°), the pads' centre may be at most this far from the part's centre of mass
             along the approach [m]; farther, the part pivots in the pads and slides out.
+        return_home: A pick-place plan ends with the motion back to the model's home (kind
+            ``"return"``), where the next cycle starts and no camera sees the arm: the plan is
+            then the whole cycle's motion (its duration is what will be executed), and the
+            search ranks its candidates by it. ``False``: the plan ends at the retreat (the
+            caller brings the arm back).
     """
 
     approach_offset: float = 0.06  # [m]
@@ -99,6 +104,7 @@ class PlannerOptions:
     stability_margin: float = 0.005  # [m]
     min_tip_angle_deg: float = 25.0  # [deg]
     max_com_offset: float = 0.003  # [m]
+    return_home: bool = True
 
     def __post_init__(self) -> None:
         if self.tool not in TOOLS:
@@ -148,6 +154,10 @@ class PlannerOptions:
         if not isinstance(self.ik_restarts, int) or self.ik_restarts < 0:
             raise KinematicsError(
                 f"PlannerOptions.ik_restarts must be an int >= 0, got {self.ik_restarts!r}"
+            )
+        if self.return_home not in (True, False):
+            raise KinematicsError(
+                f"PlannerOptions.return_home must be True or False, got {self.return_home!r}"
             )
         if self.check_held_part not in (None, True, False):
             raise KinematicsError(

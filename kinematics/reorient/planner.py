@@ -22,7 +22,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from kinematics.exceptions import KinematicsError, NoFeasiblePlanError, TrajectoryError
+from kinematics.exceptions import KinematicsError, NoFeasiblePlanError
 from kinematics.grasps import ParallelGripperSpec
 from kinematics.ik.base import IKSolver
 from kinematics.model import RobotModel
@@ -33,7 +33,6 @@ from kinematics.reorient.checks import (
     check_q,
     check_rotations,
 )
-from kinematics.reorient.geometry import translate
 from kinematics.reorient.grasp_models import GraspModel, make_grasp_model
 from kinematics.reorient.leg import LegSearch
 from kinematics.reorient.options import PlannerOptions
@@ -49,7 +48,7 @@ from kinematics.reorient.types import (
     PlacementSite,
 )
 from kinematics.rotations import make_T
-from kinematics.trajectory import JointLimits, plan_chain, plan_segment
+from kinematics.trajectory import JointLimits
 
 __all__ = ["ReorientationPlanner"]
 
@@ -262,25 +261,7 @@ class ReorientationPlanner:
         """
         q_start = self._check_q(q_start)
         q_goal = self._check_q(self.model.q_home if q_goal is None else q_goal)
-        trajectory = plan_segment(q_start, q_goal, self.limits, self.options.dt)
-        where = self._checks.trajectory_collision(trajectory, leaving=True)
-        if where is None:
-            return Motion(HOME, trajectory, None, None)
-        reasons = [f"the direct motion collides at t={where:.3f} s"]
-        T_start = self.model.fk(q_start)
-        T_up = translate(T_start, np.array([0.0, 0.0, self.options.transfer_via_height]))
-        q_up = self._seeds.solve(T_up, q_start)
-        if q_up is None or not self._checks.free(q_up):
-            reasons.append("no clear configuration straight above the start")
-        else:
-            try:
-                trajectory = plan_chain(
-                    np.array([q_start, q_up, q_goal]), self.limits, self.options.dt
-                )
-                where = self._checks.trajectory_collision(trajectory, leaving=True)
-                if where is None:
-                    return Motion(HOME, trajectory, None, None)
-                reasons.append(f"the raised motion collides at t={where:.3f} s")
-            except TrajectoryError as error:
-                reasons.append(f"the raised motion has no trajectory: {error}")
-        raise NoFeasiblePlanError("the motion home collides", {"home": reasons})
+        trajectory = self._leg.motion_to(q_start, q_goal)
+        if isinstance(trajectory, list):
+            raise NoFeasiblePlanError("the motion home collides", {"home": trajectory})
+        return Motion(HOME, trajectory, None, None)

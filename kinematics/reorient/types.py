@@ -28,6 +28,7 @@ __all__ = [
     "MOTION_KINDS",
     "PLACE",
     "RETREAT",
+    "RETURN",
     "TRANSFER",
     "Candidate",
     "CollisionChecker",
@@ -49,7 +50,10 @@ APPROACH, GRASP, LIFT, TRANSFER, PLACE, RETREAT, HOME = (
     "retreat",
     "home",
 )
-MOTION_KINDS = (APPROACH, GRASP, LIFT, TRANSFER, PLACE, RETREAT, HOME)
+# The plan's last motion: from the retreat back to where the next cycle starts (the model's
+# home), so that a plan's duration is its cycle's motion time.
+RETURN = "return"
+MOTION_KINDS = (APPROACH, GRASP, LIFT, TRANSFER, PLACE, RETREAT, RETURN, HOME)
 ATTACH, DETACH = "attach", "detach"
 DEFAULT_SITE_SIZE = 0.10  # [m] side of the place site's top when PlacementSite.size_xy is None
 

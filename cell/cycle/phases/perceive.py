@@ -22,6 +22,7 @@ def on_perceive(env: CycleEnv, part: PartContext) -> str:
     part.t_attempt = env.world.sim_time
     part.attempt_planned_s = 0.0
     part.trajectory_s_at_attempt = env.motion.trajectory_s
+    part.motion_s_at_attempt = dict(getattr(env.motion, "motion_s", {}))
     if part.observation is None:
         try:
             part.observation = env.perception.observe(part.frames, views=part.views)

@@ -83,6 +83,11 @@ def on_validate(env: CycleEnv, part: PartContext) -> str:
         part.truth["kind"],
         part.t_validated - part.t_attempt,
         env.motion.trajectory_s - part.trajectory_s_at_attempt,
+        breakdown=cycle_breakdown(
+            getattr(env.motion, "motion_s", {}),
+            part.motion_s_at_attempt,
+            part.t_validated - part.t_attempt,
+        ),
     )
     kind = "prism-side" if part.decision.goal_kind == "prism-side" else part.truth["kind"]
     env.recorder.placement(
@@ -103,6 +108,21 @@ def on_validate(env: CycleEnv, part: PartContext) -> str:
     )  # fmt: skip
     part.verdict = verdict
     return "judged"
+
+
+def cycle_breakdown(
+    motion_s: dict[str, float], at_attempt: dict[str, float], cycle_s: float
+) -> dict[str, float]:
+    """Where one cycle's sim time went [s]: per motion kind, the executor's time since the
+    attempt began (``motion_s`` now minus ``at_attempt``), and ``wait``, the rest of
+    ``cycle_s`` (rests before a camera looks, a dropped part's settling)."""
+    out = {
+        kind: round(seconds - at_attempt.get(kind, 0.0), 4)
+        for kind, seconds in motion_s.items()
+        if seconds - at_attempt.get(kind, 0.0) > 1e-9
+    }
+    out["wait"] = round(max(cycle_s - sum(out.values()), 0.0), 4)
+    return out
 
 
 def _why(truth, verdict) -> str:
