@@ -116,7 +116,14 @@ def test_panda_three_parts(tmp_path):
     _check_consistent(summary, events, 3)
     _check_limits(summary, "panda")
     assert summary["arm"] == "panda"
-    assert (tmp_path / "strip.png").is_file()
+    import cv2
+
+    from cell.cycle.recorder import STRIP_PARTS
+
+    strip = cv2.imread(str(tmp_path / "strip.png"))
+    # One captioned row per part (up to STRIP_PARTS), each taller than its camera's image.
+    rows = min(3, STRIP_PARTS)
+    assert strip.shape[0] % rows == 0 and strip.shape[0] // rows > 160
     assert (tmp_path / "memory.sqlite").is_file()
     # The memory holds exactly one verdict row per judged attempt that it learned from.
     assert summary["median_cycle_s"] is not None and summary["median_cycle_s"] > 0
@@ -279,6 +286,39 @@ def test_gripper_tool_needs_the_pandas_fingers(tmp_path):
     # Panda has the fingers: the run builds the gripper planner and tool.
     run = CellRun(config, RunOptions(out=tmp_path / "panda", parts=1))
     assert run.planner.options.tool == "gripper"
+
+
+def test_the_strip_captions_every_tile_and_says_why_a_part_was_rejected(tmp_path):
+    import cv2
+
+    from cell.cycle.recorder import CAPTION_LINES
+
+    cam1 = np.full((160, 160, 3), 120, np.uint8)
+    labels = [["part 0 camera 1", "part 0 try 1: no 0.31", "part 0 try 2: yes 0.82"],
+              ["part 1 camera 1"], []]  # fmt: skip
+    reasons = ["", "no feasible plan for any hypothesis", "not seen: nothing in view"]
+    write_strip([[cam1, cam1, cam1], [cam1], []], tmp_path, labels, reasons)
+    strip = cv2.imread(str(tmp_path / "strip.png"))
+    # Every part has its row (the unseen one a blank tile), each row a caption band under it.
+    rows, width = strip.shape[0], strip.shape[1]
+    band = rows // 3 - 160
+    assert rows % 3 == 0 and band >= CAPTION_LINES * 10 and width == 6 * 160
+    for k, tiles in enumerate((3, 1, 1)):
+        top = k * (160 + band)
+        for i in range(6):
+            caption = strip[top + 160 : top + 160 + band, i * 160 : (i + 1) * 160]
+            # Text in the band under each tile that has one, none under the padding.
+            assert (caption.max() > 100) == (i < tiles), (k, i)
+        # The image itself is not written over.
+        assert np.all(strip[top : top + 160, :160] == 120) or k == 2
+    # The reject reason takes the lines under the label (part 1); none for an accepted part's
+    # extra lines beyond "accepted".
+    line = band // CAPTION_LINES
+    part1 = strip[160 + band + 160 :, :160]
+    assert part1[line : 3 * line].max() > 100
+    # Without labels the strip is as before: the tiles only.
+    write_strip([[cam1, cam1]], tmp_path)
+    assert cv2.imread(str(tmp_path / "strip.png")).shape == (160, 6 * 160, 3)
 
 
 def test_the_strip_takes_cameras_of_different_sizes(tmp_path):

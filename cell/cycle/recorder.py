@@ -15,11 +15,12 @@ import numpy as np
 
 from cell.cycle.context import PartContext
 
-__all__ = ["STRIP_PARTS", "WINDOW", "RunRecorder", "json_default", "write_strip"]
+__all__ = ["CAPTION_LINES", "STRIP_PARTS", "WINDOW", "RunRecorder", "json_default", "write_strip"]
 
 WINDOW = 100  # parts in the sliding accuracy window (seed 000, §V)
 STRIP_PARTS = 4  # parts shown in the strip
 STRIP_TILES = 6  # tiles per part in the strip
+CAPTION_LINES = 3  # lines of the caption band under each tile: its label, a reject reason
 
 
 def json_default(value):
@@ -240,14 +241,21 @@ def write_strip(
 ) -> None:
     """``strip.png``: one row per part, its tiles scaled to one height, rows padded.
 
-    ``labels`` name each tile (part, attempt, verdict); ``reasons`` say, on a part's last
-    tile, why it was rejected.
+    With ``labels`` (one per tile: part, attempt, verdict and score), every tile gets a caption
+    band under it (:data:`CAPTION_LINES` lines, so the image grows by that band per row) that
+    says it; ``reasons`` say, under a part's last tile, why it was rejected ("accepted" when
+    it was not). A part with no image at all (not seen) gets a blank tile with its caption, so
+    every part of the strip has its row.
     """
     import cv2
 
     # Camera 1's and camera 2's images may differ in size (each camera is configured on its
     # own): every tile is scaled to one height, and rows are padded to one width.
-    height = max((f.shape[0] for fs in strip for f in fs if f is not None), default=0)
+    height = max((f.shape[0] for fs in strip for f in fs if f is not None), default=160)
+    captions = labels is not None or reasons is not None
+    scale = max(height / 480.0, 0.3)
+    line_h = int(round(30 * scale)) + 2  # [px] one caption line
+    band_h = CAPTION_LINES * line_h if captions else 0
 
     def tile(f: np.ndarray) -> np.ndarray:
         if f.shape[0] == height:
@@ -255,30 +263,43 @@ def write_strip(
         width = max(round(f.shape[1] * height / f.shape[0]), 1)
         return cv2.resize(f, (width, height), interpolation=cv2.INTER_AREA)
 
-    def text(img: np.ndarray, line: str, row: int) -> None:
-        scale = max(height / 480.0, 0.3)
-        y = int((row + 1) * 16 * scale / 0.5) if row >= 0 else img.shape[0] - 6
-        for colour, thick in (((0, 0, 0), 3), ((255, 255, 255), 1)):
-            cv2.putText(img, line, (4, y), cv2.FONT_HERSHEY_SIMPLEX, scale, colour, thick,
+    def wrap(line: str, width_px: int) -> list[str]:
+        chars = max(int(width_px / (20 * scale)), 8)  # HERSHEY_SIMPLEX: ~20 px per char at 1.0
+        words, lines = line.split(), [""]
+        for word in words:
+            if lines[-1] and len(lines[-1]) + 1 + len(word) > chars:
+                lines.append("")
+            lines[-1] = f"{lines[-1]} {word}".strip()
+        return [x[:chars] for x in lines]
+
+    def caption(t: np.ndarray, lines: list[str]) -> np.ndarray:
+        band = np.zeros((band_h, t.shape[1], 3), np.uint8)
+        for row, line in enumerate(lines[:CAPTION_LINES]):
+            y = (row + 1) * line_h - 4
+            cv2.putText(band, line, (3, y), cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255), 1,
                         cv2.LINE_AA)  # fmt: skip
+        return np.vstack([t, band])
 
     rows = []
     for k, frames in enumerate(strip):
         names = labels[k] if labels is not None and k < len(labels) else []
-        tiles = []
-        for i, f in enumerate(frames):
-            if f is None:
+        reason = reasons[k] if reasons is not None and k < len(reasons) else None
+        shown = [(tile(f), names[i] if i < len(names) else "")
+                 for i, f in enumerate(frames) if f is not None][:STRIP_TILES]  # fmt: skip
+        if not shown:
+            if not captions:
                 continue
-            t = tile(f)
-            if i < len(names):
-                text(t, names[i], 0)
-            tiles.append(t)
-        tiles = tiles[:STRIP_TILES]
-        if not tiles:
-            continue
-        reason = reasons[k] if reasons is not None and k < len(reasons) else ""
-        if reason:
-            text(tiles[-1], f"rejected: {reason}"[:48], -1)
+            blank = np.full((height, height, 3), 40, np.uint8)
+            shown = [(blank, names[0] if names else f"part {k}: no image")]
+        tiles = []
+        for i, (t, name) in enumerate(shown):
+            if not captions:
+                tiles.append(t)
+                continue
+            lines = [name]
+            if i == len(shown) - 1 and reason is not None:
+                lines += wrap(f"rejected: {reason}" if reason else "accepted", t.shape[1])
+            tiles.append(caption(t, lines))
         tiles += [np.zeros_like(tiles[0])] * (STRIP_TILES - len(tiles))
         rows.append(np.concatenate(tiles, axis=1))
     if rows:

@@ -70,7 +70,8 @@ def on_validate(env: CycleEnv, part: PartContext) -> str:
     part.on_station = env.locator.on_station(frame)
     part.attempts += 1
     part.strip_labels.append(
-        f"part {part.index} try {part.attempts} {'yes' if verdict.success else 'no'}"
+        f"part {part.index} try {part.attempts}: {'yes' if verdict.success else 'no'} "
+        f"{verdict.score:.2f}"
     )
     meta = env.metas[part.truth["part_type"]]
     truth = score_placement(world, part.body, meta, config.place.xy, config.place.top_z)
