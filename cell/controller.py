@@ -157,7 +157,12 @@ class JointController:
             if watch is not None:
                 watch(k)
         settle_from = world.steps
-        final = self.settle(q_traj[-1])
+        if np.any(np.abs(qd_traj[-1]) > 1e-9):
+            # A blended junction (kinematics.reorient.blend): the next trajectory starts in this
+            # moving state on the next step, so the arm is not held at the last sample.
+            final = float(np.max(np.abs(world.joint_state().q - q_traj[-1])))
+        else:
+            final = self.settle(q_traj[-1])
         self.settle_time += (world.steps - settle_from) * world.dt
         self.planned_time += float(trajectory.duration)
         self.executed_time += (world.steps - start_steps) * world.dt

@@ -134,3 +134,27 @@ def test_wrong_shapes_are_refused(cell):
     q = np.repeat(model.q_home[None], 3, axis=0)
     with pytest.raises(CellError, match="sampled"):
         controller.execute(Trajectory(t * 2, q, q * 0, q * 0, q * 0))
+
+
+def test_a_blended_junction_goes_on_without_a_stop(cell):
+    # Two trajectories that meet moving (kinematics.reorient.blend): the first is not settled
+    # at its end, the second starts from that moving state, and the arm tracks both as one.
+    world, model, ik, controller, limits = cell
+    q0 = np.clip(world.joint_state().q, model.q_min, model.q_max)
+    q_mid = np.clip(q0 + np.array([0.3, 0.2, 0.0, 0.2, 0.0, 0.0, 0.0]), model.q_min, model.q_max)
+    q1 = np.clip(q_mid + np.array([0.3, 0.2, 0.0, 0.2, 0.0, 0.0, 0.0]), model.q_min, model.q_max)
+    v = 0.5 * (q1 - q0)  # [rad/s] at the junction, well within the limits
+    first = plan_segment(q0, q_mid, limits, v_goal=v)
+    second = plan_segment(q_mid, q1, limits, v_start=v)
+    steps0 = world.steps
+    a = controller.execute(first)
+    # No settling: exactly one step per sample after the first.
+    assert world.steps - steps0 == len(first) - 1
+    b = controller.execute(second)
+    assert max(a.max_tracking_error, b.max_tracking_error) < 0.03
+    np.testing.assert_allclose(world.joint_state().q, q1, atol=0.01)
+    # A trajectory that ends at rest is settled as before.
+    assert b.final_error < controller.settle_tolerance
+    controller.execute(
+        plan_segment(np.clip(world.joint_state().q, model.q_min, model.q_max), q0, limits)
+    )

@@ -107,20 +107,23 @@ def check_plan(s: Setup, plan: PickPlacePlan, q_start: np.ndarray) -> None:
         None
     ] * 2
     np.testing.assert_allclose(plan.motions[-1].trajectory.q[-1], s.model.q_home, atol=1e-9)
-    q = q_start
+    q, qd = q_start, np.zeros_like(q_start)
     for motion in plan.motions:
         trajectory = motion.trajectory
-        np.testing.assert_allclose(trajectory.q[0], q, atol=1e-9)
+        # Each motion starts in the state the last one ended in (a blended junction: moving).
+        np.testing.assert_allclose(trajectory.q[0], q, atol=1e-7)
+        np.testing.assert_allclose(trajectory.qd[0], qd, atol=1e-6)
         assert check_limits(trajectory, s.limits) == []
         # Every waypoint reaches its target pose by FK to 1 mm (and 1 mrad-ish).
         if motion.kind != RETURN:  # the return has a joint goal: home
             T = s.model.fk(trajectory.q[-1])
             assert np.linalg.norm(T[:3, 3] - motion.T_world_tool_goal[:3, 3]) < 1e-3
             assert rotation_distance(T[:3, :3], motion.T_world_tool_goal[:3, :3]) < 2e-3
-        assert np.allclose(trajectory.qd[-1], 0, atol=1e-9)
+        if motion.tool_action is not None or motion is plan.motions[-1]:
+            assert np.allclose(trajectory.qd[-1], 0, atol=1e-9)  # the tool acts at rest
         for qs in trajectory.q[::3]:
             assert not s.collision.in_collision(qs)
-        q = trajectory.q[-1]
+        q, qd = trajectory.q[-1], trajectory.qd[-1]
     np.testing.assert_allclose(plan.q_end, q)
     assert plan.duration == pytest.approx(sum(m.trajectory.duration for m in plan.motions))
     assert plan.planning_time > 0
@@ -372,3 +375,62 @@ def test_a_start_in_collision_may_be_left(panda):
     assert all(clear[first_clear:])
     home = panda.planner.plan_to_home(q_in)
     assert not panda.collision.in_collision(home.trajectory.q[-1])
+
+
+def test_blended_junctions_keep_the_lines_and_save_the_stops(panda):
+    from kinematics.reorient.blend import is_joint_line
+
+    R = panda.part_rotation([0, 0, 0.5])
+    blended = panda.plan(R)
+    stopping = ReorientationPlanner(
+        panda.model, QPIK(panda.model), panda.limits, panda.site, panda.collision,
+        PlannerOptions(blend=False),
+    ).plan(panda.box, [R], panda.model.q_home, pick_support_z=BELT_TOP)  # fmt: skip
+    check_plan(panda, blended, panda.model.q_home)
+    assert all(np.allclose(m.trajectory.qd[-1], 0, atol=1e-12) for m in stopping.motions)
+    assert blended.grasp.face == stopping.grasp.face
+    # The same motions, the same ends, less time: the lift, the transfer and the retreat no
+    # longer stop where the next motion goes on.
+    assert [m.kind for m in blended.motions] == [m.kind for m in stopping.motions]
+    moving = [m.kind for m in blended.motions if np.any(np.abs(m.trajectory.qd[-1]) > 1e-6)]
+    assert moving == [LIFT, TRANSFER, RETREAT]
+    assert blended.duration < stopping.duration - 0.15
+    for a, b in zip(blended.motions, stopping.motions, strict=True):
+        np.testing.assert_allclose(a.trajectory.q[-1], b.trajectory.q[-1], atol=1e-7)
+        if a.kind in (LIFT, PLACE, RETREAT):
+            # A straight move keeps its path (the joint line, hence the tool's line): only its
+            # speed along it changed.
+            assert is_joint_line(a.trajectory) and is_joint_line(b.trajectory)
+            T0, T1 = panda.model.fk(a.trajectory.q[0]), panda.model.fk(a.trajectory.q[-1])
+            d = T1[:3, 3] - T0[:3, 3]
+            for q in a.trajectory.q[:: max(len(a.trajectory.q) // 8, 1)]:
+                p = panda.model.fk(q)[:3, 3] - T0[:3, 3]
+                off = p - (p @ d / (d @ d)) * d
+                assert np.linalg.norm(off) <= panda.planner.options.straight_tolerance
+    # No jump in acceleration at a junction either: the line ends (or starts) unaccelerated.
+    for m1, m2 in zip(blended.motions[:-1], blended.motions[1:], strict=True):
+        np.testing.assert_allclose(m1.trajectory.qdd[-1], 0, atol=1e-6)
+        np.testing.assert_allclose(m2.trajectory.qdd[0], 0, atol=1e-6)
+
+
+def test_joint_line_with_a_moving_end(panda):
+    from kinematics.reorient.straight import line_speed
+
+    q0 = panda.model.q_home
+    q1 = q0 + np.array([0.1, -0.05, 0.0, 0.08, 0.0, 0.02, 0.0])
+    top = line_speed(q0, q1, panda.limits)
+    rest = joint_line(q0, q1, panda.limits, 1 / 240)
+    fast = joint_line(q0, q1, panda.limits, 1 / 240, sd_end=0.2 * top)
+    np.testing.assert_allclose(fast.qd[-1], (q1 - q0) * 0.2 * top, rtol=1e-6)
+    np.testing.assert_allclose(fast.q[-1], q1, atol=1e-9)
+    assert fast.duration < rest.duration
+    assert check_limits(fast, panda.limits) == []
+    start = joint_line(q0, q1, panda.limits, 1 / 240, sd_start=0.2 * top)
+    np.testing.assert_allclose(start.qd[0], (q1 - q0) * 0.2 * top, rtol=1e-6)
+    # An end speed the line is too short to reach would need a run-up behind its start.
+    with pytest.raises(TrajectoryError, match="position limits"):
+        joint_line(q0, q1, panda.limits, 1 / 240, sd_end=0.5 * top)
+    with pytest.raises(TrajectoryError, match="sd_end"):
+        joint_line(q0, q1, panda.limits, 1 / 240, sd_end=2 * top)
+    with pytest.raises(TrajectoryError, match="q_mid"):
+        joint_line(q0, q1, panda.limits, 1 / 240, q_mid=0.5 * (q0 + q1), sd_end=0.1)

@@ -22,6 +22,7 @@ import numpy as np
 
 from kinematics.exceptions import InfeasibleMotionError, TrajectoryError
 from kinematics.model import RobotModel
+from kinematics.reorient.blend import blend_motions
 from kinematics.reorient.checks import MotionChecks
 from kinematics.reorient.geometry import (
     FACES,
@@ -396,6 +397,20 @@ class LegSearch:
         reasons.append(f"the raised motion collides at t={where:.3f} s")
         return reasons
 
+    def _blend_check(self, held):
+        """The checks a blended joint motion must pass (:func:`blend_motions`): the arm's
+        collisions, and along a transfer the held part's."""
+
+        def check(motion: Motion, trajectory: Trajectory) -> bool:
+            leaving = motion.kind == RETURN
+            if self.checks.trajectory_collision(trajectory, leaving=leaving) is not None:
+                return False
+            if motion.kind == TRANSFER and held is not None:
+                return self.checks.held_clash(trajectory, *held) is None
+            return True
+
+        return check
+
     def build(
         self,
         cand: Candidate,
@@ -450,6 +465,8 @@ class LegSearch:
             if isinstance(back, list):
                 raise InfeasibleMotionError(f"the return home: {'; '.join(back)}")
             motions.append(Motion(RETURN, back, None, None))
+        if o.blend:
+            motions = blend_motions(motions, self.limits, o.dt, self._blend_check(held))
         return PickPlacePlan(
             motions=tuple(motions),
             T_world_part_goal=cand.T_goal,

@@ -77,6 +77,10 @@ class PlannerOptions:
             then the whole cycle's motion (its duration is what will be executed), and the
             search ranks its candidates by it. ``False``: the plan ends at the retreat (the
             caller brings the arm back).
+        blend: Join a straight move and the joint motion beside it without a stop where the
+            tool does nothing there (lift into transfer, transfer into place, retreat into
+            return; :mod:`kinematics.reorient.blend`); ``False``: every motion from rest to
+            rest.
     """
 
     approach_offset: float = 0.06  # [m]
@@ -105,6 +109,7 @@ class PlannerOptions:
     min_tip_angle_deg: float = 25.0  # [deg]
     max_com_offset: float = 0.003  # [m]
     return_home: bool = True
+    blend: bool = True
 
     def __post_init__(self) -> None:
         if self.tool not in TOOLS:
@@ -155,10 +160,11 @@ class PlannerOptions:
             raise KinematicsError(
                 f"PlannerOptions.ik_restarts must be an int >= 0, got {self.ik_restarts!r}"
             )
-        if self.return_home not in (True, False):
-            raise KinematicsError(
-                f"PlannerOptions.return_home must be True or False, got {self.return_home!r}"
-            )
+        for name in ("return_home", "blend"):
+            if getattr(self, name) not in (True, False):
+                raise KinematicsError(
+                    f"PlannerOptions.{name} must be True or False, got {getattr(self, name)!r}"
+                )
         if self.check_held_part not in (None, True, False):
             raise KinematicsError(
                 "PlannerOptions.check_held_part must be None, True or False, got "

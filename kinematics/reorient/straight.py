@@ -26,11 +26,53 @@ from kinematics.trajectory import (
     plan_segment,
 )
 
-__all__ = ["BENT_TIME_FACTOR", "StraightMoves", "joint_line"]
+__all__ = ["BENT_TIME_FACTOR", "StraightMoves", "joint_line", "line_duration", "line_speed"]
 
 # A straight move whose joint line is not straight enough takes about this much longer (measured
 # on the Panda and UR5 approach/lift/place moves: 1.2-1.35).
 BENT_TIME_FACTOR = 1.3
+
+
+def line_speed(q0: np.ndarray, q1: np.ndarray, limits: JointLimits) -> float:
+    """The top path speed ``sd`` [1/s] of :func:`joint_line` on the line ``q0 -> q1``: the
+    tightest joint's ``v_max / |q1 - q0|``."""
+    b = np.abs(np.asarray(q1, float) - np.asarray(q0, float))
+    moving = b > 1e-12
+    if not moving.any():
+        raise TrajectoryError("line_speed needs two different configurations", field="q1")
+    return float(np.min(limits.v_max[moving] / b[moving]))
+
+
+def line_duration(
+    q0: np.ndarray,
+    q1: np.ndarray,
+    limits: JointLimits,
+    dt: float,
+    sd_start: float = 0.0,
+    sd_end: float = 0.0,
+) -> float:
+    """Duration [s] of :func:`joint_line` on the line ``q0 -> q1`` with these end speeds (the
+    calculation only: no profile is sampled).
+
+    Raises:
+        TrajectoryError: As :func:`joint_line` (an end speed the line cannot reach).
+    """
+    b = np.abs(np.asarray(q1, float) - np.asarray(q0, float))
+    moving = b > 1e-12
+    if not moving.any():
+        raise TrajectoryError("line_duration needs two different configurations", field="q1")
+    sd = float(np.min(limits.v_max[moving] / b[moving]))
+    for name, value in (("sd_start", sd_start), ("sd_end", sd_end)):
+        if not (0.0 <= value <= sd * (1 + 1e-9)):
+            raise TrajectoryError(f"must be in [0, {sd:.6g}] [1/s]", field=name, value=value)
+    one = JointLimits(
+        [0.0], [1.0], [sd], [float(np.min(limits.a_max[moving] / b[moving]))],
+        [float(np.min(limits.j_max[moving] / b[moving]))],
+    )  # fmt: skip
+    segment = compute_segment(
+        np.zeros(1), np.ones(1), one, dt, v_start=[min(sd_start, sd)], v_goal=[min(sd_end, sd)]
+    )
+    return segment.duration
 
 
 def joint_line(
@@ -39,9 +81,15 @@ def joint_line(
     limits: JointLimits,
     dt: float,
     q_mid: np.ndarray | None = None,
+    *,
+    sd_start: float = 0.0,
+    sd_end: float = 0.0,
 ) -> Trajectory:
-    """Rest-to-rest motion along a joint path: the line ``q0 -> q1``, or the parabola through
-    ``q_mid`` at its half.
+    """Motion along a joint path: the line ``q0 -> q1``, or the parabola through ``q_mid`` at
+    its half; from rest to rest, or on the line (no ``q_mid``) starting or ending at the path
+    speed ``sd_start`` or ``sd_end`` [1/s] (at most :func:`line_speed`; the joint velocity
+    there is ``(q1 - q0) * sd``, the acceleration 0), to join a motion that goes on moving
+    (:mod:`kinematics.reorient.blend`).
 
     The path is ``q(s) = q0 + s b + s^2 c`` with ``b = q1 - q0``, ``c = 0`` (line) or
     ``b = 4 q_mid - 3 q0 - q1``, ``c = 2 q0 + 2 q1 - 4 q_mid``; so ``dq/ds = b + 2 s c``,
@@ -54,8 +102,11 @@ def joint_line(
     exact: all joints move in phase at the tightest joint's pace.
 
     Raises:
-        TrajectoryError: No joint moves, or the path leaves the position limits.
+        TrajectoryError: No joint moves, the path leaves the position limits, or a moving end
+            on a parabola or faster than the line allows.
     """
+    if (sd_start or sd_end) and q_mid is not None:
+        raise TrajectoryError("a moving end needs the straight line (no q_mid)", field="q_mid")
     q0 = np.asarray(q0, float)
     q1 = np.asarray(q1, float)
     if q_mid is None:
@@ -79,7 +130,13 @@ def joint_line(
         sd = min(np.min(v / Q1), np.min(np.sqrt(a / (2 * Q2))))
         sdd = min(np.min((a - Q2 * sd**2) / Q1), np.min(j / (9 * Q2 * sd)))
         sddd = np.min((j - 3 * Q2 * sd * sdd) / Q1)
-    profile = plan_segment([0.0], [1.0], JointLimits([0.0], [1.0], [sd], [sdd], [sddd]), dt)
+    for name, value in (("sd_start", sd_start), ("sd_end", sd_end)):
+        if not (0.0 <= value <= sd * (1 + 1e-9)):
+            raise TrajectoryError(f"must be in [0, {sd:.6g}] [1/s]", field=name, value=value)
+    profile = plan_segment(
+        [0.0], [1.0], JointLimits([0.0], [1.0], [sd], [sdd], [sddd]), dt,
+        v_start=[min(sd_start, sd)], v_goal=[min(sd_end, sd)],
+    )  # fmt: skip
 
     def evaluate(times: np.ndarray) -> TrajectoryState:
         st = profile.sample(times)
