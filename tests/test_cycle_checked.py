@@ -41,7 +41,9 @@ def _model():
 
 
 def _checked(collision, ik=None):
-    planner = SimpleNamespace(options=SimpleNamespace(collision_step=0.05, transfer_via_height=0.1))
+    planner = SimpleNamespace(
+        options=SimpleNamespace(collision_step=0.05, transfer_via_height=0.1, dt=1 / 240)
+    )
     return CheckedMotions(_model(), LIMITS, planner, ik, collision, None)
 
 

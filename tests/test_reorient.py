@@ -389,15 +389,15 @@ def test_blended_junctions_keep_the_lines_and_save_the_stops(panda):
     check_plan(panda, blended, panda.model.q_home)
     assert all(np.allclose(m.trajectory.qd[-1], 0, atol=1e-12) for m in stopping.motions)
     assert blended.grasp.face == stopping.grasp.face
-    # The same motions, the same ends, less time: the lift, the transfer and the retreat no
-    # longer stop where the next motion goes on.
+    # The same motions, the same ends, less time: the approach, the lift, the transfer and the
+    # retreat no longer stop where the next motion goes on.
     assert [m.kind for m in blended.motions] == [m.kind for m in stopping.motions]
     moving = [m.kind for m in blended.motions if np.any(np.abs(m.trajectory.qd[-1]) > 1e-6)]
-    assert moving == [LIFT, TRANSFER, RETREAT]
-    assert blended.duration < stopping.duration - 0.15
+    assert moving == [APPROACH, LIFT, TRANSFER, RETREAT]
+    assert blended.duration < stopping.duration - 0.3
     for a, b in zip(blended.motions, stopping.motions, strict=True):
         np.testing.assert_allclose(a.trajectory.q[-1], b.trajectory.q[-1], atol=1e-7)
-        if a.kind in (LIFT, PLACE, RETREAT):
+        if a.kind in (GRASP, LIFT, PLACE, RETREAT):
             # A straight move keeps its path (the joint line, hence the tool's line): only its
             # speed along it changed.
             assert is_joint_line(a.trajectory) and is_joint_line(b.trajectory)
@@ -411,6 +411,23 @@ def test_blended_junctions_keep_the_lines_and_save_the_stops(panda):
     for m1, m2 in zip(blended.motions[:-1], blended.motions[1:], strict=True):
         np.testing.assert_allclose(m1.trajectory.qdd[-1], 0, atol=1e-6)
         np.testing.assert_allclose(m2.trajectory.qdd[0], 0, atol=1e-6)
+
+
+def test_a_blended_grasp_from_rest_keeps_its_line(panda):
+    from kinematics.reorient.blend import from_rest
+
+    plan = panda.plan(panda.part_rotation([0, 0, 0.5]))
+    grasp = plan.motions[1]
+    assert grasp.kind == GRASP and np.any(np.abs(grasp.trajectory.qd[0]) > 1e-6)
+    again = from_rest(grasp, panda.limits, 1 / 240)
+    t, u = grasp.trajectory, again.trajectory
+    assert np.allclose(u.qd[0], 0, atol=1e-12) and np.allclose(u.qd[-1], 0, atol=1e-12)
+    np.testing.assert_allclose(u.q[0], t.q[0], atol=1e-9)
+    np.testing.assert_allclose(u.q[-1], t.q[-1], atol=1e-9)
+    assert u.duration > t.duration  # it starts from rest now
+    assert check_limits(u, panda.limits) == []
+    assert again.tool_action == "attach" and again.T_world_tool_goal is grasp.T_world_tool_goal
+    assert from_rest(plan.motions[2], panda.limits, 1 / 240) is plan.motions[2]  # lift: at rest
 
 
 def test_joint_line_with_a_moving_end(panda):
@@ -434,3 +451,36 @@ def test_joint_line_with_a_moving_end(panda):
         joint_line(q0, q1, panda.limits, 1 / 240, sd_end=2 * top)
     with pytest.raises(TrajectoryError, match="q_mid"):
         joint_line(q0, q1, panda.limits, 1 / 240, q_mid=0.5 * (q0 + q1), sd_end=0.1)
+
+
+def test_only_a_grasp_from_above_is_blended_into_its_approach(panda):
+    # A side grasp's approach keeps its stop: arriving sideways at speed, the hand could sweep
+    # through the part beside the pre-grasp (the planner's world does not hold the part).
+    from kinematics.reorient import Motion
+    from kinematics.reorient.blend import blend_motions
+    from kinematics.trajectory import plan_segment
+
+    q0 = panda.model.q_home
+    q_pre = q0 + np.array([0.3, 0.2, 0.0, 0.2, 0.0, 0.1, 0.0])
+    q_grasp = q_pre + np.array([0.0, 0.05, 0.0, 0.04, 0.0, 0.0, 0.0])
+    approach = plan_segment(q0, q_pre, panda.limits)
+    grasp = joint_line(q_pre, q_grasp, panda.limits, 1 / 240)
+    down = make_T(np.diag([1.0, -1.0, -1.0]), [0.45, -0.3, 0.05])  # tool z straight down
+    side = make_T(rpy_to_matrix([math.pi / 2, 0, 0]), [0.45, -0.3, 0.05])  # tool z level
+    for T, blended in ((down, True), (side, False)):
+        motions = [Motion(APPROACH, approach, None, None), Motion(GRASP, grasp, "attach", T)]
+        out, done = blend_motions(motions, panda.limits, 1 / 240, lambda m, t: True)
+        assert done == ({0} if blended else set())
+        moving = bool(np.any(np.abs(out[0].trajectory.qd[-1]) > 1e-6))
+        assert moving == blended
+        np.testing.assert_allclose(out[0].trajectory.qd[-1], out[1].trajectory.qd[0], atol=1e-6)
+        assert np.allclose(out[1].trajectory.qd[-1], 0, atol=1e-12)  # the grip is at rest
+        if blended:
+            assert out[0].trajectory.duration + out[1].trajectory.duration < (
+                approach.duration + grasp.duration
+            )
+    # A blend whose re-planned motion fails its check is not used.
+    motions = [Motion(APPROACH, approach, None, None), Motion(GRASP, grasp, "attach", down)]
+    out, done = blend_motions(motions, panda.limits, 1 / 240, lambda m, t: False)
+    assert done == set()
+    assert out[0].trajectory is approach and out[1].trajectory is grasp

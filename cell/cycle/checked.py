@@ -125,9 +125,17 @@ class CheckedMotions:
                 except KinematicsError:
                     continue
                 if _first_hit(checker, trajectory, self._step()) is None:
+                    from kinematics.reorient.blend import from_rest
+
                     routed = Motion(approach.kind, trajectory, None, approach.T_world_tool_goal)
                     self.recorder.event("approach_routed", via_height=h)
-                    return [routed, *motions[1:]]
+                    # The routed approach stops at the pre-grasp: the grasp (blended into the
+                    # planned approach) starts there from rest.
+                    rest = motions[1:]
+                    if rest:
+                        rest = [from_rest(rest[0], self.limits, self.planner.options.dt)]
+                        rest += motions[2:]
+                    return [routed, *rest]
             return None
 
     def _step(self) -> float:

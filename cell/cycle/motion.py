@@ -297,7 +297,11 @@ class PlannedMotionExecutor:
         if part.grip_retries > 0:
             # Retry: back up along the grasp motion (a checked Ruckig segment) and come down
             # again.
-            grasp = grasp_motions[-1]
+            from kinematics.reorient.blend import from_rest
+
+            # The plan's grasp may start moving (blended into its approach): from the stop
+            # above, it is re-timed to start at rest along the same line.
+            grasp = from_rest(grasp_motions[-1], self.limits, self.planner.options.dt)
             up = self.checked.checked_segment("retreat", self.q(), grasp.trajectory.q[0])
             if up is None:
                 self.recorder.event(

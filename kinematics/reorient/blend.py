@@ -7,15 +7,19 @@ the straight move keeps its path, a joint line (:func:`~kinematics.reorient.stra
 and only its speed along it changes, ending (or starting) at a fraction of its top speed; the
 joint motion is re-planned by Ruckig from (or to) that moving state. Every stop at rest costs a
 jerk-limited deceleration and acceleration (a 6 cm lift takes ~0.4 s from rest to rest on the
-Panda), so a cycle of three such junctions loses ~0.5 s to them.
+Panda), so a cycle of four such junctions loses ~0.7 s to them.
 
-What stays at rest: the grasp and the place end at rest (the tool acts there), the approach
-ends at rest at the pre-grasp (the grasp's straight line is where the tool meets the part), and
-a bent or tracked straight move (not a joint line) keeps its stops.
+The approach also goes on into a grasp from above: it arrives at the pre-grasp moving down
+the grasp's line, towards the face (a side grasp's approach keeps its stop). What stays at
+rest: the grasp and the place end at rest (the tool acts there), and a bent or tracked
+straight move (not a joint line) keeps its stops. A caller that comes to a blended straight
+move from rest (the pick's retry, an approach routed around a part) re-times it with
+:func:`from_rest`.
 
-The joint motion's new path is collision-checked again (and, along a transfer, the held part);
-the straight move's path is the same line as before, so its checks stand. A blend that fails a
-check, leaves a limit or is not faster is not used.
+The joint motion's new path is collision-checked (and, along a transfer, the held part); the
+straight move's path is the same line as before, so its checks stand. A blend that fails a
+check, leaves a limit or is not faster is not used, and the caller checks (or routes) the joint
+motion from rest to rest instead.
 """
 
 from __future__ import annotations
@@ -26,10 +30,19 @@ import numpy as np
 
 from kinematics.exceptions import TrajectoryError
 from kinematics.reorient.straight import joint_line, line_duration, line_speed
-from kinematics.reorient.types import LIFT, PLACE, RETREAT, RETURN, TRANSFER, Motion
+from kinematics.reorient.types import (
+    APPROACH,
+    GRASP,
+    LIFT,
+    PLACE,
+    RETREAT,
+    RETURN,
+    TRANSFER,
+    Motion,
+)
 from kinematics.trajectory import JointLimits, Trajectory, compute_segment, plan_segment
 
-__all__ = ["BLEND_FRACTIONS", "blend_motions", "is_joint_line"]
+__all__ = ["BLEND_FRACTIONS", "blend_motions", "from_rest", "is_joint_line"]
 
 # The straight move's speed at the junction, as fractions of its top speed along its line
 # (the fastest feasible is kept). A short line cannot reach much of its top speed (a 6 cm lift
@@ -39,7 +52,13 @@ BLEND_FRACTIONS = (0.8, 0.5, 0.3, 0.2, 0.12)
 # (straight move, joint motion) pairs that may be joined: the line's end into the motion's
 # start, or the motion's end into the line's start.
 _LINE_THEN_JOINT = {(LIFT, TRANSFER), (RETREAT, RETURN)}
-_JOINT_THEN_LINE = {(TRANSFER, PLACE)}
+_JOINT_THEN_LINE = {(APPROACH, GRASP), (TRANSFER, PLACE)}
+# An approach goes on into its grasp only for a grasp from above (tool axis within ~25 deg of
+# straight down): it then comes down onto the pre-grasp from above. A side grasp's approach
+# keeps its stop: arriving sideways at speed, its hand can sweep through the part beside the
+# pre-grasp, and the planner's world does not hold the part (seed 3, part 1: a -y grasp on the
+# pedestal knocked the part off).
+FROM_ABOVE_COS = 0.9
 
 
 def is_joint_line(trajectory: Trajectory, tol: float = 1e-9) -> bool:
@@ -62,11 +81,12 @@ def blend_motions(
     limits: JointLimits,
     dt: float,
     check: Callable[[Motion, Trajectory], bool],
-) -> list[Motion]:
+) -> tuple[list[Motion], set[int]]:
     """``motions`` with their junctions blended where that is feasible and faster.
 
     Args:
-        motions: A leg's motions, each from rest to rest, already checked.
+        motions: A leg's motions, each from rest to rest; the straight ones already checked
+            (a joint motion is checked only when blended: the caller checks the rest).
         limits: The joint limits of every trajectory.
         dt: Control period [s].
         check: ``check(motion, trajectory)``: whether ``trajectory``, the re-planned joint
@@ -74,13 +94,16 @@ def blend_motions(
 
     Returns:
         The motions, some of whose trajectories now end or start moving (the next one starts
-        in exactly that state). Their count, kinds, ends and tool actions are unchanged.
+        in exactly that state), and the indices of the joint motions that were blended (and
+        checked); the others are as given. Their count, kinds, ends and tool actions are
+        unchanged.
     """
     out = list(motions)
+    blended: set[int] = set()
     # Per joint motion: its start and goal path speeds along the neighbouring lines, and the
     # lines' directions (q_goal - q_start of the line).
     for i, motion in enumerate(out):
-        if motion.kind not in (TRANSFER, RETURN) or not _plain_joint_motion(motion):
+        if motion.kind not in (APPROACH, TRANSFER, RETURN) or not _plain_joint_motion(motion):
             continue
         before = out[i - 1] if i > 0 else None
         after = out[i + 1] if i + 1 < len(out) else None
@@ -100,6 +123,7 @@ def blend_motions(
             and motion.tool_action is None
             and _ends_at_rest(after)
             and is_joint_line(after.trajectory)
+            and (after.kind != GRASP or _from_above(after))
             else None
         )
         if line_in is None and line_out is None:
@@ -110,9 +134,31 @@ def blend_motions(
             if line_in is not None:
                 out[i - 1] = line_in._replace(trajectory=new_in)
             out[i] = motion._replace(trajectory=new_motion)
+            blended.add(i)
             if line_out is not None:
                 out[i + 1] = line_out._replace(trajectory=new_out)
-    return out
+    return out, blended
+
+
+def from_rest(motion: Motion, limits: JointLimits, dt: float) -> Motion:
+    """``motion`` as it was before its blend: a straight move that starts moving (a blended
+    grasp, place) re-timed along its line to start at rest, for a caller that comes to its
+    start from rest (the pick's retry backs up to the pre-grasp; an approach routed around a
+    part stops there). A motion that starts at rest is returned as is."""
+    if _starts_at_rest(motion):
+        return motion
+    t = motion.trajectory
+    sd_end = 0.0
+    if not np.allclose(t.qd[-1], 0.0, atol=1e-12):
+        b = np.asarray(t.q[-1]) - np.asarray(t.q[0])
+        sd_end = float(np.max(np.abs(t.qd[-1])) / np.max(np.abs(b)))
+    return motion._replace(trajectory=joint_line(t.q[0], t.q[-1], limits, dt, sd_end=sd_end))
+
+
+def _from_above(grasp: Motion) -> bool:
+    """Whether the grasp's tool axis points down (within :data:`FROM_ABOVE_COS`)."""
+    T = grasp.T_world_tool_goal
+    return T is not None and float(T[2, 2]) <= -FROM_ABOVE_COS
 
 
 def _starts_at_rest(motion: Motion) -> bool:

@@ -399,10 +399,11 @@ class LegSearch:
 
     def _blend_check(self, held):
         """The checks a blended joint motion must pass (:func:`blend_motions`): the arm's
-        collisions, and along a transfer the held part's."""
+        collisions (an approach or a return may leave a contact, as unblended), and along a
+        transfer the held part's."""
 
         def check(motion: Motion, trajectory: Trajectory) -> bool:
-            leaving = motion.kind == RETURN
+            leaving = motion.kind in (APPROACH, RETURN)
             if self.checks.trajectory_collision(trajectory, leaving=leaving) is not None:
                 return False
             if motion.kind == TRANSFER and held is not None:
@@ -410,6 +411,36 @@ class LegSearch:
             return True
 
         return check
+
+    def _checked_joint_motion(self, motion: Motion, q_now, T_now, held) -> Motion:
+        """``motion`` (a joint motion from rest to rest) checked, or routed around what it hits:
+        a transfer through a raised via point, a gripper's approach over the top, the return
+        raised first (:meth:`motion_to`).
+
+        Raises:
+            InfeasibleMotionError: It collides, and so does its routed version.
+        """
+        kind, trajectory = motion.kind, motion.trajectory
+        q_goal, T_goal = np.asarray(trajectory.q[-1]), motion.T_world_tool_goal
+        if kind == RETURN:
+            back = self.motion_to(q_now, q_goal)
+            if isinstance(back, list):
+                raise InfeasibleMotionError(f"the return home: {'; '.join(back)}")
+            return motion._replace(trajectory=back)
+        where = self.checks.trajectory_collision(trajectory, leaving=kind == APPROACH)
+        if where is None and kind == TRANSFER and held is not None:
+            where = self.checks.held_clash(trajectory, *held)
+        if where is not None and kind == TRANSFER:
+            trajectory = self.transfer_via(q_now, T_now, q_goal, T_goal, held)
+            where = None if trajectory is not None else where
+        elif where is not None and kind == APPROACH and self.grasps.approach_over_top:
+            # The open fingers reach wider than a cup: from beside the pedestal (a regrasp's
+            # second leg) the direct approach can sweep them through it; go over the top.
+            trajectory = self.transfer_via(q_now, self.model.fk(q_now), q_goal, T_goal)
+            where = None if trajectory is not None else where
+        if where is not None:
+            raise InfeasibleMotionError(f"the {kind} motion collides at t={where:.3f} s")
+        return motion._replace(trajectory=trajectory)
 
     def build(
         self,
@@ -433,40 +464,40 @@ class LegSearch:
         T_tool_part = np.linalg.inv(cand.T_part_tool)
         if self.check_held and cand.held_points is not None:
             held = (T_tool_part, cand.held_points)
+        starts = []  # (q, T) each motion starts from
         for (kind, straight, action), q_goal, T_goal in zip(steps, qs, targets, strict=True):
+            starts.append((q_now, T_now))
             if straight:
                 trajectory = self.straight.straight(q_now, q_goal, T_now, T_goal)
+                where = self.checks.trajectory_collision(trajectory)
+                if where is None and kind == PLACE and cand.held_points is not None:
+                    # The part goes down onto the site: its hull (a prism's vertices, not its
+                    # box) must not go into the site's top before the release.
+                    where = self.checks.held_clash(
+                        trajectory, T_tool_part, cand.held_points, site_clearance=0.0
+                    )
+                if where is not None:
+                    raise InfeasibleMotionError(f"the {kind} motion collides at t={where:.3f} s")
             else:
+                # A joint motion is checked below: blended with its straight neighbours, or as
+                # it is (and routed around what it hits).
                 trajectory = plan_segment(q_now, q_goal, self.limits, o.dt)
-            where = self.checks.trajectory_collision(trajectory, leaving=kind == APPROACH)
-            if where is None and kind == TRANSFER and held is not None:
-                where = self.checks.held_clash(trajectory, *held)
-            if where is None and kind == PLACE and cand.held_points is not None:
-                # The part goes down onto the site: its hull (a prism's vertices, not its box)
-                # must not go into the site's top before the release.
-                where = self.checks.held_clash(
-                    trajectory, T_tool_part, cand.held_points, site_clearance=0.0
-                )
-            if where is not None and kind == TRANSFER:
-                trajectory = self.transfer_via(q_now, T_now, q_goal, T_goal, held)
-                where = None if trajectory is not None else where
-            elif where is not None and kind == APPROACH and self.grasps.approach_over_top:
-                # The open fingers reach wider than a cup: from beside the pedestal (a regrasp's
-                # second leg) the direct approach can sweep them through it; go over the top.
-                trajectory = self.transfer_via(q_now, self.model.fk(q_now), q_goal, T_goal)
-                where = None if trajectory is not None else where
-            if where is not None:
-                raise InfeasibleMotionError(f"the {kind} motion collides at t={where:.3f} s")
             motions.append(Motion(kind, trajectory, action, T_goal))
             # A tracked straight move ends within the IK tolerance of its goal: go on from there.
             q_now, T_now = np.array(trajectory.q[-1]), T_goal
         if not drop and o.return_home:
-            back = self.motion_to(q_now, self.model.q_home)
-            if isinstance(back, list):
-                raise InfeasibleMotionError(f"the return home: {'; '.join(back)}")
-            motions.append(Motion(RETURN, back, None, None))
+            starts.append((q_now, T_now))
+            motions.append(
+                Motion(
+                    RETURN, plan_segment(q_now, self.model.q_home, self.limits, o.dt), None, None
+                )
+            )
+        blended: set[int] = set()
         if o.blend:
-            motions = blend_motions(motions, self.limits, o.dt, self._blend_check(held))
+            motions, blended = blend_motions(motions, self.limits, o.dt, self._blend_check(held))
+        for i, motion in enumerate(motions):
+            if motion.kind in (APPROACH, TRANSFER, RETURN) and i not in blended:
+                motions[i] = self._checked_joint_motion(motion, *starts[i], held)
         return PickPlacePlan(
             motions=tuple(motions),
             T_world_part_goal=cand.T_goal,
