@@ -34,6 +34,7 @@ from kinematics.reorient.geometry import (
 )
 from kinematics.reorient.goals import GOALS, Goal, box_corners
 from kinematics.reorient.grasp_models import GraspModel
+from kinematics.reorient.joint_motions import blend_check, checked_joint_motion
 from kinematics.reorient.options import PlannerOptions
 from kinematics.reorient.seeds import IKSeeds
 from kinematics.reorient.stability import flat_faces, part_hulls
@@ -369,79 +370,6 @@ class LegSearch:
             return None
         return trajectory
 
-    def motion_to(self, q_start: np.ndarray, q_goal: np.ndarray) -> Trajectory | list[str]:
-        """A collision-checked joint motion ``q_start -> q_goal``, or why there is none.
-
-        When the direct motion collides (a retreat beside the pedestal, say), the tool first
-        rises ``transfer_via_height`` straight up, and the motion goes on from there.
-        """
-        o = self.options
-        trajectory = plan_segment(q_start, q_goal, self.limits, o.dt)
-        where = self.checks.trajectory_collision(trajectory, leaving=True)
-        if where is None:
-            return trajectory
-        reasons = [f"the direct motion collides at t={where:.3f} s"]
-        T_up = translate(self.model.fk(q_start), np.array([0.0, 0.0, o.transfer_via_height]))
-        q_up = self.seeds.solve(T_up, q_start)
-        if q_up is None or not self.checks.free(q_up):
-            reasons.append("no clear configuration straight above the start")
-            return reasons
-        try:
-            trajectory = plan_chain(np.array([q_start, q_up, q_goal]), self.limits, o.dt)
-        except TrajectoryError as error:
-            reasons.append(f"the raised motion has no trajectory: {error}")
-            return reasons
-        where = self.checks.trajectory_collision(trajectory, leaving=True)
-        if where is None:
-            return trajectory
-        reasons.append(f"the raised motion collides at t={where:.3f} s")
-        return reasons
-
-    def _blend_check(self, held):
-        """The checks a blended joint motion must pass (:func:`blend_motions`): the arm's
-        collisions (an approach or a return may leave a contact, as unblended), and along a
-        transfer the held part's."""
-
-        def check(motion: Motion, trajectory: Trajectory) -> bool:
-            leaving = motion.kind in (APPROACH, RETURN)
-            if self.checks.trajectory_collision(trajectory, leaving=leaving) is not None:
-                return False
-            if motion.kind == TRANSFER and held is not None:
-                return self.checks.held_clash(trajectory, *held) is None
-            return True
-
-        return check
-
-    def _checked_joint_motion(self, motion: Motion, q_now, T_now, held) -> Motion:
-        """``motion`` (a joint motion from rest to rest) checked, or routed around what it hits:
-        a transfer through a raised via point, a gripper's approach over the top, the return
-        raised first (:meth:`motion_to`).
-
-        Raises:
-            InfeasibleMotionError: It collides, and so does its routed version.
-        """
-        kind, trajectory = motion.kind, motion.trajectory
-        q_goal, T_goal = np.asarray(trajectory.q[-1]), motion.T_world_tool_goal
-        if kind == RETURN:
-            back = self.motion_to(q_now, q_goal)
-            if isinstance(back, list):
-                raise InfeasibleMotionError(f"the return home: {'; '.join(back)}")
-            return motion._replace(trajectory=back)
-        where = self.checks.trajectory_collision(trajectory, leaving=kind == APPROACH)
-        if where is None and kind == TRANSFER and held is not None:
-            where = self.checks.held_clash(trajectory, *held)
-        if where is not None and kind == TRANSFER:
-            trajectory = self.transfer_via(q_now, T_now, q_goal, T_goal, held)
-            where = None if trajectory is not None else where
-        elif where is not None and kind == APPROACH and self.grasps.approach_over_top:
-            # The open fingers reach wider than a cup: from beside the pedestal (a regrasp's
-            # second leg) the direct approach can sweep them through it; go over the top.
-            trajectory = self.transfer_via(q_now, self.model.fk(q_now), q_goal, T_goal)
-            where = None if trajectory is not None else where
-        if where is not None:
-            raise InfeasibleMotionError(f"the {kind} motion collides at t={where:.3f} s")
-        return motion._replace(trajectory=trajectory)
-
     def build(
         self,
         cand: Candidate,
@@ -494,10 +422,10 @@ class LegSearch:
             )
         blended: set[int] = set()
         if o.blend:
-            motions, blended = blend_motions(motions, self.limits, o.dt, self._blend_check(held))
+            motions, blended = blend_motions(motions, self.limits, o.dt, blend_check(self, held))
         for i, motion in enumerate(motions):
             if motion.kind in (APPROACH, TRANSFER, RETURN) and i not in blended:
-                motions[i] = self._checked_joint_motion(motion, *starts[i], held)
+                motions[i] = checked_joint_motion(self, motion, *starts[i], held)
         return PickPlacePlan(
             motions=tuple(motions),
             T_world_part_goal=cand.T_goal,

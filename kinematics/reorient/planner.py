@@ -34,6 +34,7 @@ from kinematics.reorient.checks import (
     check_rotations,
 )
 from kinematics.reorient.grasp_models import GraspModel, make_grasp_model
+from kinematics.reorient.joint_motions import motion_to
 from kinematics.reorient.leg import LegSearch
 from kinematics.reorient.options import PlannerOptions
 from kinematics.reorient.regrasp import measured_in_predicted_frame, plan_regrasp
@@ -261,7 +262,7 @@ class ReorientationPlanner:
         """
         q_start = self._check_q(q_start)
         q_goal = self._check_q(self.model.q_home if q_goal is None else q_goal)
-        trajectory = self._leg.motion_to(q_start, q_goal)
+        trajectory = motion_to(self._leg, q_start, q_goal)
         if isinstance(trajectory, list):
             raise NoFeasiblePlanError("the motion home collides", {"home": trajectory})
         return Motion(HOME, trajectory, None, None)
