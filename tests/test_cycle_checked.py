@@ -113,3 +113,72 @@ def test_an_extra_box_is_checked_only_while_its_context_lasts():
             pass
     finally:
         checker.close()
+
+
+class PartChecker:
+    """A 2-joint Cartesian arm (tool x = joint 0, z = joint 1): nothing collides but, while an
+    extra box (the part just put down) is in, the tool inside x in [0.40, 0.50], z < 0.34."""
+
+    def __init__(self):
+        self.boxes = []
+
+    def in_collision(self, q):
+        return bool(self.boxes) and 0.40 <= q[0] <= 0.50 and q[1] < 0.34
+
+    def extra_box(self, box):
+        import contextlib
+
+        @contextlib.contextmanager
+        def context():
+            self.boxes.append(box)
+            try:
+                yield self
+            finally:
+                self.boxes.remove(box)
+
+        return context()
+
+
+class XZIK:
+    def solve(self, T, q, options=None):
+        return SimpleNamespace(q=np.array([T[0, 3], T[2, 3]]), success=True)
+
+
+def test_a_return_through_the_part_put_down_is_routed_over_it():
+    from kinematics.reorient import RETREAT, RETURN, Motion
+    from kinematics.reorient.straight import joint_line, line_speed
+    from kinematics.trajectory import plan_segment
+
+    def fk(q):
+        T = np.eye(4)
+        T[0, 3], T[2, 3] = q[0], q[1]
+        return T
+
+    events = []
+    recorder = SimpleNamespace(event=lambda kind, **data: events.append((kind, data)))
+    planner = SimpleNamespace(
+        options=SimpleNamespace(collision_step=0.01, transfer_via_height=0.1, dt=1 / 240)
+    )
+    checked = CheckedMotions(SimpleNamespace(fk=fk), LIMITS, planner, XZIK(), PartChecker(),
+                             recorder)  # fmt: skip
+    q_place, q_retreat, q_home = np.array([0.3, 0.29]), np.array([0.3, 0.35]), np.array([0.9, 0.1])
+    # A blended retreat (it ends moving) into a return that dips through the part.
+    sd = 0.2 * line_speed(q_place, q_retreat, LIMITS)
+    retreat = joint_line(q_place, q_retreat, LIMITS, 1 / 240, sd_end=sd)
+    back = plan_segment(q_retreat, q_home, LIMITS, v_start=(q_retreat - q_place) * sd)
+    motions = [Motion(RETREAT, retreat, None, None), Motion(RETURN, back, None, None)]
+    placed = SimpleNamespace(T_world_part=np.eye(4), extents_xyz=np.full(3, 0.05))
+    out = checked.return_clear_of_part(motions, placed)
+    assert [m.kind for m in out] == [RETREAT, RETURN] and events[0][0] == "return_routed"
+    assert np.allclose(out[0].trajectory.qd[-1], 0) and np.allclose(out[1].trajectory.qd[0], 0)
+    np.testing.assert_allclose(out[0].trajectory.q[-1], q_retreat, atol=1e-9)
+    np.testing.assert_allclose(out[1].trajectory.q[-1], q_home, atol=1e-9)
+    checker = PartChecker()
+    checker.boxes.append("part")
+    assert not any(checker.in_collision(q) for q in out[1].trajectory.q)
+    assert any(checker.in_collision(q) for q in back.q)  # the direct one did hit it
+    assert check_limits(out[1].trajectory, LIMITS) == []
+    # A return clear of the part is kept as it is; a plan without a return is not checked.
+    clear = [Motion(RETURN, plan_segment(q_retreat, [0.3, 0.6], LIMITS), None, None)]
+    assert checked.return_clear_of_part(clear, placed) is clear
+    assert checked.return_clear_of_part(motions[:1], placed) == motions[:1]

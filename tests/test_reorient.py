@@ -413,13 +413,13 @@ def test_blended_junctions_keep_the_lines_and_save_the_stops(panda):
         np.testing.assert_allclose(m2.trajectory.qdd[0], 0, atol=1e-6)
 
 
-def test_a_blended_grasp_from_rest_keeps_its_line(panda):
-    from kinematics.reorient.blend import from_rest
+def test_a_blended_move_at_rest_keeps_its_line(panda):
+    from kinematics.reorient.blend import at_rest
 
     plan = panda.plan(panda.part_rotation([0, 0, 0.5]))
     grasp = plan.motions[1]
     assert grasp.kind == GRASP and np.any(np.abs(grasp.trajectory.qd[0]) > 1e-6)
-    again = from_rest(grasp, panda.limits, 1 / 240)
+    again = at_rest(grasp, panda.limits, 1 / 240)
     t, u = grasp.trajectory, again.trajectory
     assert np.allclose(u.qd[0], 0, atol=1e-12) and np.allclose(u.qd[-1], 0, atol=1e-12)
     np.testing.assert_allclose(u.q[0], t.q[0], atol=1e-9)
@@ -427,7 +427,12 @@ def test_a_blended_grasp_from_rest_keeps_its_line(panda):
     assert u.duration > t.duration  # it starts from rest now
     assert check_limits(u, panda.limits) == []
     assert again.tool_action == "attach" and again.T_world_tool_goal is grasp.T_world_tool_goal
-    assert from_rest(plan.motions[2], panda.limits, 1 / 240) is plan.motions[2]  # lift: at rest
+    # The lift ends moving (into the transfer): at rest, it stops there on the same line.
+    lift = at_rest(plan.motions[2], panda.limits, 1 / 240)
+    assert np.any(np.abs(plan.motions[2].trajectory.qd[-1]) > 1e-6)
+    assert np.allclose(lift.trajectory.qd[-1], 0, atol=1e-12)
+    np.testing.assert_allclose(lift.trajectory.q[-1], plan.motions[2].trajectory.q[-1], atol=1e-9)
+    assert at_rest(again, panda.limits, 1 / 240) is again  # at rest at both ends already
 
 
 def test_joint_line_with_a_moving_end(panda):

@@ -2,7 +2,8 @@
 
 Where it sits: :class:`cell.cycle.motion.PlannedMotionExecutor` asks a :class:`CheckedMotions`
 for the motions it builds itself (not the planner): the straight lift out of whatever the arm
-touches, the pick retry's way back up, and an approach routed over the part on the pedestal.
+touches, the pick retry's way back up, an approach routed over the part on the pedestal, and a
+return home routed over the part just put down.
 Every one is a Ruckig trajectory (:mod:`kinematics.trajectory`) sampled against the PyBullet
 collision checker (:mod:`cell.collision`) every ``collision_step`` of joint travel.
 """
@@ -125,7 +126,7 @@ class CheckedMotions:
                 except KinematicsError:
                     continue
                 if _first_hit(checker, trajectory, self._step()) is None:
-                    from kinematics.reorient.blend import from_rest
+                    from kinematics.reorient.blend import at_rest
 
                     routed = Motion(approach.kind, trajectory, None, approach.T_world_tool_goal)
                     self.recorder.event("approach_routed", via_height=h)
@@ -133,9 +134,61 @@ class CheckedMotions:
                     # planned approach) starts there from rest.
                     rest = motions[1:]
                     if rest:
-                        rest = [from_rest(rest[0], self.limits, self.planner.options.dt)]
+                        rest = [at_rest(rest[0], self.limits, self.planner.options.dt)]
                         rest += motions[2:]
                     return [routed, *rest]
+            return None
+
+    def return_clear_of_part(self, motions: list, placed) -> list | None:
+        """``motions`` with its last motion (the plan's return home) checked against the part
+        just put down (``placed``: its pose at the goal and its extents, as ``T_world_part``
+        and ``extents_xyz``).
+
+        The planner's world has no part in it, and a return that swings the hand low on its
+        way home sweeps through the part it just put down (seed 3, part 1: knocked off the
+        pedestal). A return that hits it is replaced by one that first raises the tool
+        ``transfer_via_height`` (or twice that) straight up; the retreat before it then stops
+        at its end (:func:`kinematics.reorient.blend.at_rest`). ``motions`` as they are when
+        nothing can be checked (no checker, or no return last); ``None``: no clear return.
+        """
+        from kinematics.reorient import RETURN
+
+        if not motions or motions[-1].kind != RETURN:
+            return motions
+        if self.collision is None or not hasattr(self.collision, "extra_box"):
+            return motions
+        with self.collision.extra_box(self._part_box(placed)) as checker:
+            back = motions[-1]
+            if self.ik is None:
+                clear = _first_hit(checker, back.trajectory, self._step()) is None
+                return motions if clear else None
+            q0 = np.asarray(back.trajectory.q[0])
+            if _first_hit(checker, back.trajectory, self._step()) is None:
+                return motions
+            from kinematics.exceptions import KinematicsError
+            from kinematics.ik.base import IKOptions
+            from kinematics.reorient import Motion
+            from kinematics.reorient.blend import at_rest
+            from kinematics.trajectory import plan_chain
+
+            q_home = np.asarray(back.trajectory.q[-1])
+            height = self.planner.options.transfer_via_height
+            for h in (height, 2 * height):
+                T_above = self.model.fk(q0).copy()
+                T_above[2, 3] += h
+                result = self.ik.solve(T_above, q0, IKOptions(time_budget=0.05))
+                if not result.success:
+                    continue
+                try:
+                    trajectory = plan_chain(np.array([q0, result.q, q_home]), self.limits)
+                except KinematicsError:
+                    continue
+                if _first_hit(checker, trajectory, self._step()) is None:
+                    self.recorder.event("return_routed", via_height=h)
+                    before = list(motions[:-1])
+                    if before:
+                        before[-1] = at_rest(before[-1], self.limits, self.planner.options.dt)
+                    return [*before, Motion(RETURN, trajectory, None, None)]
             return None
 
     def _step(self) -> float:

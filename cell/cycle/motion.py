@@ -264,6 +264,7 @@ class PlannedMotionExecutor:
 
     def plan(self, part: PartContext) -> PlanOutcome:
         from kinematics.exceptions import KinematicsError, NoFeasiblePlanError
+        from kinematics.reorient import PartBox
 
         R_pick = part.estimate.T_world_part[:3, :3]
         R_delta = part.decision.R_world_goal @ R_pick.T
@@ -290,18 +291,37 @@ class PlannedMotionExecutor:
             cpu_ms = 1000 * (time.thread_time() - c0)
             reasons = error.reasons if isinstance(error, NoFeasiblePlanError) else str(error)
             return PlanOutcome(None, 1000 * (time.perf_counter() - t0), cpu_ms, reasons)
-        return PlanOutcome(plan, 1000 * plan.planning_time, 1000 * (time.thread_time() - c0))
+        # The planner's world has no part in it: the approach is checked here against the part
+        # where it lies, the return home against the part where the plan puts it down (each
+        # routed over the part where it would sweep through it).
+        motions = self.checked.clear_of_part(list(plan.motions), part.estimate)
+        reasons = "the approach sweeps through the part"
+        if motions is not None:
+            extents = np.asarray(part.estimate.extents_xyz, float)
+            motions = self.checked.return_clear_of_part(
+                motions, PartBox(plan.T_world_part_goal, extents)
+            )
+            reasons = "the return home sweeps through the part put down"
+        cpu_ms = 1000 * (time.thread_time() - c0)
+        if motions is None:
+            return PlanOutcome(None, 1000 * (time.perf_counter() - t0), cpu_ms, reasons)
+        if len(motions) != len(plan.motions) or any(
+            a is not b for a, b in zip(motions, plan.motions, strict=True)
+        ):
+            duration = float(sum(m.trajectory.duration for m in motions))
+            plan = plan._replace(motions=tuple(motions), duration=duration)
+        return PlanOutcome(plan, 1000 * (time.perf_counter() - t0), cpu_ms)
 
     def pick(self, part: PartContext) -> MotionResult:
         grasp_motions = motions_between(part.plan, None, "attach")
         if part.grip_retries > 0:
             # Retry: back up along the grasp motion (a checked Ruckig segment) and come down
             # again.
-            from kinematics.reorient.blend import from_rest
+            from kinematics.reorient.blend import at_rest
 
             # The plan's grasp may start moving (blended into its approach): from the stop
             # above, it is re-timed to start at rest along the same line.
-            grasp = from_rest(grasp_motions[-1], self.limits, self.planner.options.dt)
+            grasp = at_rest(grasp_motions[-1], self.limits, self.planner.options.dt)
             up = self.checked.checked_segment("retreat", self.q(), grasp.trajectory.q[0])
             if up is None:
                 self.recorder.event(
@@ -328,6 +348,8 @@ class PlannedMotionExecutor:
 
     def place(self, part: PartContext) -> MotionResult:
         from kinematics.exceptions import KinematicsError
+        from kinematics.reorient import PartBox
+        from kinematics.reorient.regrasp import measured_in_predicted_frame
         from perception.exceptions import PerceptionError
 
         done = motions_between(part.plan, "place", None)
@@ -365,6 +387,16 @@ class PlannedMotionExecutor:
                     "regrasp_infeasible", reasons="the approach sweeps through the part"
                 )
                 return MotionResult(MotionStatus.ABORTED, "the regrasp's approach hits the part")
+            # ... and so can the return home, over the part put down at the goal.
+            extents = measured_in_predicted_frame(measured, plan.regrasp)[0].extents_xyz
+            motions = self.checked.return_clear_of_part(
+                motions, PartBox(leg2.T_world_part_goal, extents)
+            )
+            if motions is None:
+                self.recorder.event(
+                    "regrasp_infeasible", reasons="the return sweeps through the part"
+                )
+                return MotionResult(MotionStatus.ABORTED, "the regrasp's return hits the part")
             extra = sum(m.trajectory.duration for m in motions) - sum(
                 m.trajectory.duration for m in leg2.motions
             )

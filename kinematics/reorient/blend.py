@@ -14,7 +14,7 @@ the grasp's line, towards the face (a side grasp's approach keeps its stop). Wha
 rest: the grasp and the place end at rest (the tool acts there), and a bent or tracked
 straight move (not a joint line) keeps its stops. A caller that comes to a blended straight
 move from rest (the pick's retry, an approach routed around a part) re-times it with
-:func:`from_rest`.
+:func:`at_rest`.
 
 The joint motion's new path is collision-checked (and, along a transfer, the held part); the
 straight move's path is the same line as before, so its checks stand. A blend that fails a
@@ -42,7 +42,7 @@ from kinematics.reorient.types import (
 )
 from kinematics.trajectory import JointLimits, Trajectory, compute_segment, plan_segment
 
-__all__ = ["BLEND_FRACTIONS", "blend_motions", "from_rest", "is_joint_line"]
+__all__ = ["BLEND_FRACTIONS", "at_rest", "blend_motions", "is_joint_line"]
 
 # The straight move's speed at the junction, as fractions of its top speed along its line
 # (the fastest feasible is kept). A short line cannot reach much of its top speed (a 6 cm lift
@@ -140,19 +140,17 @@ def blend_motions(
     return out, blended
 
 
-def from_rest(motion: Motion, limits: JointLimits, dt: float) -> Motion:
-    """``motion`` as it was before its blend: a straight move that starts moving (a blended
-    grasp, place) re-timed along its line to start at rest, for a caller that comes to its
-    start from rest (the pick's retry backs up to the pre-grasp; an approach routed around a
-    part stops there). A motion that starts at rest is returned as is."""
-    if _starts_at_rest(motion):
+def at_rest(motion: Motion, limits: JointLimits, dt: float) -> Motion:
+    """``motion`` as it was before its blend: a straight move that starts or ends moving (a
+    blended grasp, lift, place or retreat) re-timed along its line from rest to rest, for a
+    caller that joins it to a motion from or to rest (the pick's retry backs up to the
+    pre-grasp; an approach routed around a part stops there; a return routed around the placed
+    part starts from the retreat's end at rest). A motion at rest at both ends is returned as
+    is."""
+    if _starts_at_rest(motion) and _ends_at_rest(motion):
         return motion
     t = motion.trajectory
-    sd_end = 0.0
-    if not np.allclose(t.qd[-1], 0.0, atol=1e-12):
-        b = np.asarray(t.q[-1]) - np.asarray(t.q[0])
-        sd_end = float(np.max(np.abs(t.qd[-1])) / np.max(np.abs(b)))
-    return motion._replace(trajectory=joint_line(t.q[0], t.q[-1], limits, dt, sd_end=sd_end))
+    return motion._replace(trajectory=joint_line(t.q[0], t.q[-1], limits, dt))
 
 
 def _from_above(grasp: Motion) -> bool:
