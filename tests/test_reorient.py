@@ -26,6 +26,7 @@ from kinematics.reorient import (
     LIFT,
     PLACE,
     RETREAT,
+    RETURN,
     TRANSFER,
     PartBox,
     PickPlacePlan,
@@ -100,21 +101,29 @@ def panda():
 def check_plan(s: Setup, plan: PickPlacePlan, q_start: np.ndarray) -> None:
     """Properties every plan must have: continuity, limits, waypoint accuracy, no collision."""
     kinds = [m.kind for m in plan.motions]
-    assert kinds == [APPROACH, GRASP, LIFT, TRANSFER, PLACE, RETREAT]
-    assert [m.tool_action for m in plan.motions] == [None, "attach", None, None, "detach", None]
-    q = q_start
+    # The plan is the whole cycle: it ends back at home, where the next cycle starts.
+    assert kinds == [APPROACH, GRASP, LIFT, TRANSFER, PLACE, RETREAT, RETURN]
+    assert [m.tool_action for m in plan.motions] == [None, "attach", None, None, "detach"] + [
+        None
+    ] * 2
+    np.testing.assert_allclose(plan.motions[-1].trajectory.q[-1], s.model.q_home, atol=1e-9)
+    q, qd = q_start, np.zeros_like(q_start)
     for motion in plan.motions:
         trajectory = motion.trajectory
-        np.testing.assert_allclose(trajectory.q[0], q, atol=1e-9)
+        # Each motion starts in the state the last one ended in (a blended junction: moving).
+        np.testing.assert_allclose(trajectory.q[0], q, atol=1e-7)
+        np.testing.assert_allclose(trajectory.qd[0], qd, atol=1e-6)
         assert check_limits(trajectory, s.limits) == []
         # Every waypoint reaches its target pose by FK to 1 mm (and 1 mrad-ish).
-        T = s.model.fk(trajectory.q[-1])
-        assert np.linalg.norm(T[:3, 3] - motion.T_world_tool_goal[:3, 3]) < 1e-3
-        assert rotation_distance(T[:3, :3], motion.T_world_tool_goal[:3, :3]) < 2e-3
-        assert np.allclose(trajectory.qd[-1], 0, atol=1e-9)
+        if motion.kind != RETURN:  # the return has a joint goal: home
+            T = s.model.fk(trajectory.q[-1])
+            assert np.linalg.norm(T[:3, 3] - motion.T_world_tool_goal[:3, 3]) < 1e-3
+            assert rotation_distance(T[:3, :3], motion.T_world_tool_goal[:3, :3]) < 2e-3
+        if motion.tool_action is not None or motion is plan.motions[-1]:
+            assert np.allclose(trajectory.qd[-1], 0, atol=1e-9)  # the tool acts at rest
         for qs in trajectory.q[::3]:
             assert not s.collision.in_collision(qs)
-        q = trajectory.q[-1]
+        q, qd = trajectory.q[-1], trajectory.qd[-1]
     np.testing.assert_allclose(plan.q_end, q)
     assert plan.duration == pytest.approx(sum(m.trajectory.duration for m in plan.motions))
     assert plan.planning_time > 0
@@ -245,7 +254,8 @@ def test_reject_drops_into_the_bin(panda):
 
 def test_plan_to_home(panda):
     plan = panda.plan(rpy_to_matrix([0, 0, 0.5]))
-    motion = panda.planner.plan_to_home(plan.q_end)
+    q_retreat = plan.motions[-2].trajectory.q[-1]  # where the plan's own return starts
+    motion = panda.planner.plan_to_home(q_retreat)
     np.testing.assert_allclose(motion.trajectory.q[-1], panda.model.q_home, atol=1e-9)
     assert check_limits(motion.trajectory, panda.limits) == []
     q_table = (
@@ -365,3 +375,117 @@ def test_a_start_in_collision_may_be_left(panda):
     assert all(clear[first_clear:])
     home = panda.planner.plan_to_home(q_in)
     assert not panda.collision.in_collision(home.trajectory.q[-1])
+
+
+def test_blended_junctions_keep_the_lines_and_save_the_stops(panda):
+    from kinematics.reorient.blend import is_joint_line
+
+    R = panda.part_rotation([0, 0, 0.5])
+    blended = panda.plan(R)
+    stopping = ReorientationPlanner(
+        panda.model, QPIK(panda.model), panda.limits, panda.site, panda.collision,
+        PlannerOptions(blend=False),
+    ).plan(panda.box, [R], panda.model.q_home, pick_support_z=BELT_TOP)  # fmt: skip
+    check_plan(panda, blended, panda.model.q_home)
+    assert all(np.allclose(m.trajectory.qd[-1], 0, atol=1e-12) for m in stopping.motions)
+    assert blended.grasp.face == stopping.grasp.face
+    # The same motions, the same ends, less time: the approach, the lift, the transfer and the
+    # retreat no longer stop where the next motion goes on.
+    assert [m.kind for m in blended.motions] == [m.kind for m in stopping.motions]
+    moving = [m.kind for m in blended.motions if np.any(np.abs(m.trajectory.qd[-1]) > 1e-6)]
+    assert moving == [APPROACH, LIFT, TRANSFER, RETREAT]
+    assert blended.duration < stopping.duration - 0.3
+    for a, b in zip(blended.motions, stopping.motions, strict=True):
+        np.testing.assert_allclose(a.trajectory.q[-1], b.trajectory.q[-1], atol=1e-7)
+        if a.kind in (GRASP, LIFT, PLACE, RETREAT):
+            # A straight move keeps its path (the joint line, hence the tool's line): only its
+            # speed along it changed.
+            assert is_joint_line(a.trajectory) and is_joint_line(b.trajectory)
+            T0, T1 = panda.model.fk(a.trajectory.q[0]), panda.model.fk(a.trajectory.q[-1])
+            d = T1[:3, 3] - T0[:3, 3]
+            for q in a.trajectory.q[:: max(len(a.trajectory.q) // 8, 1)]:
+                p = panda.model.fk(q)[:3, 3] - T0[:3, 3]
+                off = p - (p @ d / (d @ d)) * d
+                assert np.linalg.norm(off) <= panda.planner.options.straight_tolerance
+    # No jump in acceleration at a junction either: the line ends (or starts) unaccelerated.
+    for m1, m2 in zip(blended.motions[:-1], blended.motions[1:], strict=True):
+        np.testing.assert_allclose(m1.trajectory.qdd[-1], 0, atol=1e-6)
+        np.testing.assert_allclose(m2.trajectory.qdd[0], 0, atol=1e-6)
+
+
+def test_a_blended_move_at_rest_keeps_its_line(panda):
+    from kinematics.reorient.blend import at_rest
+
+    plan = panda.plan(panda.part_rotation([0, 0, 0.5]))
+    grasp = plan.motions[1]
+    assert grasp.kind == GRASP and np.any(np.abs(grasp.trajectory.qd[0]) > 1e-6)
+    again = at_rest(grasp, panda.limits, 1 / 240)
+    t, u = grasp.trajectory, again.trajectory
+    assert np.allclose(u.qd[0], 0, atol=1e-12) and np.allclose(u.qd[-1], 0, atol=1e-12)
+    np.testing.assert_allclose(u.q[0], t.q[0], atol=1e-9)
+    np.testing.assert_allclose(u.q[-1], t.q[-1], atol=1e-9)
+    assert u.duration > t.duration  # it starts from rest now
+    assert check_limits(u, panda.limits) == []
+    assert again.tool_action == "attach" and again.T_world_tool_goal is grasp.T_world_tool_goal
+    # The lift ends moving (into the transfer): at rest, it stops there on the same line.
+    lift = at_rest(plan.motions[2], panda.limits, 1 / 240)
+    assert np.any(np.abs(plan.motions[2].trajectory.qd[-1]) > 1e-6)
+    assert np.allclose(lift.trajectory.qd[-1], 0, atol=1e-12)
+    np.testing.assert_allclose(lift.trajectory.q[-1], plan.motions[2].trajectory.q[-1], atol=1e-9)
+    assert at_rest(again, panda.limits, 1 / 240) is again  # at rest at both ends already
+
+
+def test_joint_line_with_a_moving_end(panda):
+    from kinematics.reorient.straight import line_speed
+
+    q0 = panda.model.q_home
+    q1 = q0 + np.array([0.1, -0.05, 0.0, 0.08, 0.0, 0.02, 0.0])
+    top = line_speed(q0, q1, panda.limits)
+    rest = joint_line(q0, q1, panda.limits, 1 / 240)
+    fast = joint_line(q0, q1, panda.limits, 1 / 240, sd_end=0.2 * top)
+    np.testing.assert_allclose(fast.qd[-1], (q1 - q0) * 0.2 * top, rtol=1e-6)
+    np.testing.assert_allclose(fast.q[-1], q1, atol=1e-9)
+    assert fast.duration < rest.duration
+    assert check_limits(fast, panda.limits) == []
+    start = joint_line(q0, q1, panda.limits, 1 / 240, sd_start=0.2 * top)
+    np.testing.assert_allclose(start.qd[0], (q1 - q0) * 0.2 * top, rtol=1e-6)
+    # An end speed the line is too short to reach would need a run-up behind its start.
+    with pytest.raises(TrajectoryError, match="position limits"):
+        joint_line(q0, q1, panda.limits, 1 / 240, sd_end=0.5 * top)
+    with pytest.raises(TrajectoryError, match="sd_end"):
+        joint_line(q0, q1, panda.limits, 1 / 240, sd_end=2 * top)
+    with pytest.raises(TrajectoryError, match="q_mid"):
+        joint_line(q0, q1, panda.limits, 1 / 240, q_mid=0.5 * (q0 + q1), sd_end=0.1)
+
+
+def test_only_a_grasp_from_above_is_blended_into_its_approach(panda):
+    # A side grasp's approach keeps its stop: arriving sideways at speed, the hand could sweep
+    # through the part beside the pre-grasp (the planner's world does not hold the part).
+    from kinematics.reorient import Motion
+    from kinematics.reorient.blend import blend_motions
+    from kinematics.trajectory import plan_segment
+
+    q0 = panda.model.q_home
+    q_pre = q0 + np.array([0.3, 0.2, 0.0, 0.2, 0.0, 0.1, 0.0])
+    q_grasp = q_pre + np.array([0.0, 0.05, 0.0, 0.04, 0.0, 0.0, 0.0])
+    approach = plan_segment(q0, q_pre, panda.limits)
+    grasp = joint_line(q_pre, q_grasp, panda.limits, 1 / 240)
+    down = make_T(np.diag([1.0, -1.0, -1.0]), [0.45, -0.3, 0.05])  # tool z straight down
+    side = make_T(rpy_to_matrix([math.pi / 2, 0, 0]), [0.45, -0.3, 0.05])  # tool z level
+    for T, blended in ((down, True), (side, False)):
+        motions = [Motion(APPROACH, approach, None, None), Motion(GRASP, grasp, "attach", T)]
+        out, done = blend_motions(motions, panda.limits, 1 / 240, lambda m, t: True)
+        assert done == ({0} if blended else set())
+        moving = bool(np.any(np.abs(out[0].trajectory.qd[-1]) > 1e-6))
+        assert moving == blended
+        np.testing.assert_allclose(out[0].trajectory.qd[-1], out[1].trajectory.qd[0], atol=1e-6)
+        assert np.allclose(out[1].trajectory.qd[-1], 0, atol=1e-12)  # the grip is at rest
+        if blended:
+            assert out[0].trajectory.duration + out[1].trajectory.duration < (
+                approach.duration + grasp.duration
+            )
+    # A blend whose re-planned motion fails its check is not used.
+    motions = [Motion(APPROACH, approach, None, None), Motion(GRASP, grasp, "attach", down)]
+    out, done = blend_motions(motions, panda.limits, 1 / 240, lambda m, t: False)
+    assert done == set()
+    assert out[0].trajectory is approach and out[1].trajectory is grasp

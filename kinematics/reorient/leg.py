@@ -22,6 +22,7 @@ import numpy as np
 
 from kinematics.exceptions import InfeasibleMotionError, TrajectoryError
 from kinematics.model import RobotModel
+from kinematics.reorient.blend import blend_motions
 from kinematics.reorient.checks import MotionChecks
 from kinematics.reorient.geometry import (
     FACES,
@@ -33,6 +34,7 @@ from kinematics.reorient.geometry import (
 )
 from kinematics.reorient.goals import GOALS, Goal, box_corners
 from kinematics.reorient.grasp_models import GraspModel
+from kinematics.reorient.joint_motions import blend_check, checked_joint_motion
 from kinematics.reorient.options import PlannerOptions
 from kinematics.reorient.seeds import IKSeeds
 from kinematics.reorient.stability import flat_faces, part_hulls
@@ -45,6 +47,7 @@ from kinematics.reorient.types import (
     LIFT,
     PLACE,
     RETREAT,
+    RETURN,
     TRANSFER,
     Candidate,
     Grasp,
@@ -326,6 +329,10 @@ class LegSearch:
             qs.append(q)
         chain = [q_start, *qs]
         straight = [False, True, True, False] if drop else [False, True, True, False, True, True]
+        if not drop and o.return_home:
+            # The way back to the cycle's start is part of the cycle: ranked with the rest.
+            chain.append(self.model.q_home)
+            straight.append(False)
         try:
             total = sum(
                 self.straight.estimate(a, b) if line else self.straight.duration(a, b)
@@ -385,33 +392,40 @@ class LegSearch:
         T_tool_part = np.linalg.inv(cand.T_part_tool)
         if self.check_held and cand.held_points is not None:
             held = (T_tool_part, cand.held_points)
+        starts = []  # (q, T) each motion starts from
         for (kind, straight, action), q_goal, T_goal in zip(steps, qs, targets, strict=True):
+            starts.append((q_now, T_now))
             if straight:
                 trajectory = self.straight.straight(q_now, q_goal, T_now, T_goal)
+                where = self.checks.trajectory_collision(trajectory)
+                if where is None and kind == PLACE and cand.held_points is not None:
+                    # The part goes down onto the site: its hull (a prism's vertices, not its
+                    # box) must not go into the site's top before the release.
+                    where = self.checks.held_clash(
+                        trajectory, T_tool_part, cand.held_points, site_clearance=0.0
+                    )
+                if where is not None:
+                    raise InfeasibleMotionError(f"the {kind} motion collides at t={where:.3f} s")
             else:
+                # A joint motion is checked below: blended with its straight neighbours, or as
+                # it is (and routed around what it hits).
                 trajectory = plan_segment(q_now, q_goal, self.limits, o.dt)
-            where = self.checks.trajectory_collision(trajectory, leaving=kind == APPROACH)
-            if where is None and kind == TRANSFER and held is not None:
-                where = self.checks.held_clash(trajectory, *held)
-            if where is None and kind == PLACE and cand.held_points is not None:
-                # The part goes down onto the site: its hull (a prism's vertices, not its box)
-                # must not go into the site's top before the release.
-                where = self.checks.held_clash(
-                    trajectory, T_tool_part, cand.held_points, site_clearance=0.0
-                )
-            if where is not None and kind == TRANSFER:
-                trajectory = self.transfer_via(q_now, T_now, q_goal, T_goal, held)
-                where = None if trajectory is not None else where
-            elif where is not None and kind == APPROACH and self.grasps.approach_over_top:
-                # The open fingers reach wider than a cup: from beside the pedestal (a regrasp's
-                # second leg) the direct approach can sweep them through it; go over the top.
-                trajectory = self.transfer_via(q_now, self.model.fk(q_now), q_goal, T_goal)
-                where = None if trajectory is not None else where
-            if where is not None:
-                raise InfeasibleMotionError(f"the {kind} motion collides at t={where:.3f} s")
             motions.append(Motion(kind, trajectory, action, T_goal))
             # A tracked straight move ends within the IK tolerance of its goal: go on from there.
             q_now, T_now = np.array(trajectory.q[-1]), T_goal
+        if not drop and o.return_home:
+            starts.append((q_now, T_now))
+            motions.append(
+                Motion(
+                    RETURN, plan_segment(q_now, self.model.q_home, self.limits, o.dt), None, None
+                )
+            )
+        blended: set[int] = set()
+        if o.blend:
+            motions, blended = blend_motions(motions, self.limits, o.dt, blend_check(self, held))
+        for i, motion in enumerate(motions):
+            if motion.kind in (APPROACH, TRANSFER, RETURN) and i not in blended:
+                motions[i] = checked_joint_motion(self, motion, *starts[i], held)
         return PickPlacePlan(
             motions=tuple(motions),
             T_world_part_goal=cand.T_goal,
