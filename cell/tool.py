@@ -256,6 +256,8 @@ class ParallelGripper(Tool):
     """
 
     FINGER_FORCE = 40.0  # [N] per finger
+    RELEASE_MAX_S = 0.3  # [s] at most this long for the fingers to let go of a released part
+    RELEASE_CLEAR_S = 0.03  # [s] then this long (about 6 mm more opening) before a motion
 
     def __init__(self, world) -> None:
         self.world = world
@@ -279,6 +281,17 @@ class ParallelGripper(Tool):
                 world.robot_id, j, lateralFriction=1.5, frictionAnchor=1,
                 contactStiffness=1e4, contactDamping=100, physicsClientId=c,
             )  # fmt: skip
+        # The real hand's fingers are coupled (one motor, a rack): without the coupling the two
+        # 40 N motors balance each other, so any sideways load (the transfer's accelerations,
+        # the pedestal's edge at the place) slid the part with both fingers along the closing
+        # axis (13 mm on a 50 mm cube), and at the release the opening finger dragged the part
+        # off its rest. A gear constraint makes them move as one, as PyBullet's Panda demo does.
+        gear = p.createConstraint(
+            world.robot_id, fingers[0], world.robot_id, fingers[1], jointType=p.JOINT_GEAR,
+            jointAxis=[1, 0, 0], parentFramePosition=[0, 0, 0], childFramePosition=[0, 0, 0],
+            physicsClientId=c,
+        )  # fmt: skip
+        p.changeConstraint(gear, gearRatio=-1, erp=0.1, maxForce=50, physicsClientId=c)
         self._held = -1
         self.open()
 
@@ -308,8 +321,22 @@ class ParallelGripper(Tool):
         return GripResult(False, -1, math.inf, 180.0, "the fingers did not both touch a part")
 
     def release(self) -> None:
+        held, self._held = self._held, -1
         self.open()
-        self._held = -1
+        if held < 0 or held not in self.world.parts:
+            return
+        # The fingers open at 0.2 m/s while the compliant pads still squeeze the part: a motion
+        # started at once (the retreat) lifted the part out of its rest between the pads and
+        # dropped it beside the pedestal (`cell bench goals --tool gripper`: 14 of 189 scenes).
+        # So the fingers let go of it before anything moves.
+        c, end = self.world.client, self.world.sim_time + self.RELEASE_MAX_S
+        while self.world.sim_time < end:
+            touching = {pt[3] for pt in p.getContactPoints(self.world.robot_id, held,
+                                                           physicsClientId=c)}  # fmt: skip
+            if not touching & set(self.fingers):
+                break
+            self.world.step()
+        self.world.wait(self.RELEASE_CLEAR_S)
 
     @property
     def holding(self) -> bool:

@@ -28,7 +28,8 @@ of the 20 parts and each goal kind it has ("0", "90", "180" degrees of face chan
 ``totals``: ``scenes``, ``placements`` (scenes that reached a placement), ``successes``,
 ``parts_lost``, ``regrasp_losses`` (lost parts whose scene used a regrasp), ``infeasible``
 (no plan found: the part stays at the input station, not lost); ``by_part``: per part id and
-goal kind the scenes' outcomes.
+goal kind the scenes' figures and each scene (``runs``: the task, the outcome, the phase
+handlers' triggers in order, where the part ended). ``n`` scenes are run per part and kind.
 """
 
 from __future__ import annotations
@@ -180,6 +181,9 @@ class _Scene(NamedTuple):
     yaw_error_deg: float | None
     residual_deg: float | None
     sim_s: float
+    steps: list[str]
+    xyz_end: list[float]
+    infeasible: bool
 
 
 def _score(world, body: int, meta, command: Command, config) -> tuple[bool, bool, float, float]:
@@ -259,8 +263,9 @@ class GoalsBench:
         part.truth["quat_rest"] = world.part_pose(part.body)[1].tolist()
         estimate = run.locator.locate("camera1", world.render(config.camera1))
         where = Where.CAMERA1
-        reason, residual, tries = "", None, 0
-        placed = False
+        reasons: list[str] = []
+        steps: list[str] = []  # each phase handler's trigger, in order
+        residual, tries, placed = None, 0, False
         try:
             while estimate is not None and tries < MAX_TRIES:
                 tries += 1
@@ -274,40 +279,46 @@ class GoalsBench:
                 )
                 part.grip_retries = 0
                 trigger = on_plan(env, part)
+                steps.append(f"plan: {trigger}")
                 if trigger == "infeasible":
-                    reason = "infeasible: " + _short(part.reject_reason, self.events)
+                    reasons.append("infeasible: " + _short(part.reject_reason, self.events))
                     break
                 trigger = on_pick(env, part)
                 if trigger == "missed" and part.grip_retries < 2:
                     trigger = on_pick(env, part)  # the cycle retries a missed grip once
+                steps.append(f"pick: {trigger}")
                 if trigger == "gripped":
                     trigger = on_transfer(env, part)
+                    steps.append(f"transfer: {trigger}")
                 if trigger == "moved":
                     trigger = on_place(env, part)
+                    steps.append(f"place: {trigger}")
                 if trigger == "placed":
                     placed = True
-                    reason = ""
                     break
-                reason = part.reject_reason or trigger
+                reasons.append(part.reject_reason or trigger)
                 if trigger != "dropped":
                     on_recover(env, part)
                 # The cycle's table: the part is looked for afresh and re-planned from where
                 # it lies (recover -> perceive), up to the cycle's two recoveries.
                 found = run.locator.find()
                 if found is None:
-                    reason += "; no camera sees the part"
+                    reasons.append("no camera sees the part")
                     break
                 where, _, estimate = Where.of_camera(found[0]), None, found[2]
             if estimate is None and tries == 0:
-                reason = "camera 1 does not see the part"
+                reasons.append("camera 1 does not see the part")
             right, on_station, tilt, yaw_err = _score(world, part.body, meta, command, config)
             if placed and not right:
-                reason = "ended wrong" if on_station else "placed, then fell off the station"
+                reasons.append("ended wrong" if on_station else "placed, then fell off")
             lost = not on_station and not _at_input(world, part.body, config)
+            xyz = world.part_pose(part.body)[0]
             return _Scene(
-                right, lost, placed, part.regrasps, tries, reason, round(tilt, 1),
+                right, lost, placed, part.regrasps, tries, " | ".join(reasons), round(tilt, 1),
                 round(yaw_err, 1), None if residual is None else round(residual, 1),
-                round(world.sim_time - t0, 2),
+                round(world.sim_time - t0, 2), steps,
+                [round(float(v), 3) for v in xyz],
+                not placed and bool(steps) and steps[-1] == "plan: infeasible",
             )  # fmt: skip
         finally:
             run.tool.release()
@@ -336,6 +347,7 @@ def run_goals_benchmark(
     seed: int = 0,
     out=None,
     kinds: tuple[str, ...] = GOAL_KINDS,
+    n: int = 1,
 ) -> dict:
     """Run every part (or ``parts``) through each goal kind it has; the figures (module doc)."""
     import tempfile
@@ -363,26 +375,32 @@ def run_goals_benchmark(
                     options = tasks.get(kind) or []
                     if not options:
                         continue
-                    rest, face, up = options[int(bench.rng.integers(len(options)))]
-                    spawn_yaw = float(bench.rng.uniform(-math.pi, math.pi))
-                    yaw = float(bench.rng.uniform(-math.pi, math.pi))
-                    command = Command(pid, kind, rest, spawn_yaw, face, up, yaw)
-                    scene = bench.scene(command, index)
-                    index += 1
-                    row[kind] = {
-                        "decision": "commanded",
-                        "rest_face": rest,
-                        "face": face,
-                        "face_must_be": "up" if up else "down",
-                        **scene._asdict(),
-                    }
-                    totals["scenes"] += 1
-                    totals["placements"] += scene.placed
-                    totals["successes"] += scene.ended_right
-                    totals["parts_lost"] += scene.lost
-                    totals["regrasp_losses"] += scene.lost and scene.regrasps > 0
-                    totals["infeasible"] += scene.reason.startswith("infeasible")
-                    totals["regrasps"] += scene.regrasps
+                    cell = row[kind] = {"decision": "commanded", "scenes": 0, "successes": 0,
+                                        "lost": 0, "regrasps": 0, "runs": []}  # fmt: skip
+                    for _ in range(n):
+                        rest, face, up = options[int(bench.rng.integers(len(options)))]
+                        spawn_yaw = float(bench.rng.uniform(-math.pi, math.pi))
+                        yaw = float(bench.rng.uniform(-math.pi, math.pi))
+                        command = Command(pid, kind, rest, spawn_yaw, face, up, yaw)
+                        scene = bench.scene(command, index)
+                        index += 1
+                        cell["runs"].append({
+                            "rest_face": rest, "face": face,
+                            "face_must_be": "up" if up else "down",
+                            "spawn_yaw": round(spawn_yaw, 4), "yaw": round(yaw, 4),
+                            **scene._asdict(),
+                        })  # fmt: skip
+                        cell["scenes"] += 1
+                        cell["successes"] += scene.ended_right
+                        cell["lost"] += scene.lost
+                        cell["regrasps"] += scene.regrasps
+                        totals["scenes"] += 1
+                        totals["placements"] += scene.placed
+                        totals["successes"] += scene.ended_right
+                        totals["parts_lost"] += scene.lost
+                        totals["regrasp_losses"] += scene.lost and scene.regrasps > 0
+                        totals["infeasible"] += scene.infeasible
+                        totals["regrasps"] += scene.regrasps
                 by_part[pid] = row
         finally:
             bench.close()
@@ -391,6 +409,7 @@ def run_goals_benchmark(
         "tool": tool,
         "decision": "commanded",
         "seed": seed,
+        "n": n,
         "parts": chosen,
         **totals,
         "wall_s": round(wall, 1),

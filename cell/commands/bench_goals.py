@@ -10,6 +10,8 @@ from __future__ import annotations
 import argparse
 import json
 
+from cell.commands._args import positive_int
+
 HELP = (
     "real execution of every part through each goal kind (0, 90, 180, prism side) on a "
     "commanded rotation: successes, parts lost, regrasp losses (JSON)"
@@ -37,6 +39,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         choices=("0", "90", "180", "prism-side"),
         help="goal kinds to run (default: every kind each part has)",
     )
+    parser.add_argument(
+        "--n", type=positive_int, default=1, help="scenes per part and goal kind (default 1)"
+    )
     parser.add_argument("--seed", type=int, default=0, help="seed of the scenes")
     parser.add_argument("--out", default=None, help="run folder (default: a temporary one)")
     parser.add_argument("--json", action="store_true", help="one line of JSON (default indented)")
@@ -55,7 +60,12 @@ def main(args: argparse.Namespace) -> int:
                                   choices=known)  # fmt: skip
     with stdout_to_stderr():
         figures = run_goals_benchmark(
-            args.tool, args.parts_from, args.seed, args.out, tuple(args.kinds or GOAL_KINDS)
+            args.tool,
+            args.parts_from,
+            args.seed,
+            args.out,
+            tuple(args.kinds or GOAL_KINDS),
+            args.n,
         )
     print(json.dumps(figures) if args.json else json.dumps(figures, indent=2))
     return 0
