@@ -81,6 +81,13 @@ def _never(motion) -> bool:
     return False
 
 
+class _Box(NamedTuple):
+    """A part's box where it rests: pose and extents in that frame [m]."""
+
+    T_world_part: np.ndarray
+    extents_xyz: np.ndarray
+
+
 class PlannedMotionExecutor:
     """Planned motion: the reorientation planner, the joint controller, the tool.
 
@@ -208,14 +215,34 @@ class PlannedMotionExecutor:
 
         return watch
 
-    def home(self, record: bool = True) -> ExecOutcome:
+    def home(self, record: bool = True, clear_of=None) -> ExecOutcome:
         """Back to the home configuration by a collision-checked Ruckig motion.
 
         The planner's motion home (direct, or raised first) is tried first; when both collide
         (the arm stopped against something), the tool goes straight up by a checked segment and
         home from there. When nothing is clear, the arm holds where it is (``ABORTED``): a bare
         joint move would drag whatever it touches.
+
+        Args:
+            record: Write the motion's events.
+            clear_of: The part just released (a box: ``T_world_part``, ``extents_xyz``): the
+                motion home is also checked against it. The planner's world has no part in it,
+                and the direct way home from beside the pedestal swept the arm through the part
+                it had just put down and knocked it off (`cell bench goals`: most parts lost,
+                with suction and with the gripper). When no motion clears it, the part is
+                ignored (the motion home is planned as before).
         """
+        if clear_of is not None and hasattr(self.collision, "extra_box"):
+            with self.collision.extra_box(self.checked._part_box(clear_of)):
+                outcome = self._home(record=False, quiet=True)
+            if outcome is not None:
+                return outcome
+            if record:
+                self.recorder.event("home_near_part", reason="no motion home clears the part")
+        return self._home(record)
+
+    def _home(self, record: bool, quiet: bool = False) -> ExecOutcome | None:
+        """:meth:`home`; with ``quiet``, ``None`` instead of an ``ABORTED`` for a blocked way."""
         from kinematics.exceptions import KinematicsError
 
         q = self.q()
@@ -226,6 +253,8 @@ class PlannedMotionExecutor:
         except KinematicsError as error:
             lift = self.checked.straight_up(q)
             if lift is None:
+                if quiet:
+                    return None
                 if record:
                     self.recorder.event(
                         "home_blocked", reasons=getattr(error, "reasons", str(error))
@@ -237,6 +266,8 @@ class PlannedMotionExecutor:
             try:
                 motion = self.planner.plan_to_home(self.q())
             except KinematicsError:
+                if quiet:
+                    return None
                 if record:
                     self.recorder.event("home_blocked", reasons="blocked after the lift")
                 return ExecOutcome(MotionStatus.ABORTED, None, "the way home is blocked")
@@ -304,6 +335,8 @@ class PlannedMotionExecutor:
 
     def place(self, part: PartContext) -> MotionResult:
         from kinematics.exceptions import KinematicsError
+        from kinematics.reorient.checks import check_part
+        from kinematics.reorient.regrasp import measured_in_predicted_frame
         from perception.exceptions import PerceptionError
 
         outcome = self.execute_motions(
@@ -313,9 +346,12 @@ class PlannedMotionExecutor:
         if outcome.status is not MotionStatus.DONE:
             return MotionResult(outcome.status, outcome.reason)
         plan = part.plan
+        # Where the part now rests (the box the motion home must clear).
+        rest = _Box(plan.T_world_part_goal, part.estimate.extents_xyz)
         if plan.needs_regrasp:
             # Leg 2 of a regrasp: re-measure with camera 2, plan the rest, execute it whole.
-            outcome = self.home()
+            info = plan.regrasp
+            outcome = self.home(clear_of=_Box(info.T_world_part_intermediate, info.extents_xyz))
             if outcome.status is not MotionStatus.DONE:
                 return MotionResult(outcome.status, outcome.reason)
             rest_after_release(self.world, self.t_released)
@@ -357,8 +393,10 @@ class PlannedMotionExecutor:
             if outcome.status is not MotionStatus.DONE:
                 return MotionResult(outcome.status, outcome.reason)
             part.plan = plan._replace(T_world_part_goal=leg2.T_world_part_goal)
+            now, _ = measured_in_predicted_frame(check_part(measured, None), info)
+            rest = _Box(leg2.T_world_part_goal, now.extents_xyz)
         part.t_released = self.t_released
-        outcome = self.home()
+        outcome = self.home(clear_of=rest)
         return MotionResult(outcome.status, outcome.reason)
 
     def _drop_to_bin(self, part: PartContext, estimate) -> ExecOutcome | None:
