@@ -81,6 +81,24 @@ def _never(motion) -> bool:
     return False
 
 
+TIP_TOL_M = 0.01  # [m] camera 2's measured top is good to a few millimetres
+
+
+def _tipped(measured, info, place) -> dict | None:
+    """Why the part measured on the site after a regrasp's first leg is not at its predicted
+    rest (``info``: :class:`kinematics.reorient.RegraspInfo`), or ``None``: its top is
+    ``TIP_TOL_M`` off the predicted top (it tipped onto another face, or off the site), or its
+    centre is off the site's top."""
+    T_mid = np.asarray(info.T_world_part_intermediate, float)
+    top = float(T_mid[2, 3] + 0.5 * np.abs(T_mid[:3, :3] @ np.asarray(info.extents_xyz))[2])
+    xy = np.asarray(measured.T_world_part[:2, 3]) - np.asarray(place.xy)
+    half = 0.5 * np.asarray(place.pedestal_size_xyz[:2])
+    if abs(float(measured.top_z) - top) > TIP_TOL_M or np.any(np.abs(xy) > half):
+        return {"measured_top_z": float(measured.top_z), "expected_top_z": top,
+                "measured_xy": measured.T_world_part[:2, 3].tolist()}  # fmt: skip
+    return None
+
+
 class _Box(NamedTuple):
     """A part's box where it rests: pose and extents in that frame [m]."""
 
@@ -359,6 +377,15 @@ class PlannedMotionExecutor:
             try:
                 frame = self.world.render(self.config.camera2)
                 measured = self.locator.perception.locate("camera2", frame)
+                tipped = _tipped(measured, info, self.config.place)
+                if tipped is not None:
+                    # The part did not stay as released: the second leg, planned from the
+                    # predicted rest, would grasp it wrongly. It is seen afresh where it lies
+                    # (the cycle's recover -> perceive) and planned again from there.
+                    part.planning_ms.append(1000 * (time.perf_counter() - t0))
+                    self.recorder.event("regrasp_tipped", **tipped)
+                    part.regrasps += 1
+                    return MotionResult(MotionStatus.ABORTED, "the regrasp's part tipped")
                 leg2 = self.planner.plan_second_leg(measured, plan, self.q())
             except (KinematicsError, PerceptionError) as error:
                 # The regrasp cannot finish: the cycle is aborted (no verdict, nothing
