@@ -278,9 +278,8 @@ class ParallelGripper(Tool):
             # twisting about the closing axis, so a part turned 50-100 deg inside the fingers
             # during a 90 deg tilt; soft, anchored pads hold it within ~6 deg.
             p.changeDynamics(
-                world.robot_id, j, lateralFriction=1.5, frictionAnchor=1,
-                contactStiffness=1e4, contactDamping=100, physicsClientId=c,
-            )  # fmt: skip
+                world.robot_id, j, contactStiffness=1e4, contactDamping=100, physicsClientId=c
+            )
         # The real hand's fingers are coupled (one motor, a rack): without the coupling the two
         # 40 N motors balance each other, so any sideways load (the transfer's accelerations,
         # the pedestal's edge at the place) slid the part with both fingers along the closing
@@ -293,7 +292,21 @@ class ParallelGripper(Tool):
         )  # fmt: skip
         p.changeConstraint(gear, gearRatio=-1, erp=0.1, maxForce=50, physicsClientId=c)
         self._held = -1
+        self._pads(holding=False)
         self.open()
+
+    def _pads(self, holding: bool) -> None:
+        """Anchored high-friction pads while a part is gripped; plain ones otherwise.
+
+        The anchored pads hold a part against twisting in the fingers; open, they also dragged
+        a released part that still leaned on one finger along with the retreat, off its rest.
+        """
+        friction, anchor = (1.5, 1) if holding else (0.5, 0)
+        for j in self.fingers:
+            p.changeDynamics(
+                self.world.robot_id, j, lateralFriction=friction, frictionAnchor=anchor,
+                physicsClientId=self.world.client,
+            )  # fmt: skip
 
     def _drive(self, target: float, force: float) -> None:
         for j in self.fingers:
@@ -306,6 +319,7 @@ class ParallelGripper(Tool):
         self._drive(0.04, self.FINGER_FORCE)
 
     def grip(self, candidates: list[int]) -> GripResult:
+        self._pads(holding=True)
         self._drive(0.0, self.FINGER_FORCE)
         self.world.wait(0.4)
         c = self.world.client
@@ -317,12 +331,14 @@ class ParallelGripper(Tool):
                 self._held = body
                 return GripResult(True, body, 0.0, 0.0, "")
         self.open()
+        self._pads(holding=False)
         self.world.wait(0.2)
         return GripResult(False, -1, math.inf, 180.0, "the fingers did not both touch a part")
 
     def release(self) -> None:
         held, self._held = self._held, -1
         self.open()
+        self._pads(holding=False)
         if held < 0 or held not in self.world.parts:
             return
         # The fingers open at 0.2 m/s while the compliant pads still squeeze the part: a motion
