@@ -25,11 +25,13 @@ of the 20 parts and each goal kind it has ("0", "90", "180" degrees of face chan
    the input station: fallen to the table or the floor), regrasps used, and the reason of a
    failure.
 
-``totals``: ``scenes``, ``placements`` (scenes that reached a placement), ``successes``,
+Figures: ``scenes``, ``placements`` (scenes that reached a placement), ``successes``,
 ``parts_lost``, ``regrasp_losses`` (lost parts whose scene used a regrasp), ``infeasible``
 (no plan found: the part stays at the input station, not lost); ``by_part``: per part id and
 goal kind the scenes' figures and each scene (``runs``: the task, the outcome, the phase
-handlers' triggers in order, where the part ended). ``n`` scenes are run per part and kind.
+handlers' triggers in order, where the part ended); ``kinds_covered`` and ``kinds_missing``:
+per part, the kinds it ended right in at least once, and those it never did. ``n`` scenes are
+run per part and kind.
 """
 
 from __future__ import annotations
@@ -405,6 +407,15 @@ def run_goals_benchmark(
         finally:
             bench.close()
         wall, cpu = time.perf_counter() - t_wall, time.process_time() - t_cpu
+    # The issue's coverage: each part turned through each of its kinds, ended right at least once.
+    covered = {
+        pid: sorted(k for k, c in row.items() if c["successes"]) for pid, row in by_part.items()
+    }
+    missing = {
+        pid: sorted(k for k, c in row.items() if not c["successes"])
+        for pid, row in by_part.items()
+        if any(not c["successes"] for c in row.values())
+    }
     return {
         "tool": tool,
         "decision": "commanded",
@@ -412,6 +423,8 @@ def run_goals_benchmark(
         "n": n,
         "parts": chosen,
         **totals,
+        "kinds_covered": covered,
+        "kinds_missing": missing,
         "wall_s": round(wall, 1),
         "cpu_s": round(cpu, 1),
         "by_part": by_part,

@@ -1,0 +1,64 @@
+"""The grasp-choice rule of the gripper (:class:`kinematics.reorient.grasp_models.GripperGrasps`)
+on a long part: the pads close through the centre of mass when the fingers reach it, and a hold
+off it is refused only for a leg that tilts the part (it would pivot out of the pads). The grasp
+model alone, on Panda's real finger geometry; no planner, no simulator."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from kinematics.arm_config import load_arm_config
+from kinematics.model import RobotModel
+from kinematics.reorient import PlannerOptions
+from kinematics.reorient.grasp_models import GripperGrasps, SuctionGrasps
+from kinematics.rotations import rpy_to_matrix
+
+LONG = np.array([0.032, 0.032, 0.075])  # WP3.2 [m]
+COM = np.zeros(3)  # a box's centre of mass: its centre
+
+
+@pytest.fixture(scope="module")
+def model():
+    return RobotModel(load_arm_config("panda"))
+
+
+def test_the_pads_reach_a_long_parts_centre_of_mass_lying_not_standing(model):
+    options = PlannerOptions(tool="gripper")
+    grasps = GripperGrasps(model, options)
+    standing, lying = np.eye(3), rpy_to_matrix([math.pi / 2, 0.0, 0.0])
+    inset, rolls = grasps.face_grasp("+z", standing, LONG, COM, [])
+    assert inset == pytest.approx(options.grasp_depth)  # 25 mm: short of the 37.5 mm centre
+    assert rolls
+    reasons: list[str] = []
+    inset_lying, _ = grasps.face_grasp("-y", lying, LONG, COM, reasons)
+    assert inset_lying == pytest.approx(LONG[1] / 2)  # through the centre of mass
+
+
+def test_a_hold_off_the_centre_of_mass_is_refused_only_for_a_tilt(model):
+    options = PlannerOptions(tool="gripper")
+    grasps = GripperGrasps(model, options)
+    R_pick = np.eye(3)  # standing on its end
+    inset, rolls = grasps.face_grasp("+z", R_pick, LONG, COM, [])
+    assert 0.0 in rolls
+    hold = (inset, COM)
+    tilt = rpy_to_matrix([0.0, math.pi / 2, 0.0]) @ R_pick  # about y: roll 0 keeps it level
+    turn = rpy_to_matrix([0.0, 0.0, math.pi / 2]) @ R_pick
+    reasons: list[str] = []
+    assert grasps.goal_grasp("+z", 0.0, hold, R_pick, turn, LONG, reasons) == (True, LONG[0])
+    ok, _ = grasps.goal_grasp("+z", 0.0, hold, R_pick, tilt, LONG, reasons)
+    assert not ok and "12.5 mm off its centre of mass" in reasons[-1]
+    # Its centre of mass where the pads are (a prism's centroid off its box centre, say): held.
+    near = np.array([0.0, 0.0, LONG[2] / 2 - inset])
+    assert grasps.goal_grasp("+z", 0.0, (inset, near), R_pick, tilt, LONG, []) == (True, LONG[0])
+
+
+def test_the_cup_is_pressed_from_above_and_stopped_short_of_a_side(model):
+    options = PlannerOptions()
+    cup = SuctionGrasps(model, options)
+    assert cup.face_grasp("+z", np.eye(3), LONG, COM, [])[0] == pytest.approx(options.press_depth)
+    assert cup.face_grasp("+x", np.eye(3), LONG, COM, [])[0] == pytest.approx(
+        -options.side_standoff
+    )
