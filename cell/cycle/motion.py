@@ -250,17 +250,36 @@ class PlannedMotionExecutor:
                 with suction and with the gripper). When no motion clears it, the part is
                 ignored (the motion home is planned as before).
         """
-        if clear_of is not None and hasattr(self.collision, "extra_box"):
+        at_home = np.max(np.abs(self.q() - self.model.q_home)) < 1e-3
+        if clear_of is not None and not at_home and hasattr(self.collision, "extra_box"):
             with self.collision.extra_box(self.checked._part_box(clear_of)):
-                outcome = self._home(record=False, quiet=True)
-            if outcome is not None:
-                return outcome
+                motions = self._home_motions(self.q())
+            if motions:
+                return self.execute_motions(motions, record=record)
             if record:
                 self.recorder.event("home_near_part", reason="no motion home clears the part")
         return self._home(record)
 
-    def _home(self, record: bool, quiet: bool = False) -> ExecOutcome | None:
-        """:meth:`home`; with ``quiet``, ``None`` instead of an ``ABORTED`` for a blocked way."""
+    def _home_motions(self, q: np.ndarray) -> list:
+        """The planned way home from ``q``, whole before anything moves: the planner's motion
+        (direct or raised), else a checked lift straight up and the planner's motion from
+        there; ``[]`` when neither is clear."""
+        from kinematics.exceptions import KinematicsError
+
+        try:
+            return [self.planner.plan_to_home(q)]
+        except KinematicsError:
+            pass
+        lift = self.checked.straight_up(q)
+        if lift is None:
+            return []
+        try:
+            return [lift, self.planner.plan_to_home(np.asarray(lift.trajectory.q[-1]))]
+        except KinematicsError:
+            return []
+
+    def _home(self, record: bool) -> ExecOutcome:
+        """:meth:`home` without a part to clear."""
         from kinematics.exceptions import KinematicsError
 
         q = self.q()
@@ -271,8 +290,6 @@ class PlannedMotionExecutor:
         except KinematicsError as error:
             lift = self.checked.straight_up(q)
             if lift is None:
-                if quiet:
-                    return None
                 if record:
                     self.recorder.event(
                         "home_blocked", reasons=getattr(error, "reasons", str(error))
@@ -284,8 +301,6 @@ class PlannedMotionExecutor:
             try:
                 motion = self.planner.plan_to_home(self.q())
             except KinematicsError:
-                if quiet:
-                    return None
                 if record:
                     self.recorder.event("home_blocked", reasons="blocked after the lift")
                 return ExecOutcome(MotionStatus.ABORTED, None, "the way home is blocked")
