@@ -43,9 +43,19 @@ from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ["GOAL_KINDS", "Command", "commanded_goal", "goal_commands", "run_goals_benchmark"]
+__all__ = [
+    "GOAL_KINDS",
+    "TOTALS",
+    "Command",
+    "commanded_goal",
+    "goal_commands",
+    "run_goals_benchmark",
+]
 
 GOAL_KINDS = ("0", "90", "180", "prism-side")
+# The figures summed over every scene (see the module doc).
+TOTALS = ("scenes", "placements", "successes", "parts_lost", "regrasp_losses", "infeasible",
+          "regrasps")  # fmt: skip
 MAX_TRIES = 3  # plans of one scene: the first and up to two after the part was found afresh
 TILT_TOL_DEG = 15.0  # the scoring's tolerances (cell.scoring)
 YAW_TOL_DEG = 15.0
@@ -363,10 +373,7 @@ def run_goals_benchmark(
         bench = GoalsBench(tool, Path(out) if out else Path(tmp), seed)
         t_wall, t_cpu = time.perf_counter(), time.process_time()
         by_part: dict = {}
-        totals = dict.fromkeys(
-            ("scenes", "placements", "successes", "parts_lost", "regrasp_losses", "infeasible",
-             "regrasps"), 0,
-        )  # fmt: skip
+        totals = dict.fromkeys(TOTALS, 0)
         index = 0
         try:
             for pid in chosen:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 
 from cell.commands._args import positive_int
 
@@ -21,9 +22,11 @@ HELP = (
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--tool",
+        nargs="+",
         choices=("suction", "gripper"),
-        default="suction",
-        help="the tool (default suction; gripper: Panda's own fingers)",
+        default=["suction"],
+        help="the tool(s) (default suction; gripper: Panda's own fingers); with both, the "
+        "figures are keyed by tool under by_tool",
     )
     parser.add_argument(
         "--parts-from",
@@ -49,7 +52,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     from cell._fds import stdout_to_stderr
-    from cell.bench.goals import GOAL_KINDS, run_goals_benchmark
+    from cell.bench.goals import GOAL_KINDS, TOTALS, run_goals_benchmark
     from cell.exceptions import CellConfigError
     from cell.parts import part_ids
 
@@ -58,14 +61,27 @@ def main(args: argparse.Namespace) -> int:
         if pid not in known:
             raise CellConfigError("unknown part id", field="--parts-from", value=pid,
                                   choices=known)  # fmt: skip
+    tools = list(dict.fromkeys(args.tool))
+    kinds = tuple(args.kinds or GOAL_KINDS)
     with stdout_to_stderr():
-        figures = run_goals_benchmark(
-            args.tool,
-            args.parts_from,
-            args.seed,
-            args.out,
-            tuple(args.kinds or GOAL_KINDS),
-            args.n,
-        )
+        by_tool = {
+            tool: run_goals_benchmark(
+                tool, args.parts_from, args.seed, _out(args.out, tool, tools), kinds, args.n
+            )
+            for tool in tools
+        }
+    figures = by_tool[tools[0]] if len(tools) == 1 else {
+        "decision": "commanded",
+        "tools": tools,
+        **{key: sum(f[key] for f in by_tool.values()) for key in TOTALS},
+        "by_tool": by_tool,
+    }  # fmt: skip
     print(json.dumps(figures) if args.json else json.dumps(figures, indent=2))
     return 0
+
+
+def _out(out: str | None, tool: str, tools: list[str]) -> str | None:
+    """The run folder of ``tool``: ``out`` itself, or ``out/<tool>`` when several tools run."""
+    if out is None or len(tools) == 1:
+        return out
+    return str(Path(out) / tool)
