@@ -29,7 +29,8 @@ Figures: ``scenes``, ``placements`` (scenes that reached a placement), ``success
 ``parts_lost``, ``regrasp_losses`` (lost parts whose scene used a regrasp), ``infeasible``
 (no plan found: the part stays at the input station, not lost); ``by_part``: per part id and
 goal kind the scenes' figures and each scene (``runs``: the task, the outcome, the phase
-handlers' triggers in order, where the part ended); ``kinds_covered`` and ``kinds_missing``:
+handlers' triggers in order, the executor's telling events, where the part ended);
+``kinds_covered`` and ``kinds_missing``:
 per part, the kinds it ended right in at least once, and those it never did. ``n`` scenes are
 run per part and kind.
 """
@@ -196,6 +197,7 @@ class _Scene(NamedTuple):
     steps: list[str]
     xyz_end: list[float]
     infeasible: bool
+    events: list[str]
 
 
 def _score(world, body: int, meta, command: Command, config) -> tuple[bool, bool, float, float]:
@@ -219,6 +221,11 @@ def _at_input(world, body: int, config) -> bool:
     xyz, _ = world.part_pose(body)
     xy = np.asarray(config.input_xy)
     return bool(np.hypot(*(xyz[:2] - xy)) < 0.05 and xyz[2] > config.conveyor.top_z - 0.005)
+
+
+# The executor's events that say how a scene went (the rest are routine).
+_TELLING = ("home_near_part", "home_blocked", "regrasp_tipped", "regrasp_infeasible", "dropped",
+            "approach_routed", "tracking_error", "limit_violation")  # fmt: skip
 
 
 class GoalsBench:
@@ -331,6 +338,7 @@ class GoalsBench:
                 round(world.sim_time - t0, 2), steps,
                 [round(float(v), 3) for v in xyz],
                 not placed and bool(steps) and steps[-1] == "plan: infeasible",
+                [kind for kind, _ in self.events if kind in _TELLING],
             )  # fmt: skip
         finally:
             run.tool.release()
