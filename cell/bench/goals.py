@@ -30,9 +30,12 @@ Figures: ``scenes``, ``placements`` (scenes that reached a placement), ``success
 (no plan found: the part stays at the input station, not lost); ``by_part``: per part id and
 goal kind the scenes' figures and each scene (``runs``: the task, the outcome, the phase
 handlers' triggers in order, the executor's telling events, where the part ended);
-``kinds_covered`` and ``kinds_missing``:
-per part, the kinds it ended right in at least once, and those it never did. ``n`` scenes are
-run per part and kind.
+``kinds_covered`` and ``kinds_missing``: per part, the kinds it ended right in at least once,
+and those it never did. ``n`` scenes are run per part and kind; ``cell bench goals --tool
+suction gripper`` runs both tools and keys the figures by tool (``by_tool``).
+
+Runs are reproducible per seed (the same figures twice), but a change anywhere in a scene
+shifts the sensor noise of every later one: compare tools or code on several seeds.
 """
 
 from __future__ import annotations
