@@ -82,6 +82,24 @@ def _never(motion) -> bool:
     return False
 
 
+TIP_TOL_M = 0.01  # [m] camera 2's measured top is good to a few millimetres
+
+
+def _tipped(measured, info, place) -> dict | None:
+    """Why the part measured on the site after a regrasp's first leg is not at its predicted
+    rest (``info``: :class:`kinematics.reorient.RegraspInfo`), or ``None``: its top is
+    ``TIP_TOL_M`` off the predicted top (it tipped onto another face, or off the site), or its
+    centre is off the site's top."""
+    T_mid = np.asarray(info.T_world_part_intermediate, float)
+    top = float(T_mid[2, 3] + 0.5 * np.abs(T_mid[:3, :3] @ np.asarray(info.extents_xyz))[2])
+    xy = np.asarray(measured.T_world_part[:2, 3]) - np.asarray(place.xy)
+    half = 0.5 * np.asarray(place.pedestal_size_xyz[:2])
+    if abs(float(measured.top_z) - top) > TIP_TOL_M or np.any(np.abs(xy) > half):
+        return {"measured_top_z": float(measured.top_z), "expected_top_z": top,
+                "measured_xy": measured.T_world_part[:2, 3].tolist()}  # fmt: skip
+    return None
+
+
 class PlannedMotionExecutor:
     """Planned motion: the reorientation planner, the joint controller, the tool.
 
@@ -228,14 +246,53 @@ class PlannedMotionExecutor:
 
         return watch
 
-    def home(self, record: bool = True, label: str = "") -> ExecOutcome:
+    def home(self, record: bool = True, label: str = "", clear_of=None) -> ExecOutcome:
         """Back to the home configuration by a collision-checked Ruckig motion.
 
         The planner's motion home (direct, or raised first) is tried first; when both collide
         (the arm stopped against something), the tool goes straight up by a checked segment and
         home from there. When nothing is clear, the arm holds where it is (``ABORTED``): a bare
         joint move would drag whatever it touches.
+
+        Args:
+            record: Write the motion's events.
+            clear_of: The part just released (a box: ``T_world_part``, ``extents_xyz``): the
+                motion home is also checked against it. The planner's world has no part in it,
+                and the direct way home from beside the pedestal swept the arm through the part
+                it had just put down and knocked it off (`cell bench goals`: most parts lost,
+                with suction and with the gripper). When no motion clears it, the part is
+                ignored (the motion home is planned as before).
         """
+        at_home = np.max(np.abs(self.q() - self.model.q_home)) < 1e-3
+        if clear_of is not None and not at_home and hasattr(self.collision, "extra_box"):
+            with self.collision.extra_box(self.checked._part_box(clear_of)):
+                motions = self._home_motions(self.q())
+            if motions:
+                return self.execute_motions(motions, record=record, label=label)
+            if record:
+                self.recorder.event("home_near_part", reason="no motion home clears the part")
+        return self._home(record, label)
+
+    def _home_motions(self, q: np.ndarray) -> list:
+        """The planned way home from ``q``, whole before anything moves: the planner's motion
+        (direct or raised), else a checked lift straight up and the planner's motion from
+        there; ``[]`` when neither is clear."""
+        from kinematics.exceptions import KinematicsError
+
+        try:
+            return [self.planner.plan_to_home(q)]
+        except KinematicsError:
+            pass
+        lift = self.checked.straight_up(q)
+        if lift is None:
+            return []
+        try:
+            return [lift, self.planner.plan_to_home(np.asarray(lift.trajectory.q[-1]))]
+        except KinematicsError:
+            return []
+
+    def _home(self, record: bool, label: str) -> ExecOutcome:
+        """:meth:`home` without a part to clear."""
         from kinematics.exceptions import KinematicsError
 
         q = self.q()
@@ -349,6 +406,7 @@ class PlannedMotionExecutor:
     def place(self, part: PartContext) -> MotionResult:
         from kinematics.exceptions import KinematicsError
         from kinematics.reorient import PartBox
+        from kinematics.reorient.checks import check_part
         from kinematics.reorient.regrasp import measured_in_predicted_frame
         from perception.exceptions import PerceptionError
 
@@ -357,9 +415,16 @@ class PlannedMotionExecutor:
         if outcome.status is not MotionStatus.DONE:
             return MotionResult(outcome.status, outcome.reason)
         plan = part.plan
+        # Where the part now rests (the box the motion home must clear).
+        rest = PartBox(plan.T_world_part_goal, part.estimate.extents_xyz)
         if plan.needs_regrasp:
             # Leg 2 of a regrasp: re-measure with camera 2, plan the rest, execute it whole.
-            outcome = self.home_unless_returned(plan.motions, "regrasp")
+            info = plan.regrasp
+            outcome = self.home_unless_returned(
+                plan.motions,
+                "regrasp",
+                clear_of=PartBox(info.T_world_part_intermediate, info.extents_xyz),
+            )
             if outcome.status is not MotionStatus.DONE:
                 return MotionResult(outcome.status, outcome.reason)
             rest_after_release(self.world, self.t_released)
@@ -367,6 +432,15 @@ class PlannedMotionExecutor:
             try:
                 frame = self.world.render(self.config.camera2)
                 measured = self.locator.perception.locate("camera2", frame)
+                tipped = _tipped(measured, info, self.config.place)
+                if tipped is not None:
+                    # The part did not stay as released: the second leg, planned from the
+                    # predicted rest, would grasp it wrongly. It is seen afresh where it lies
+                    # (the cycle's recover -> perceive) and planned again from there.
+                    part.planning_ms.append(1000 * (time.perf_counter() - t0))
+                    self.recorder.event("regrasp_tipped", **tipped)
+                    part.regrasps += 1
+                    return MotionResult(MotionStatus.ABORTED, "the regrasp's part tipped")
                 leg2 = self.planner.plan_second_leg(measured, plan, self.q())
             except (KinematicsError, PerceptionError) as error:
                 # The regrasp cannot finish: the cycle is aborted (no verdict, nothing
@@ -412,18 +486,20 @@ class PlannedMotionExecutor:
                 return MotionResult(outcome.status, outcome.reason)
             part.plan = plan._replace(T_world_part_goal=leg2.T_world_part_goal)
             done = motions
+            now, _ = measured_in_predicted_frame(check_part(measured, None), info)
+            rest = PartBox(leg2.T_world_part_goal, now.extents_xyz)
         part.t_released = self.t_released
-        outcome = self.home_unless_returned(done)
+        outcome = self.home_unless_returned(done, clear_of=rest)
         return MotionResult(outcome.status, outcome.reason)
 
-    def home_unless_returned(self, motions, label: str = "") -> ExecOutcome:
+    def home_unless_returned(self, motions, label: str = "", clear_of=None) -> ExecOutcome:
         """Nothing when the last of the plan's ``motions`` (just executed) was its return
         home; else the motion home (:meth:`home`), a motion the plan did not contain."""
         from kinematics.reorient import RETURN
 
         if motions and motions[-1].kind == RETURN:
             return ExecOutcome(MotionStatus.DONE)
-        return self.home(label=label)
+        return self.home(label=label, clear_of=clear_of)
 
     def _drop_to_bin(self, part: PartContext, estimate) -> ExecOutcome | None:
         """Pick the part seen at ``estimate`` and drop it into the bin; ``None`` when no plan."""
