@@ -173,7 +173,9 @@ class DescriberPerception(PerceptionService):
 
         series = {camera: [genuine.frame], **views}
         backgrounds = {name: self.backgrounds.get(name) for name in series}
-        return box_views(series, backgrounds, estimate.T_world_part, estimate.extents_xyz)
+        # The top face's box, as the learner's face models were made with (a lying prism's
+        # slanted sides then count as its box's side faces).
+        return box_views(series, backgrounds, estimate.T_world_part, estimate.top_face_extents_xyz)
 
     def locate(self, camera: str, frame):
         from perception.pose import estimate_part_pose

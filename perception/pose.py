@@ -14,11 +14,19 @@ Method:
    empty scene to the support surface under it.
 3. **Top face.** The top-face pixels are those within ``top_band`` below a high percentile of the
    part's world z (side faces seen obliquely drop out); ``top_z`` is their median height.
-4. **In-plane pose.** ``cv2.minAreaRect`` of the top-face world points (x, y) in millimetres gives
-   the centre, the side lengths and the angle. Point samples under-cover the face by one pixel
-   footprint, which is added back.
-5. **Box.** ``x`` is the longer in-plane side, yaw is folded to ``(-pi/2, pi/2]``, ``z`` is up and
-   the height is ``top_z`` minus the support height (the median empty-scene z under the part).
+   ``cv2.minAreaRect`` of their world (x, y) gives the top face's sides and its long axis.
+4. **Outline.** The part's in-plane box (centre, sides, yaw) is ``cv2.minAreaRect`` of ALL its
+   points' world (x, y), its depth silhouette: a box's outline is its top face, but a prism lying
+   on a side shows only a ridge or a narrow flat on top (a triangle's top band is ~9 mm wide on a
+   42 mm outline), and its slanted sides reach out to its true width. Point samples under-cover
+   the outline by one pixel footprint, which is added back; where a side slants down to the
+   support, the band lower than the segmentation threshold is missing too, and that edge is
+   extrapolated along its slope down to the support (:func:`_edge_extension`).
+5. **Box.** ``x`` is the outline's axis nearest the top face's long side (a lying prism's axis),
+   yaw is folded to ``(-pi/2, pi/2]``, ``z`` is up and the height is the top minus the support
+   height (the median empty-scene z under the part). The top is ``top_z``, or on a ridge (a top
+   band narrower than :data:`RIDGE_MAX_WIDTH_M`) the crest of the cross profile
+   (:func:`_ridge_z`), which the band's median sits up to half a band below.
 """
 
 from __future__ import annotations
@@ -32,7 +40,19 @@ import numpy as np
 from perception.exceptions import InvalidInputError, PerceptionError
 from perception.frames import RGBDFrame
 
-__all__ = ["NoPartFoundError", "PartEstimate", "estimate_part_pose"]
+__all__ = ["RIDGE_MAX_WIDTH_M", "NoPartFoundError", "PartEstimate", "estimate_part_pose"]
+
+# A top band narrower than this is a ridge or an edge (two slanted faces meeting: a triangular
+# prism lying on a side is ~9 mm wide at top_band 4 mm), not a face: the part's faces are 30 mm
+# or wider (urdf/parts).
+RIDGE_MAX_WIDTH_M = 0.015  # [m]
+_EDGE_BAND_M = 0.0015  # [m] width of the two bands inward from an outline edge (its slope)
+_EDGE_LOW_M = 0.012  # [m] an outline edge this low above the support can slant down to it
+_EDGE_MIN_SLOPE = math.tan(math.radians(20.0))  # flatter than this: not a side running down
+_EDGE_MAX_M = 0.008  # [m] the most an edge is extrapolated outward
+_EDGE_MIN_POINTS = 5
+_PROFILE_BIN_M = 0.0005  # [m] bin width of a ridge's cross profile
+_SAME_AREA = 0.02  # a rectangle at most 2 % larger than the tightest fits as tightly
 
 
 class NoPartFoundError(PerceptionError):
@@ -40,16 +60,19 @@ class NoPartFoundError(PerceptionError):
 
 
 class PartEstimate(NamedTuple):
-    """A part's estimated pose as an upright box.
+    """A part's estimated pose as an upright box around its outline.
 
     Attributes:
-        T_world_part: (4, 4) pose of the box centre: z up, x along the longer in-plane side of the
-            top face, yaw in ``(-pi/2, pi/2]``.
-        extents_xyz: (3,) box size along the part frame's x, y, z axes [m].
-        top_z: World height of the top face [m].
+        T_world_part: (4, 4) pose of the box centre: z up, x along the outline's axis nearest the
+            longer side of the top face (a lying prism's axis), yaw in ``(-pi/2, pi/2]``.
+        extents_xyz: (3,) box size along the part frame's x, y, z axes [m]: the outline's sides
+            (the part's full silhouette seen from above) and its height.
+        top_z: World height of the top (face, or ridge) [m].
         pixel_centroid: ``(u, v)`` centroid of the part's pixels in the image [px].
         clipped: The part's region touches the image border, so part of it may be out of view
             and the box is then too small (an arrival frame, not the genuine one).
+        top_extents_xy: ``(x, y)`` sides of the top face along the part frame's x, y axes [m]
+            (x the longer); ``None``: the outline's (an estimate made by hand).
     """
 
     T_world_part: np.ndarray
@@ -57,6 +80,7 @@ class PartEstimate(NamedTuple):
     top_z: float
     pixel_centroid: tuple[float, float]
     clipped: bool = False
+    top_extents_xy: tuple[float, float] | None = None
 
     @property
     def support_z(self) -> float:
@@ -67,6 +91,16 @@ class PartEstimate(NamedTuple):
     def yaw(self) -> float:
         """In-plane angle of the part's x axis about world z [rad]."""
         return math.atan2(self.T_world_part[1, 0], self.T_world_part[0, 0])
+
+    @property
+    def top_face_extents_xyz(self) -> np.ndarray:
+        """(3,) the top face's sides along the part frame's x, y and the height [m]: the box a
+        camera sees from above when it measures only the top (narrower than
+        :attr:`extents_xyz` where slanted sides show, a prism lying on a side)."""
+        extents = np.array(self.extents_xyz, dtype=float)
+        if self.top_extents_xy is not None:
+            extents[:2] = self.top_extents_xy
+        return extents
 
 
 def _check_frame(frame: RGBDFrame, empty_depth_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -93,6 +127,72 @@ def _back_project(
     """World points (N, 3) of pixels (u, v) at depth z along the optical axis."""
     xyz_camera = np.stack([(u - K[0, 2]) * z / K[0, 0], (v - K[1, 2]) * z / K[1, 1], z], axis=1)
     return xyz_camera @ T_world_camera[:3, :3].T + T_world_camera[:3, 3]
+
+
+def _rect(xy_m: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """``cv2.minAreaRect`` of world points (N, 2) [m]: centre (2,) [m], sides (2,) [m], angle
+    of the first side [rad]."""
+    (cx, cy), (w, h), angle_deg = cv2.minAreaRect((xy_m * 1000.0).astype(np.float32))
+    return np.array([cx, cy]) / 1000.0, np.array([w, h]) / 1000.0, math.radians(angle_deg)
+
+
+def _area_in(xy_m: np.ndarray, yaw: float) -> float:
+    """Area [m^2] of the rectangle around points (N, 2) [m] with its sides at ``yaw`` [rad]."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    p = xy_m @ np.array([[c, -s], [s, c]])
+    return float(np.prod(p.max(axis=0) - p.min(axis=0)))
+
+
+def _edge_extension(d_m: np.ndarray, height_m: np.ndarray, footprint_m: float) -> float:
+    """How far [m] an outline edge lies beyond its outermost point samples.
+
+    Args:
+        d_m: The points' distances inward from the edge (the outermost at 0) [m].
+        height_m: Their heights above the support [m].
+        footprint_m: One pixel's footprint [m].
+
+    Half a footprint (the samples sit at pixel centres), or, where the edge is low and the
+    surface rises inward (a slanted side running down to the support), the distance along that
+    slope down to the support: the pixels lower than the segmentation threshold are missing.
+    """
+    half = 0.5 * footprint_m
+    outer = d_m < _EDGE_BAND_M
+    inner = (d_m >= _EDGE_BAND_M) & (d_m < 2.0 * _EDGE_BAND_M)
+    if outer.sum() < _EDGE_MIN_POINTS or inner.sum() < _EDGE_MIN_POINTS:
+        return half
+    # Medians along the edge: the depth noise of one pixel averages out.
+    d1, h1 = float(np.median(d_m[outer])), float(np.median(height_m[outer]))
+    d2, h2 = float(np.median(d_m[inner])), float(np.median(height_m[inner]))
+    if h1 > _EDGE_LOW_M or d2 - d1 < 0.25 * _EDGE_BAND_M:
+        return half  # a wall's top, or a side's widest line above the support (a hexagon)
+    slope = (h2 - h1) / (d2 - d1)
+    if slope < _EDGE_MIN_SLOPE:
+        return half
+    return float(min(max(half, h1 / slope - d1), _EDGE_MAX_M))
+
+
+def _ridge_z(points: np.ndarray, across_xy: np.ndarray) -> float:
+    """The crest height [m] of a ridge: the highest median height of the part's cross profile
+    binned along ``across_xy`` (the unit in-plane direction across the ridge), so that depth
+    noise averages along the ridge and no single pixel sets it."""
+    s = points[:, :2] @ across_xy
+    bins = np.floor((s - s.min()) / _PROFILE_BIN_M).astype(np.int64)
+    best = -math.inf
+    for b in np.unique(bins):
+        z = points[bins == b, 2]
+        if len(z) >= _EDGE_MIN_POINTS:
+            best = max(best, float(np.median(z)))
+    return best
+
+
+def _fold_half_turn(yaw: float) -> float:
+    """``yaw`` [rad] folded to ``(-pi/2, pi/2]``: a box is symmetric under a half turn about z."""
+    yaw = math.atan2(math.sin(yaw), math.cos(yaw))
+    if yaw <= -math.pi / 2.0:
+        yaw += math.pi
+    elif yaw > math.pi / 2.0:
+        yaw -= math.pi
+    return yaw
 
 
 def estimate_part_pose(
@@ -168,34 +268,55 @@ def estimate_part_pose(
     top_z = float(np.median(top[:, 2]))
     if len(top) < 3:
         raise NoPartFoundError("the part's top face covers fewer than 3 pixels")
-    (cx_mm, cy_mm), (w_mm, h_mm), angle_deg = cv2.minAreaRect(
-        (top[:, :2] * 1000.0).astype(np.float32)
-    )
-    # One pixel's footprint on the top face: the samples sit at pixel centres, so the rectangle
-    # through them is one footprint short of the face.
+    # One pixel's footprint on the part: the samples sit at pixel centres, so the rectangle
+    # through them is one footprint short of the part.
     footprint = float(np.median(depth[v, u])) / math.sqrt(K[0, 0] * K[1, 1])
-    w, h = w_mm / 1000.0 + footprint, h_mm / 1000.0 + footprint
-    yaw = math.radians(angle_deg)
-    if h > w:
-        w, h = h, w
-        yaw += math.pi / 2.0
-    # Fold to (-pi/2, pi/2]: a box is symmetric under a half turn about z.
-    yaw = math.atan2(math.sin(yaw), math.cos(yaw))
-    if yaw <= -math.pi / 2.0:
-        yaw += math.pi
-    elif yaw > math.pi / 2.0:
-        yaw -= math.pi
+    _, top_sides, top_angle = _rect(top[:, :2])
+    top_long = top_angle if top_sides[0] >= top_sides[1] else top_angle + math.pi / 2.0
+    top_w, top_h = float(top_sides.max()) + footprint, float(top_sides.min()) + footprint
+    across_top = np.array([-math.sin(top_long), math.cos(top_long)])
+    if top_h < RIDGE_MAX_WIDTH_M:
+        top_z = max(top_z, _ridge_z(top, across_top))
+    # The outline: every part point, in the frame of its rectangle's side nearest the top's
+    # long side. Only points at least min_height above the support count: a caller's mask
+    # (MOG2) also takes in pixels barely above it (shadows), and the depth noise of the empty
+    # scene lets belt pixels into the region, one of which, seen just past a top edge, lands
+    # millimetres outside the part. An opening drops the stray pixels left, but it also cuts a
+    # cap's sharp corners (a triangle's), which stand high and are kept.
+    tall = points[:, 2] - support_z > min_height
+    region = np.zeros(depth.shape, np.uint8)
+    region[v[tall], u[tall]] = 1
+    solid = cv2.morphologyEx(region, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))[v, u] > 0
+    keep = tall & (solid | (points[:, 2] - support_z > 2.0 * min_height))
+    if keep.sum() >= min_pixels:
+        points = points[keep]
+    centre, _, angle = _rect(points[:, :2])
+    # The top face's own frame where the outline fits it as tightly (a box, a cap: a
+    # triangle's rectangle can be turned three ways), else the outline's side nearest the top's
+    # long side (a ridge's thin band gives a poorer angle).
+    yaw = _fold_half_turn(top_long)
+    if _area_in(points[:, :2], yaw) > (1.0 + _SAME_AREA) * _area_in(points[:, :2], angle):
+        yaw = _fold_half_turn(angle + round((top_long - angle) / (math.pi / 2.0)) * math.pi / 2.0)
+    c, s = math.cos(yaw), math.sin(yaw)
+    R_world_part_xy = np.array([[c, -s], [s, c]])
+    p_part_xy = (points[:, :2] - centre) @ R_world_part_xy
+    height_above = points[:, 2] - support_z
+    lo, hi = p_part_xy.min(axis=0), p_part_xy.max(axis=0)
+    for axis in (0, 1):
+        lo[axis] -= _edge_extension(p_part_xy[:, axis] - lo[axis], height_above, footprint)
+        hi[axis] += _edge_extension(hi[axis] - p_part_xy[:, axis], height_above, footprint)
     height = top_z - support_z
     if height <= 0:
         raise NoPartFoundError(f"the region's top ({top_z:.4f} m) is not above its support")
-    c, s = math.cos(yaw), math.sin(yaw)
+    centre_xy = centre + R_world_part_xy @ (0.5 * (lo + hi))
     T_world_part = np.eye(4)
-    T_world_part[:3, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
-    T_world_part[:3, 3] = [cx_mm / 1000.0, cy_mm / 1000.0, 0.5 * (top_z + support_z)]
+    T_world_part[:2, :2] = R_world_part_xy
+    T_world_part[:3, 3] = [centre_xy[0], centre_xy[1], 0.5 * (top_z + support_z)]
     return PartEstimate(
         T_world_part=T_world_part,
-        extents_xyz=np.array([w, h, height]),
+        extents_xyz=np.array([hi[0] - lo[0], hi[1] - lo[1], height]),
         top_z=top_z,
         pixel_centroid=(float(uf.mean()), float(vf.mean())),
         clipped=clipped,
+        top_extents_xy=(top_w, top_h),
     )

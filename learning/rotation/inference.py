@@ -355,7 +355,7 @@ class RotationLearner:
         contradict gives way to an inferred hypothesis they support."""
         R_pick = np.asarray(observation.estimate.T_world_part)[:3, :3]
         w = self.weights
-        top = np.asarray(observation.estimate.extents_xyz, float)
+        top = np.asarray(observation.estimate.top_face_extents_xyz, float)
         _, prism_side, prism_cap = box_from_views(top, R_pick, observation.descriptor)
         prism_seen = prism_side or prism_cap
 
@@ -390,7 +390,7 @@ class RotationLearner:
         descriptor = observation.descriptor
         estimate = observation.estimate
         R_pick = np.asarray(estimate.T_world_part)[:3, :3]
-        top = np.asarray(estimate.extents_xyz, float)
+        top = np.asarray(estimate.top_face_extents_xyz, float)
         extents, prism_side, prism_cap = box_from_views(top, R_pick, descriptor)
         tilt_cost = tilt_kind_costs(w, prism_side, prism_cap)
         # A quarter turn about a lying prism's axis (the top's long side, x) or about a standing
