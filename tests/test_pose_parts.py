@@ -1,0 +1,102 @@
+"""Camera 1's pose estimate (perception.pose) of the real parts in the cell's own scene.
+
+The parts rest on the belt at the input station; camera 1 renders them with the layout's lighting
+(uncontrolled: depth noise), and the estimate sees only that frame and the fitted empty scene,
+with or without the segmentation's MOG2 mask (``cell run``'s genuine frame uses the mask,
+``locate`` does not). Ground truth (the part's pose and its mesh polygons from meta.json) is used
+only to score: the true outline measured along the estimate's own axes.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from cell.layout import load_cell_config
+from cell.parts import load_part_meta, orientation_with_face_down
+from cell.world import CellWorld
+from kinematics.arm_config import load_arm_config
+from kinematics.rotations import quat_xyzw_to_matrix
+from perception.pose import RIDGE_MAX_WIDTH_M, estimate_part_pose
+from perception.segmentation import Background, segment_series
+
+
+@pytest.fixture(scope="module")
+def scene():
+    config = load_cell_config()
+    world = CellWorld(config, load_arm_config(config.resolve_arm_config()),
+                      rng=np.random.default_rng(0))  # fmt: skip
+    world.wait(0.3)
+    background = Background.fit([world.render(config.camera1) for _ in range(3)])
+    yield config, world, background
+    world.close()
+
+
+def _seen(scene, part_id: str, face: int, yaw: float, with_mask: bool):
+    """(estimate, true outline extents along the estimate's x, y and its height [m], true
+    outline centre xy [m]) of the part resting on ``face`` at the input station."""
+    config, world, background = scene
+    meta = load_part_meta(part_id)
+    x, y = config.input_xy
+    z = config.conveyor.top_z + meta.faces[face].distance_m + 0.002
+    body = world.spawn_part(part_id, (x + 0.004, y - 0.003, z),
+                            orientation_with_face_down(meta, face, yaw))  # fmt: skip
+    try:
+        world.wait(0.6)
+        frame = world.render(config.camera1)
+        mask = segment_series([frame], background).genuine_view.mask if with_mask else None
+        estimate = estimate_part_pose(frame, background.depth_m, mask=mask)
+        xyz, quat = world.part_pose(body)  # scoring only
+    finally:
+        world.remove_part(body)
+    vertices = np.concatenate([np.asarray(f.polygon_m) for f in meta.faces])
+    world_points = vertices @ quat_xyzw_to_matrix(quat).T + xyz
+    R_xy = estimate.T_world_part[:2, :2]
+    along = world_points[:, :2] @ R_xy  # the true outline along the estimate's x, y
+    lo, hi = along.min(axis=0), along.max(axis=0)
+    height = float(world_points[:, 2].max() - config.conveyor.top_z)
+    return estimate, np.array([*(hi - lo), height]), R_xy @ (0.5 * (lo + hi))
+
+
+LYING_PRISMS = [("WP1.5", 2, 0.3), ("WP1.5", 4, -1.1), ("WP3.4", 3, 0.7), ("WP3.3", 5, -0.4)]
+
+
+@pytest.mark.parametrize("with_mask", [False, True], ids=["depth", "mask"])
+@pytest.mark.parametrize(("part_id", "face", "yaw"), LYING_PRISMS)
+def test_a_prism_lying_on_a_side_is_seen_with_its_full_outline(
+    scene, part_id, face, yaw, with_mask
+):
+    estimate, true_extents, true_centre = _seen(scene, part_id, face, yaw, with_mask)
+    # The outline, not the top band: the slanted sides reach out to the prism's full width.
+    np.testing.assert_allclose(estimate.extents_xyz[:2], true_extents[:2], atol=0.0025)
+    assert estimate.extents_xyz[2] == pytest.approx(true_extents[2], abs=0.0015)
+    np.testing.assert_allclose(estimate.T_world_part[:2, 3], true_centre, atol=0.0015)
+    # x is the prism's axis (the top's long side): its length is the meta's.
+    length = load_part_meta(part_id).shape["length_m"]
+    assert estimate.extents_xyz[0] == pytest.approx(length, abs=0.0025)
+    # The top face stays what it is: a ridge (triangle) or one side (hexagon), narrower.
+    top = estimate.top_face_extents_xyz
+    assert top[0] == pytest.approx(estimate.extents_xyz[0], abs=0.002)
+    assert top[1] < estimate.extents_xyz[1] - 0.015
+    if load_part_meta(part_id).shape["sides"] == 3:
+        assert top[1] < RIDGE_MAX_WIDTH_M
+
+
+UPRIGHT = [("WP1.5", 0, 0.3), ("WP3.3", 1, -0.8), ("WP3.4", 0, 1.2), ("WP1.2", 4, 0.3),
+           ("WP3.2", 2, -1.0), ("WP2.2", 5, 0.6)]  # fmt: skip
+
+
+@pytest.mark.parametrize("with_mask", [False, True], ids=["depth", "mask"])
+@pytest.mark.parametrize(("part_id", "face", "yaw"), UPRIGHT)
+def test_boxes_and_standing_prisms_keep_their_top_face_box(scene, part_id, face, yaw, with_mask):
+    estimate, true_extents, true_centre = _seen(scene, part_id, face, yaw, with_mask)
+    # Upright walls: the outline is the top face (a mask trims a cap's sharp corners a little).
+    np.testing.assert_allclose(
+        estimate.top_face_extents_xyz[:2], estimate.extents_xyz[:2], atol=0.0005
+    )
+    np.testing.assert_allclose(estimate.extents_xyz, true_extents, atol=0.0025)
+    np.testing.assert_allclose(estimate.T_world_part[:2, 3], true_centre, atol=0.0015)
+    assert estimate.extents_xyz[0] >= estimate.extents_xyz[1] - 1e-9
+    assert abs(estimate.yaw) <= math.pi / 2 + 1e-9
