@@ -110,8 +110,10 @@ class PerceptionService(ABC):
         """
 
     @abstractmethod
-    def locate(self, camera: str, frame) -> Any:
-        """The part's :class:`perception.pose.PartEstimate` in one frame of ``camera``."""
+    def locate(self, camera: str, frame, yaw_hint_rad: float | None = None) -> Any:
+        """The part's :class:`perception.pose.PartEstimate` in one frame of ``camera``;
+        ``yaw_hint_rad``: the in-plane angle of a box side the caller expects [rad] (a
+        regrasp's predicted rest), which the box keeps where the outline fits it as tightly."""
 
     @abstractmethod
     def match(self, query, candidates: Sequence) -> list:
@@ -177,11 +179,11 @@ class DescriberPerception(PerceptionService):
         # slanted sides then count as its box's side faces).
         return box_views(series, backgrounds, estimate.T_world_part, estimate.top_face_extents_xyz)
 
-    def locate(self, camera: str, frame):
+    def locate(self, camera: str, frame, yaw_hint_rad: float | None = None):
         from perception.pose import estimate_part_pose
 
         background = self._background(camera)
-        return estimate_part_pose(frame, background.depth_m)
+        return estimate_part_pose(frame, background.depth_m, yaw_hint_rad=yaw_hint_rad)
 
     def match(self, query, candidates: Sequence) -> list:
         return self.describer.match(query, list(candidates))

@@ -52,7 +52,10 @@ _EDGE_MIN_SLOPE = math.tan(math.radians(20.0))  # flatter than this: not a side 
 _EDGE_MAX_M = 0.008  # [m] the most an edge is extrapolated outward
 _EDGE_MIN_POINTS = 5
 _PROFILE_BIN_M = 0.0005  # [m] bin width of a ridge's cross profile
+_SURFACE_STEP_M = 0.003  # [m] neighbours this close in height are on one surface with a point
+_SURFACE_NEIGHBOURS = 2
 _SAME_AREA = 0.02  # a rectangle at most 2 % larger than the tightest fits as tightly
+_HINT_SPAN_DEG = 12.0  # [deg] how far off the hinted yaw the part may rest
 
 
 class NoPartFoundError(PerceptionError):
@@ -143,6 +146,23 @@ def _area_in(xy_m: np.ndarray, yaw: float) -> float:
     return float(np.prod(p.max(axis=0) - p.min(axis=0)))
 
 
+def _on_surface(
+    v: np.ndarray, u: np.ndarray, above_m: np.ndarray, inside: np.ndarray, shape: tuple
+) -> np.ndarray:
+    """Per point (pixel ``(v, u)``, ``above_m`` [m] over the support): whether at least
+    ``_SURFACE_NEIGHBOURS`` of its 8 image neighbours among ``inside`` lie within
+    ``_SURFACE_STEP_M`` of its height."""
+    height = np.full((shape[0] + 2, shape[1] + 2), np.nan)
+    height[v[inside] + 1, u[inside] + 1] = above_m[inside]
+    close = np.zeros(len(v), np.int64)
+    for dv in (-1, 0, 1):
+        for du in (-1, 0, 1):
+            if dv or du:
+                other = height[v + 1 + dv, u + 1 + du]
+                close += np.abs(other - above_m) < _SURFACE_STEP_M  # NaN: outside, False
+    return close >= _SURFACE_NEIGHBOURS
+
+
 def _edge_extension(d_m: np.ndarray, height_m: np.ndarray, footprint_m: float) -> float:
     """How far [m] an outline edge lies beyond its outermost point samples.
 
@@ -203,6 +223,7 @@ def estimate_part_pose(
     min_height: float = 0.004,  # [m]
     top_band: float = 0.004,  # [m]
     min_pixels: int = 20,
+    yaw_hint_rad: float | None = None,
 ) -> PartEstimate:
     """Estimate the pose and size of the one part in an overhead RGB-D frame.
 
@@ -213,6 +234,10 @@ def estimate_part_pose(
         min_height: How much closer than the empty scene a pixel must be to count as part [m].
         top_band: Thickness of the top-face band below ``top_z`` [m].
         min_pixels: Fewest pixels a part may cover.
+        yaw_hint_rad: The in-plane angle of a box side the caller expects [rad] (a regrasp's
+            predicted rest); the box takes it (modulo quarter turns) where the outline fits it
+            as tightly as its tightest rectangle: a standing triangular prism fits three
+            rectangles of one area, 60° apart, and only the expected one keeps its frame.
 
     Returns:
         The :class:`PartEstimate`.
@@ -227,6 +252,8 @@ def estimate_part_pose(
             f"need min_height > 0, top_band > 0, min_pixels >= 3; got {min_height}, "
             f"{top_band}, {min_pixels}"
         )
+    if yaw_hint_rad is not None and not math.isfinite(yaw_hint_rad):
+        raise InvalidInputError(f"yaw_hint_rad must be finite or None, got {yaw_hint_rad!r}")
     depth, empty = _check_frame(frame, empty_depth_m)
     valid = np.isfinite(depth) & np.isfinite(empty) & (depth > 0) & (empty > 0)
     if not valid.any():
@@ -273,7 +300,7 @@ def estimate_part_pose(
     footprint = float(np.median(depth[v, u])) / math.sqrt(K[0, 0] * K[1, 1])
     _, top_sides, top_angle = _rect(top[:, :2])
     top_long = top_angle if top_sides[0] >= top_sides[1] else top_angle + math.pi / 2.0
-    top_w, top_h = float(top_sides.max()) + footprint, float(top_sides.min()) + footprint
+    top_h = float(top_sides.min()) + footprint
     across_top = np.array([-math.sin(top_long), math.cos(top_long)])
     if top_h < RIDGE_MAX_WIDTH_M:
         top_z = max(top_z, _ridge_z(top, across_top))
@@ -283,25 +310,42 @@ def estimate_part_pose(
     # scene lets belt pixels into the region, one of which, seen just past a top edge, lands
     # millimetres outside the part. An opening drops the stray pixels left, but it also cuts a
     # cap's sharp corners (a triangle's), which stand high and are kept.
-    tall = points[:, 2] - support_z > min_height
+    # A low point must also lie on a surface: some of its image neighbours about as high (a
+    # belt pixel seen past a top edge has only the top around it).
+    above = points[:, 2] - support_z
+    tall = above > min_height
     region = np.zeros(depth.shape, np.uint8)
     region[v[tall], u[tall]] = 1
     solid = cv2.morphologyEx(region, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))[v, u] > 0
-    keep = tall & (solid | (points[:, 2] - support_z > 2.0 * min_height))
+    keep = tall & ((solid & _on_surface(v, u, above, tall, depth.shape)) | (above > 2 * min_height))
     if keep.sum() >= min_pixels:
         points = points[keep]
     centre, _, angle = _rect(points[:, :2])
-    # The top face's own frame where the outline fits it as tightly (a box, a cap: a
-    # triangle's rectangle can be turned three ways), else the outline's side nearest the top's
-    # long side (a ridge's thin band gives a poorer angle).
-    yaw = _fold_half_turn(top_long)
-    if _area_in(points[:, :2], yaw) > (1.0 + _SAME_AREA) * _area_in(points[:, :2], angle):
-        yaw = _fold_half_turn(angle + round((top_long - angle) / (math.pi / 2.0)) * math.pi / 2.0)
+    # The frame: the expected one (yaw_hint_rad), else the top face's own, where the outline
+    # fits it as tightly (a box; a cap, whose rectangle a triangle allows three ways), else the
+    # outline's tightest (a ridge's thin band gives a poorer angle); x the side nearest the
+    # top's long side.
+    tightest = (1.0 + _SAME_AREA) * _area_in(points[:, :2], angle)
+    guesses = [top_long]
+    if yaw_hint_rad is not None:
+        # The tightest rectangle within _HINT_SPAN of the hint: the part rests a little off.
+        near = float(yaw_hint_rad) + np.radians(
+            np.arange(-_HINT_SPAN_DEG, _HINT_SPAN_DEG + 0.1, 0.5)
+        )
+        guesses.insert(0, float(min(near, key=lambda a: _area_in(points[:, :2], a))))
+    base = angle
+    for guess in guesses:
+        if _area_in(points[:, :2], guess) <= tightest:
+            base = guess
+            break
+    yaw = _fold_half_turn(base + round((top_long - base) / (math.pi / 2.0)) * math.pi / 2.0)
     c, s = math.cos(yaw), math.sin(yaw)
     R_world_part_xy = np.array([[c, -s], [s, c]])
     p_part_xy = (points[:, :2] - centre) @ R_world_part_xy
     height_above = points[:, 2] - support_z
     lo, hi = p_part_xy.min(axis=0), p_part_xy.max(axis=0)
+    top_xy = top[:, :2] @ R_world_part_xy
+    top_x, top_y = np.ptp(top_xy, axis=0) + footprint
     for axis in (0, 1):
         lo[axis] -= _edge_extension(p_part_xy[:, axis] - lo[axis], height_above, footprint)
         hi[axis] += _edge_extension(hi[axis] - p_part_xy[:, axis], height_above, footprint)
@@ -318,5 +362,5 @@ def estimate_part_pose(
         top_z=top_z,
         pixel_centroid=(float(uf.mean()), float(vf.mean())),
         clipped=clipped,
-        top_extents_xy=(top_w, top_h),
+        top_extents_xy=(float(top_x), float(top_y)),
     )

@@ -34,9 +34,10 @@ def scene():
     world.close()
 
 
-def _seen(scene, part_id: str, face: int, yaw: float, with_mask: bool):
+def _seen(scene, part_id: str, face: int, yaw: float, with_mask: bool, hint=None):
     """(estimate, true outline extents along the estimate's x, y and its height [m], true
-    outline centre xy [m]) of the part resting on ``face`` at the input station."""
+    outline centre xy [m]) of the part resting on ``face`` at the input station; ``hint``:
+    a function of the part's true world vertices giving ``yaw_hint_rad`` (scoring set-up)."""
     config, world, background = scene
     meta = load_part_meta(part_id)
     x, y = config.input_xy
@@ -47,12 +48,13 @@ def _seen(scene, part_id: str, face: int, yaw: float, with_mask: bool):
         world.wait(0.6)
         frame = world.render(config.camera1)
         mask = segment_series([frame], background).genuine_view.mask if with_mask else None
-        estimate = estimate_part_pose(frame, background.depth_m, mask=mask)
         xyz, quat = world.part_pose(body)  # scoring only
+        vertices = np.concatenate([np.asarray(f.polygon_m) for f in meta.faces])
+        world_points = vertices @ quat_xyzw_to_matrix(quat).T + xyz
+        yaw_hint = None if hint is None else hint(world_points)
+        estimate = estimate_part_pose(frame, background.depth_m, mask=mask, yaw_hint_rad=yaw_hint)
     finally:
         world.remove_part(body)
-    vertices = np.concatenate([np.asarray(f.polygon_m) for f in meta.faces])
-    world_points = vertices @ quat_xyzw_to_matrix(quat).T + xyz
     R_xy = estimate.T_world_part[:2, :2]
     along = world_points[:, :2] @ R_xy  # the true outline along the estimate's x, y
     lo, hi = along.min(axis=0), along.max(axis=0)
@@ -100,3 +102,29 @@ def test_boxes_and_standing_prisms_keep_their_top_face_box(scene, part_id, face,
     np.testing.assert_allclose(estimate.T_world_part[:2, 3], true_centre, atol=0.0015)
     assert estimate.extents_xyz[0] >= estimate.extents_xyz[1] - 1e-9
     assert abs(estimate.yaw) <= math.pi / 2 + 1e-9
+
+
+def _yaw_gap(a: float, b: float) -> float:
+    """In-plane angle between two box frames modulo a quarter turn [rad]."""
+    d = (a - b) % (math.pi / 2)
+    return min(d, math.pi / 2 - d)
+
+
+@pytest.mark.parametrize("side", [0, 1, 2])
+def test_a_yaw_hint_picks_the_expected_box_of_a_standing_triangle(scene, side):
+    """A standing triangular prism fits three boxes of one area, 60° apart (a regrasp's second
+    leg must get the one its rest predicted): the hint, a few degrees off, chooses."""
+    cap = np.asarray(load_part_meta("WP3.4").faces[0].polygon_m)
+    along: list[float] = []
+
+    def hint(world_points):
+        # The true cap's world vertices are the first three (faces[0] comes first).
+        a, b = world_points[side], world_points[(side + 1) % 3]
+        along.append(math.atan2(b[1] - a[1], b[0] - a[0]))
+        return along[0] + math.radians(4.0)
+
+    assert len(cap) == 3
+    estimate, true_extents, true_centre = _seen(scene, "WP3.4", 0, 0.4, False, hint)
+    assert _yaw_gap(estimate.yaw, along[0]) < math.radians(1.5)
+    np.testing.assert_allclose(estimate.extents_xyz, true_extents, atol=0.0025)
+    np.testing.assert_allclose(estimate.T_world_part[:2, 3], true_centre, atol=0.0015)

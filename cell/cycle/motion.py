@@ -12,6 +12,7 @@ a :class:`~cell.cycle.ports.MotionStatus`.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from typing import Any, NamedTuple
@@ -322,7 +323,12 @@ class PlannedMotionExecutor:
             t0 = time.perf_counter()
             try:
                 frame = self.world.render(self.config.camera2)
-                measured = self.locator.perception.locate("camera2", frame)
+                # The predicted rest's in-plane axes: a standing triangular prism's outline
+                # fits three boxes 60° apart, of which only the predicted one keeps the frame.
+                R_rest = plan.regrasp.T_world_part_intermediate[:3, :3]
+                level = int(np.argmin(np.abs(R_rest[2])))
+                yaw_rest = math.atan2(R_rest[1, level], R_rest[0, level])
+                measured = self.locator.perception.locate("camera2", frame, yaw_hint_rad=yaw_rest)
                 leg2 = self.planner.plan_second_leg(measured, plan, self.q())
             except (KinematicsError, PerceptionError) as error:
                 # The regrasp cannot finish: the cycle is aborted (no verdict, nothing
