@@ -40,7 +40,13 @@ import numpy as np
 from perception.exceptions import InvalidInputError, PerceptionError
 from perception.frames import RGBDFrame
 
-__all__ = ["RIDGE_MAX_WIDTH_M", "NoPartFoundError", "PartEstimate", "estimate_part_pose"]
+__all__ = [
+    "RIDGE_MAX_WIDTH_M",
+    "NoPartFoundError",
+    "PartEstimate",
+    "estimate_part_pose",
+    "prism_sides_seen",
+]
 
 # A top band narrower than this is a ridge or an edge (two slanted faces meeting: a triangular
 # prism lying on a side is ~9 mm wide at top_band 4 mm), not a face: the part's faces are 30 mm
@@ -56,6 +62,13 @@ _SURFACE_STEP_M = 0.003  # [m] neighbours this close in height are on one surfac
 _SURFACE_NEIGHBOURS = 2
 _SAME_AREA = 0.02  # a rectangle at most 2 % larger than the tightest fits as tightly
 _HINT_SPAN_DEG = 12.0  # [deg] how far off the hinted yaw the part may rest
+# The prism shapes (prism_sides_seen): a regular triangle's height over its side, a regular
+# hexagon's width across flats over across corners; the measured boxes are within 3 %.
+_REGULAR_ASPECT = math.sqrt(3.0) / 2.0
+_ASPECT_TOL = 0.06
+_LYING_ACROSS = 0.8  # a top narrower than this share of the outline across: sides show
+_HEXAGON_ACROSS = (0.35, 0.7)  # a lying hexagon's top: one side of the 2-side-wide outline
+_CAP_FILL = (0.62, 0.88)  # a triangle's cap fills 0.5 of its rectangle, a hexagon's 0.75
 
 
 class NoPartFoundError(PerceptionError):
@@ -76,6 +89,9 @@ class PartEstimate(NamedTuple):
             and the box is then too small (an arrival frame, not the genuine one).
         top_extents_xy: ``(x, y)`` sides of the top face along the part frame's x, y axes [m]
             (x the longer); ``None``: the outline's (an estimate made by hand).
+        prism_sides: The side count of the regular prism the depth shows (3 or 6, those of the
+            catalogue; lying on a side, x is its axis), or ``None``: a box, or not told apart
+            (:func:`prism_sides_seen`).
     """
 
     T_world_part: np.ndarray
@@ -84,6 +100,7 @@ class PartEstimate(NamedTuple):
     pixel_centroid: tuple[float, float]
     clipped: bool = False
     top_extents_xy: tuple[float, float] | None = None
+    prism_sides: int | None = None
 
     @property
     def support_z(self) -> float:
@@ -205,6 +222,41 @@ def _ridge_z(points: np.ndarray, across_xy: np.ndarray) -> float:
     return best
 
 
+def prism_sides_seen(
+    extents_xyz: np.ndarray, top_extents_xy: tuple[float, float], top_fill: float
+) -> int | None:
+    """The side count of the regular prism an estimated box holds, or ``None`` (a box).
+
+    Both regular prisms of the catalogue, the triangle and the hexagon with a flat side down,
+    are ``sqrt(3)/2`` as high (or wide) as they are wide (or long) across their axis, which
+    tells them from most boxes; then:
+
+    * lying on a side (the top narrower across than the outline: slanted sides show), a ridge
+      on top (:data:`RIDGE_MAX_WIDTH_M`) is a triangle, a flat top about half the outline wide
+      (one side of six) a hexagon;
+    * standing on a cap (the top is the outline), the top fills its rectangle by half (a
+      triangle) or by three quarters (a hexagon), a box's fully.
+
+    Args:
+        extents_xyz: The box [m] (x along the top's long side: a lying prism's axis).
+        top_extents_xy: The top face's sides along x, y [m].
+        top_fill: The top face's area over its rectangle's.
+    """
+    e = np.asarray(extents_xyz, float)
+    across = float(top_extents_xy[1]) / float(e[1])
+    if across < _LYING_ACROSS:
+        if abs(float(e[2] / e[1]) - _REGULAR_ASPECT) > _ASPECT_TOL:
+            return None
+        if top_extents_xy[1] < RIDGE_MAX_WIDTH_M:
+            return 3
+        return 6 if _HEXAGON_ACROSS[0] < across < _HEXAGON_ACROSS[1] else None
+    if abs(float(min(e[:2]) / max(e[:2])) - _REGULAR_ASPECT) > _ASPECT_TOL:
+        return None
+    if top_fill < _CAP_FILL[0]:
+        return 3
+    return 6 if top_fill < _CAP_FILL[1] else None
+
+
 def _fold_half_turn(yaw: float) -> float:
     """``yaw`` [rad] folded to ``(-pi/2, pi/2]``: a box is symmetric under a half turn about z."""
     yaw = math.atan2(math.sin(yaw), math.cos(yaw))
@@ -299,6 +351,8 @@ def estimate_part_pose(
     # through them is one footprint short of the part.
     footprint = float(np.median(depth[v, u])) / math.sqrt(K[0, 0] * K[1, 1])
     _, top_sides, top_angle = _rect(top[:, :2])
+    top_mm = (top[:, :2] * 1000.0).astype(np.float32)
+    top_fill = cv2.contourArea(cv2.convexHull(top_mm)) / max(1e6 * float(np.prod(top_sides)), 1e-9)
     top_long = top_angle if top_sides[0] >= top_sides[1] else top_angle + math.pi / 2.0
     top_h = float(top_sides.min()) + footprint
     across_top = np.array([-math.sin(top_long), math.cos(top_long)])
@@ -356,11 +410,14 @@ def estimate_part_pose(
     T_world_part = np.eye(4)
     T_world_part[:2, :2] = R_world_part_xy
     T_world_part[:3, 3] = [centre_xy[0], centre_xy[1], 0.5 * (top_z + support_z)]
+    extents = np.array([hi[0] - lo[0], hi[1] - lo[1], height])
+    top_extents = (float(top_x), float(top_y))
     return PartEstimate(
         T_world_part=T_world_part,
-        extents_xyz=np.array([hi[0] - lo[0], hi[1] - lo[1], height]),
+        extents_xyz=extents,
         top_z=top_z,
         pixel_centroid=(float(uf.mean()), float(vf.mean())),
         clipped=clipped,
-        top_extents_xy=(float(top_x), float(top_y)),
+        top_extents_xy=top_extents,
+        prism_sides=prism_sides_seen(extents, top_extents, top_fill),
     )

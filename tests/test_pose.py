@@ -203,3 +203,22 @@ def test_rendered_box_in_pybullet():
     np.testing.assert_allclose(est.T_world_part[:3, 3], [0.455, -0.295, 0.04], atol=0.003)
     np.testing.assert_allclose(est.extents_xyz, 2 * np.array(half), atol=0.003)
     assert _yaw_error(est.yaw, yaw) < math.radians(3.0)
+
+
+@pytest.mark.parametrize(
+    ("extents", "top_xy", "fill", "sides"),
+    [
+        ((0.036, 0.042, 0.0364), (0.036, 0.009), 0.9, 3),  # a triangle lying: a ridge on top
+        ((0.045, 0.060, 0.052), (0.045, 0.030), 0.95, 6),  # a hexagon lying: one side on top
+        ((0.042, 0.0364, 0.035), (0.042, 0.0364), 0.5, 3),  # a triangle on its cap
+        ((0.060, 0.052, 0.045), (0.060, 0.052), 0.75, 6),  # a hexagon on its cap
+        ((0.040, 0.035, 0.030), (0.040, 0.035), 0.99, None),  # a box of prism-like aspect
+        ((0.060, 0.050, 0.044), (0.060, 0.050), 0.99, None),  # a box
+        ((0.036, 0.042, 0.020), (0.036, 0.009), 0.9, None),  # too low for a regular triangle
+        ((0.045, 0.060, 0.052), (0.045, 0.050), 0.95, None),  # top too wide for a hexagon's
+    ],
+)
+def test_prism_sides_seen_tells_the_catalogue_prisms_from_boxes(extents, top_xy, fill, sides):
+    from perception.pose import prism_sides_seen
+
+    assert prism_sides_seen(np.array(extents), top_xy, fill) == sides

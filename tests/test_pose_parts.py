@@ -84,6 +84,8 @@ def test_a_prism_lying_on_a_side_is_seen_with_its_full_outline(
     assert top[1] < estimate.extents_xyz[1] - 0.015
     if load_part_meta(part_id).shape["sides"] == 3:
         assert top[1] < RIDGE_MAX_WIDTH_M
+    # The cross-section's side count, from the depth alone.
+    assert estimate.prism_sides == load_part_meta(part_id).shape["sides"]
 
 
 UPRIGHT = [("WP1.5", 0, 0.3), ("WP3.3", 1, -0.8), ("WP3.4", 0, 1.2), ("WP1.2", 4, 0.3),
@@ -102,6 +104,7 @@ def test_boxes_and_standing_prisms_keep_their_top_face_box(scene, part_id, face,
     np.testing.assert_allclose(estimate.T_world_part[:2, 3], true_centre, atol=0.0015)
     assert estimate.extents_xyz[0] >= estimate.extents_xyz[1] - 1e-9
     assert abs(estimate.yaw) <= math.pi / 2 + 1e-9
+    assert estimate.prism_sides == load_part_meta(part_id).shape.get("sides")
 
 
 def _yaw_gap(a: float, b: float) -> float:

@@ -252,12 +252,15 @@ class PlannedMotionExecutor:
         try:
             decision = part.decision
             # A box goal is planned as today (the estimated box); the prism's own hull is used
-            # only for the side rests it alone has.
-            sides = (
-                self.prism_sides.get(decision.part_type)
-                if decision.goal_kind == "prism-side"
-                else None
-            )
+            # only for the side rests it alone has: its side count as camera 1 measured it,
+            # else the catalogue's for the believed part type (another perception service's
+            # estimate may not measure it).
+            sides = None
+            if decision.goal_kind == "prism-side":
+                seen = part.observation.estimate if part.observation is not None else None
+                sides = getattr(seen, "prism_sides", None) or self.prism_sides.get(
+                    decision.part_type
+                )
             plan = self.planner.plan(
                 part.estimate,
                 [R_delta],
