@@ -255,12 +255,11 @@ class PlannedMotionExecutor:
             # only for the side rests it alone has: its side count as camera 1 measured it,
             # else the catalogue's for the believed part type (another perception service's
             # estimate may not measure it).
+            seen = part.observation.estimate if part.observation is not None else None
+            measured_sides = getattr(seen, "prism_sides", None)
             sides = None
             if decision.goal_kind == "prism-side":
-                seen = part.observation.estimate if part.observation is not None else None
-                sides = getattr(seen, "prism_sides", None) or self.prism_sides.get(
-                    decision.part_type
-                )
+                sides = measured_sides or self.prism_sides.get(decision.part_type)
             plan = self.planner.plan(
                 part.estimate,
                 [R_delta],
@@ -268,6 +267,12 @@ class PlannedMotionExecutor:
                 goal_kinds=decision.goal_kind,
                 prism_sides=sides,
             )
+            tips = self._prism_rest_tips(part.estimate, plan, measured_sides)
+            if tips is not None:
+                cpu_ms = 1000 * (time.thread_time() - c0)
+                return PlanOutcome(
+                    None, 1000 * (time.perf_counter() - t0), cpu_ms, {"regrasp": [tips]}
+                )
         except KinematicsError as error:
             # NoFeasiblePlanError, or a part pose the planner cannot use (e.g. not resting on
             # anything it knows): either way, this hypothesis cannot be tried from here.
@@ -275,6 +280,29 @@ class PlannedMotionExecutor:
             reasons = error.reasons if isinstance(error, NoFeasiblePlanError) else str(error)
             return PlanOutcome(None, 1000 * (time.perf_counter() - t0), cpu_ms, reasons)
         return PlanOutcome(plan, 1000 * plan.planning_time, 1000 * (time.thread_time() - c0))
+
+    def _prism_rest_tips(self, estimate, plan, sides: int | None) -> str | None:
+        """Why a box goal's regrasp would tip the prism camera 1 measured off its intermediate
+        rest, or ``None``.
+
+        A box goal is planned on the box (its grasps on the box's faces: a lying triangle's
+        ridge), so the regrasp's rest is checked on the box; the prism's hull can rest on an
+        edge there (a lying prism tilted about its axis), roll onto a side, and the second leg
+        then starts from a pose it did not predict: the part ends turned.
+        """
+        if sides is None or not plan.needs_regrasp or plan.regrasp.prism_sides is not None:
+            return None
+        from kinematics.reorient.stability import part_hulls, rest_check
+
+        o = self.planner.options
+        hulls = part_hulls(estimate.extents_xyz, estimate.T_world_part[:3, :3], sides)
+        unstable = rest_check(
+            plan.regrasp.T_world_part_intermediate, hulls, self.planner.place_site,
+            o.stability_margin, o.min_tip_angle_deg,
+        )  # fmt: skip
+        if unstable is None:
+            return None
+        return f"the regrasp's intermediate rest tips the {sides}-sided prism: {unstable}"
 
     def pick(self, part: PartContext) -> MotionResult:
         grasp_motions = motions_between(part.plan, None, "attach")
