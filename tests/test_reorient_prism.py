@@ -224,3 +224,55 @@ def test_a_third_turn_of_a_hexagonal_prism_is_two_sixth_turns_through_the_site(p
     assert abs(D[0, 0]) == pytest.approx(1.0, abs=1e-6)
     turn = math.degrees(math.atan2(D[2, 1], D[1, 1]))
     assert min(turn % 60.0, 60.0 - turn % 60.0) < 1e-4
+
+
+def _standing(yaw: float) -> np.ndarray:
+    """The lying prism's box frame stood up on a cap: its axis (x) vertical."""
+    return rpy_to_matrix([0, 0, yaw]) @ rpy_to_matrix([0, -math.pi / 2, 0])
+
+
+@pytest.mark.parametrize("deg", [60, 120, 180, 300])
+def test_a_standing_hexagonal_prism_is_laid_on_a_side(deg):
+    """A wrong turn can stand a lying hexagonal prism up: the side rest its decision asks
+    for (a turn of the lying frame by a multiple of 60°) is reached from the cap too."""
+    extents, sides, apothem = lying_prism("WP3.3")
+    site, clearance = PlacementSite((0.5, 0.0), 0.1), 0.003
+    R_goal = rpy_to_matrix([0, 0, YAW]) @ rpy_to_matrix([math.radians(deg), 0, 0])
+    goal = prism_side_goal(_standing(YAW), R_goal, extents, sides, site, clearance)
+    assert not isinstance(goal, str), goal
+    low = np.sort(world_points(goal.T_world_part, goal.points_part)[:, 2])
+    # One side (four vertices) on the site, the centroid an apothem above it.
+    np.testing.assert_allclose(low[:4], site.top_z + clearance, atol=1e-9)
+    assert low[4] > site.top_z + clearance + 0.01
+    assert goal.T_world_part[2, 3] == pytest.approx(site.top_z + apothem + clearance, abs=1e-9)
+
+
+def test_a_standing_prism_that_would_not_rest_on_a_side_is_rejected():
+    site = PlacementSite((0.5, 0.0), 0.1)
+    hexagon, six, _ = lying_prism("WP3.3")
+    R_45 = rpy_to_matrix([0, 0, YAW]) @ rpy_to_matrix([math.radians(45), 0, 0])
+    goal = prism_side_goal(_standing(YAW), R_45, hexagon, six, site, 0.003)
+    assert isinstance(goal, str) and "multiple of 60" in goal
+    triangle, three, _ = lying_prism("WP3.4")
+    R_120 = rpy_to_matrix([0, 0, YAW]) @ rpy_to_matrix([math.radians(120), 0, 0])
+    goal = prism_side_goal(_standing(YAW), R_120, triangle, three, site, 0.003)
+    assert isinstance(goal, str) and "flat sides are not known" in goal
+
+
+def test_a_standing_hexagonal_prism_is_planned_onto_a_side(panda):
+    extents, sides, apothem = lying_prism("WP3.3")
+    x, y = panda.cell.input_xy
+    R_pick = _standing(1.2)  # a pose from which the arm reaches (not every yaw is)
+    box = PartBox(make_T(R_pick, [x, y, BELT_TOP + extents[0] / 2]), extents)
+    R_goal = rpy_to_matrix([0, 0, 1.7]) @ rpy_to_matrix([math.radians(60), 0, 0])
+    plan = panda.planner.plan(
+        box, [R_goal @ R_pick.T], panda.model.q_home, pick_support_z=BELT_TOP,
+        goal_kinds="prism-side", prism_sides=sides,
+    )  # fmt: skip
+    goal = plan.T_world_part_goal
+    if plan.needs_regrasp:
+        goal = plan.regrasp.R_world_part_final
+        np.testing.assert_allclose(goal, R_goal, atol=1e-6)
+    else:
+        np.testing.assert_allclose(goal[:3, :3], R_goal, atol=1e-9)
+        assert goal[2, 3] == pytest.approx(panda.site.top_z + apothem + 0.003, abs=1e-6)

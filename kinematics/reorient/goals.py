@@ -13,6 +13,8 @@ rotation may end on is said by its goal kind (``plan(..., goal_kinds=...)``), ne
   site. The apothem follows from the box's height ``h`` at the pick: ``h / 2`` for an even number
   of sides, ``h / (1 + 1 / cos(π / sides))`` for an odd one (a triangle lying on a side is
   ``apothem + circumradius`` high); the centroid is ``h / 2 - apothem`` below the box centre.
+  An even-sided prism standing on a cap (a box face along its axis down) may be laid on a side
+  too: its flat sides face along its box's smaller cross axis.
 """
 
 from __future__ import annotations
@@ -139,6 +141,8 @@ def prism_side_goal(
     if pick_face is None:
         return "prism-side goal: the prism rests on no side of its box at the pick"
     down_axis, down_sign = FACES[pick_face]
+    if down_axis == _prism_axis(extents, sides):
+        return _standing_side_goal(R_goal, extents, sides, down_axis, site, clearance)
     n_d = np.zeros(3)
     n_d[down_axis] = down_sign
     d_goal = R_goal.T @ np.array([0.0, 0.0, -1.0])  # the way down at the goal, part frame
@@ -167,6 +171,54 @@ def prism_side_goal(
         return abs(float(points.max() - points.min()) - float(extents[across]))
 
     vertices, a, centroid = prism_vertices(extents, min(found, key=misfit), n_d, sides)
+    centre = np.array([*site.xy, site.top_z + a + clearance])
+    return Goal(make_T(R_goal, centre - R_goal @ centroid), None, vertices)
+
+
+def _prism_axis(extents: np.ndarray, sides: int) -> int:
+    from kinematics.reorient.stability import prism_axis  # stability builds on this module
+
+    return prism_axis(np.asarray(extents, float), sides)
+
+
+def _standing_side_goal(
+    R_goal: np.ndarray,
+    extents: np.ndarray,
+    sides: int,
+    axis: int,
+    site: PlacementSite,
+    clearance: float,
+) -> Goal | str:
+    """An even-sided prism standing on a cap at the pick, laid on a side at the goal (a part
+    a wrong turn stood up, turned to the side its decision asks for).
+
+    Its flat sides face along the cross axis with the smaller extent (across flats), so the
+    goal's way down must be that axis turned about the prism's axis by a multiple of the side
+    angle. An odd-sided prism's flat side is on one end of that axis only, which the box does
+    not say: it is rejected.
+    """
+    if sides % 2:
+        return (
+            f"prism-side goal: a standing {sides}-sided prism's flat sides are not known from "
+            "its box (it must lie on a side at the pick)"
+        )
+    d_goal = R_goal.T @ np.array([0.0, 0.0, -1.0])  # the way down at the goal, part frame
+    if abs(d_goal[axis]) > _LEVEL_SIN:
+        return "prism-side goal: the standing prism's axis is not level at the goal"
+    others = [i for i in range(3) if i != axis]
+    flat = min(others, key=lambda i: float(extents[i]))
+    n_flat = np.zeros(3)
+    n_flat[flat] = 1.0
+    e_axis = np.zeros(3)
+    e_axis[axis] = 1.0
+    angle = math.atan2(float(np.cross(n_flat, d_goal) @ e_axis), float(n_flat @ d_goal))
+    step = 2.0 * math.pi / sides
+    if abs(angle - round(angle / step) * step) > _ANGLE_TOL:
+        return (
+            f"prism-side goal: the standing {sides}-sided prism would not rest on a side "
+            f"(its way down is not a multiple of {360 / sides:.0f}° from a flat side)"
+        )
+    vertices, a, centroid = prism_vertices(extents, axis, n_flat, sides)
     centre = np.array([*site.xy, site.top_z + a + clearance])
     return Goal(make_T(R_goal, centre - R_goal @ centroid), None, vertices)
 
