@@ -276,3 +276,21 @@ def test_a_standing_hexagonal_prism_is_planned_onto_a_side(panda):
     else:
         np.testing.assert_allclose(goal[:3, :3], R_goal, atol=1e-9)
         assert goal[2, 3] == pytest.approx(panda.site.top_z + apothem + 0.003, abs=1e-6)
+
+
+@pytest.mark.parametrize(
+    ("extents_mm", "sides", "axis"),
+    [
+        ((45.9, 60.8, 52.9), 6, 0),  # WP3.3 lying, as camera 1 measures it: x is the axis
+        ((60.1, 52.8, 46.0), 6, 2),  # WP3.3 standing on a cap: z; x fits the hexagon too
+        ((41.8, 36.0, 36.0), 3, 2),  # WP1.5 standing
+        ((36.0, 43.0, 37.1), 3, 0),  # WP1.5 lying
+        ((61.0, 51.0, 43.8), 3, 0),  # WP3.4 lying
+    ],
+)
+def test_the_prism_axis_of_measured_boxes(extents_mm, sides, axis):
+    """WP3.3 (45 mm long, 52 mm across flats: the hexagon's own ratio) fits its box two ways;
+    the camera's frame decides the near tie."""
+    from kinematics.reorient.stability import prism_axis
+
+    assert prism_axis(np.array(extents_mm) / 1000.0, sides) == axis

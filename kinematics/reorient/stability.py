@@ -49,9 +49,22 @@ def _cross_fit(extents: np.ndarray, axis: int, sides: int) -> float:
     return min(abs(a / b - ratio), abs(b / a - ratio)) / ratio
 
 
+_AXIS_TIE = 0.015  # cross-section misfits this close fit equally (measured boxes: ~0.005)
+
+
 def prism_axis(extents: np.ndarray, sides: int) -> int:
-    """The box axis along a regular prism's axis: the one whose cross-section fits best."""
-    return min(range(3), key=lambda axis: _cross_fit(extents, axis, sides))
+    """The box axis along a regular prism's axis: the one whose cross-section fits best.
+
+    Some prisms fit two ways (WP3.3: 45 mm long, 52 mm across flats, the hexagon's own
+    ratio 2/sqrt(3)): on a near tie, the frame a camera gives decides, z (a prism standing on a
+    cap, seen from above) before x (a prism lying on a side: x along its top, the axis).
+    """
+    fits = [_cross_fit(extents, axis, sides) for axis in range(3)]
+    ties = [axis for axis in range(3) if fits[axis] <= min(fits) + _AXIS_TIE]
+    for preferred in (2, 0):
+        if preferred in ties:
+            return preferred
+    return ties[0]
 
 
 def part_hulls(
