@@ -92,6 +92,10 @@ class PartEstimate(NamedTuple):
         prism_sides: The side count of the regular prism the depth shows (3 or 6, those of the
             catalogue; lying on a side, x is its axis), or ``None``: a box, or not told apart
             (:func:`prism_sides_seen`).
+        prism_flat_normal: An odd-sided prism's flat side, as its outward normal in the part
+            frame (a box axis): the side it lies on (``-z``), or standing, the end of its
+            box's narrower in-plane axis its cap's centroid lies towards (a triangle's
+            rectangle has a side at one end and a corner at the other); ``None`` otherwise.
     """
 
     T_world_part: np.ndarray
@@ -101,6 +105,7 @@ class PartEstimate(NamedTuple):
     clipped: bool = False
     top_extents_xy: tuple[float, float] | None = None
     prism_sides: int | None = None
+    prism_flat_normal: tuple[float, float, float] | None = None
 
     @property
     def support_z(self) -> float:
@@ -412,6 +417,18 @@ def estimate_part_pose(
     T_world_part[:3, 3] = [centre_xy[0], centre_xy[1], 0.5 * (top_z + support_z)]
     extents = np.array([hi[0] - lo[0], hi[1] - lo[1], height])
     top_extents = (float(top_x), float(top_y))
+    sides = prism_sides_seen(extents, top_extents, top_fill)
+    flat_normal = None
+    if sides is not None and sides % 2:
+        if top_y < _LYING_ACROSS * extents[1]:
+            flat_normal = (0.0, 0.0, -1.0)  # lying on a side
+        else:
+            # The cap's centroid lies a sixth of its height off its rectangle's middle,
+            # towards its flat side.
+            narrow = int(np.argmin(extents[:2]))
+            top_part = (top[:, :2] - centre) @ R_world_part_xy
+            offset = float(np.mean(top_part[:, narrow]) - 0.5 * (lo[narrow] + hi[narrow]))
+            flat_normal = tuple(float(v) for v in np.sign(offset) * np.eye(3)[narrow])
     return PartEstimate(
         T_world_part=T_world_part,
         extents_xyz=extents,
@@ -419,5 +436,6 @@ def estimate_part_pose(
         pixel_centroid=(float(uf.mean()), float(vf.mean())),
         clipped=clipped,
         top_extents_xy=top_extents,
-        prism_sides=prism_sides_seen(extents, top_extents, top_fill),
+        prism_sides=sides,
+        prism_flat_normal=flat_normal,
     )

@@ -86,10 +86,12 @@ def test_a_prism_lying_on_a_side_is_seen_with_its_full_outline(
         assert top[1] < RIDGE_MAX_WIDTH_M
     # The cross-section's side count, from the depth alone.
     assert estimate.prism_sides == load_part_meta(part_id).shape["sides"]
+    if estimate.prism_sides == 3:
+        assert estimate.prism_flat_normal == (0.0, 0.0, -1.0)  # the side it lies on
 
 
-UPRIGHT = [("WP1.5", 0, 0.3), ("WP3.3", 1, -0.8), ("WP3.4", 0, 1.2), ("WP1.2", 4, 0.3),
-           ("WP3.2", 2, -1.0), ("WP2.2", 5, 0.6)]  # fmt: skip
+UPRIGHT = [("WP1.5", 0, 0.3), ("WP3.3", 1, -0.8), ("WP3.4", 0, 1.2), ("WP3.4", 1, -2.2),
+           ("WP1.2", 4, 0.3), ("WP3.2", 2, -1.0), ("WP2.2", 5, 0.6)]  # fmt: skip
 
 
 @pytest.mark.parametrize("with_mask", [False, True], ids=["depth", "mask"])
@@ -104,7 +106,34 @@ def test_boxes_and_standing_prisms_keep_their_top_face_box(scene, part_id, face,
     np.testing.assert_allclose(estimate.T_world_part[:2, 3], true_centre, atol=0.0015)
     assert estimate.extents_xyz[0] >= estimate.extents_xyz[1] - 1e-9
     assert abs(estimate.yaw) <= math.pi / 2 + 1e-9
-    assert estimate.prism_sides == load_part_meta(part_id).shape.get("sides")
+    sides = load_part_meta(part_id).shape.get("sides")
+    assert estimate.prism_sides == sides
+    if sides == 3:
+        # The flat side's end of the box: the cap's two vertices that lie furthest that way
+        # are one side (a corner is one vertex).
+        d = estimate.T_world_part[:3, :3] @ np.asarray(estimate.prism_flat_normal)
+        assert abs(d[2]) < 1e-9
+        along = np.sort(_cap_vertices(scene, part_id, face, yaw) @ d)
+        assert along[-1] - along[-2] < 0.002 < along[-2] - along[-3]
+    else:
+        assert estimate.prism_flat_normal is None
+
+
+def _cap_vertices(scene, part_id: str, face: int, yaw: float) -> np.ndarray:
+    """The true world vertices (3, 3) of the up cap of the part resting as _seen rests it."""
+    config, world, _ = scene
+    meta = load_part_meta(part_id)
+    x, y = config.input_xy
+    z = config.conveyor.top_z + meta.faces[face].distance_m + 0.002
+    body = world.spawn_part(part_id, (x + 0.004, y - 0.003, z),
+                            orientation_with_face_down(meta, face, yaw))  # fmt: skip
+    try:
+        world.wait(0.6)
+        xyz, quat = world.part_pose(body)  # scoring only
+    finally:
+        world.remove_part(body)
+    up = 1 - face  # faces 0 and 1 are the caps
+    return np.asarray(meta.faces[up].polygon_m) @ quat_xyzw_to_matrix(quat).T + xyz
 
 
 def _yaw_gap(a: float, b: float) -> float:

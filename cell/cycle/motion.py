@@ -267,7 +267,9 @@ class PlannedMotionExecutor:
                 goal_kinds=decision.goal_kind,
                 prism_sides=sides,
             )
-            tips = self._prism_rest_tips(part.estimate, plan, measured_sides)
+            tips = self._prism_rest_tips(
+                part.estimate, plan, measured_sides, getattr(seen, "prism_flat_normal", None)
+            )
             if tips is not None:
                 cpu_ms = 1000 * (time.thread_time() - c0)
                 return PlanOutcome(
@@ -281,14 +283,15 @@ class PlannedMotionExecutor:
             return PlanOutcome(None, 1000 * (time.perf_counter() - t0), cpu_ms, reasons)
         return PlanOutcome(plan, 1000 * plan.planning_time, 1000 * (time.thread_time() - c0))
 
-    def _prism_rest_tips(self, estimate, plan, sides: int | None) -> str | None:
+    def _prism_rest_tips(self, estimate, plan, sides: int | None, flat_normal) -> str | None:
         """Why a box goal's regrasp would tip the prism camera 1 measured off its intermediate
         rest, or ``None``.
 
         A box goal is planned on the box (its grasps on the box's faces: a lying triangle's
         ridge), so the regrasp's rest is checked on the box; the prism's hull can rest on an
         edge there (a lying prism tilted about its axis), roll onto a side, and the second leg
-        then starts from a pose it did not predict: the part ends turned.
+        then starts from a pose it did not predict: the part ends turned. ``flat_normal``
+        (camera 1's, in the part frame) says which of a standing triangle's two hulls is its.
         """
         if sides is None or not plan.needs_regrasp or plan.regrasp.prism_sides is not None:
             return None
@@ -296,6 +299,9 @@ class PlannedMotionExecutor:
 
         o = self.planner.options
         hulls = part_hulls(estimate.extents_xyz, estimate.T_world_part[:3, :3], sides)
+        if flat_normal is not None and len(hulls) > 1:
+            # The centroid lies towards the flat side.
+            hulls = [h for h in hulls if float(h.com @ np.asarray(flat_normal)) > 0] or hulls
         unstable = rest_check(
             plan.regrasp.T_world_part_intermediate, hulls, self.planner.place_site,
             o.stability_margin, o.min_tip_angle_deg,
