@@ -13,6 +13,7 @@ a :class:`~cell.cycle.ports.MotionStatus`.
 from __future__ import annotations
 
 import contextlib
+import math
 import time
 from collections.abc import Callable
 from typing import Any, NamedTuple
@@ -329,12 +330,14 @@ class PlannedMotionExecutor:
         try:
             decision = part.decision
             # A box goal is planned as today (the estimated box); the prism's own hull is used
-            # only for the side rests it alone has.
-            sides = (
-                self.prism_sides.get(decision.part_type)
-                if decision.goal_kind == "prism-side"
-                else None
-            )
+            # only for the side rests it alone has: its side count as camera 1 measured it,
+            # else the catalogue's for the believed part type (another perception service's
+            # estimate may not measure it).
+            seen = part.observation.estimate if part.observation is not None else None
+            measured_sides = getattr(seen, "prism_sides", None)
+            sides = None
+            if decision.goal_kind == "prism-side":
+                sides = measured_sides or self.prism_sides.get(decision.part_type)
             plan = self.planner.plan(
                 part.estimate,
                 [R_delta],
@@ -342,6 +345,14 @@ class PlannedMotionExecutor:
                 goal_kinds=decision.goal_kind,
                 prism_sides=sides,
             )
+            tips = self._prism_rest_tips(
+                part.estimate, plan, measured_sides, getattr(seen, "prism_flat_normal", None)
+            )
+            if tips is not None:
+                cpu_ms = 1000 * (time.thread_time() - c0)
+                return PlanOutcome(
+                    None, 1000 * (time.perf_counter() - t0), cpu_ms, {"regrasp": [tips]}
+                )
         except KinematicsError as error:
             # NoFeasiblePlanError, or a part pose the planner cannot use (e.g. not resting on
             # anything it knows): either way, this hypothesis cannot be tried from here.
@@ -368,6 +379,33 @@ class PlannedMotionExecutor:
             duration = float(sum(m.trajectory.duration for m in motions))
             plan = plan._replace(motions=tuple(motions), duration=duration)
         return PlanOutcome(plan, 1000 * (time.perf_counter() - t0), cpu_ms)
+
+    def _prism_rest_tips(self, estimate, plan, sides: int | None, flat_normal) -> str | None:
+        """Why a box goal's regrasp would tip the prism camera 1 measured off its intermediate
+        rest, or ``None``.
+
+        A box goal is planned on the box (its grasps on the box's faces: a lying triangle's
+        ridge), so the regrasp's rest is checked on the box; the prism's hull can rest on an
+        edge there (a lying prism tilted about its axis), roll onto a side, and the second leg
+        then starts from a pose it did not predict: the part ends turned. ``flat_normal``
+        (camera 1's, in the part frame) says which of a standing triangle's two hulls is its.
+        """
+        if sides is None or not plan.needs_regrasp or plan.regrasp.prism_sides is not None:
+            return None
+        from kinematics.reorient.stability import part_hulls, rest_check
+
+        o = self.planner.options
+        hulls = part_hulls(estimate.extents_xyz, estimate.T_world_part[:3, :3], sides)
+        if flat_normal is not None and len(hulls) > 1:
+            # The centroid lies towards the flat side.
+            hulls = [h for h in hulls if float(h.com @ np.asarray(flat_normal)) > 0] or hulls
+        unstable = rest_check(
+            plan.regrasp.T_world_part_intermediate, hulls, self.planner.place_site,
+            o.stability_margin, o.min_tip_angle_deg,
+        )  # fmt: skip
+        if unstable is None:
+            return None
+        return f"the regrasp's intermediate rest tips the {sides}-sided prism: {unstable}"
 
     def pick(self, part: PartContext) -> MotionResult:
         grasp_motions = motions_between(part.plan, None, "attach")
@@ -431,7 +469,12 @@ class PlannedMotionExecutor:
             t0 = time.perf_counter()
             try:
                 frame = self.world.render(self.config.camera2)
-                measured = self.locator.perception.locate("camera2", frame)
+                # The predicted rest's in-plane axes: a standing triangular prism's outline
+                # fits three boxes 60° apart, of which only the predicted one keeps the frame.
+                R_rest = plan.regrasp.T_world_part_intermediate[:3, :3]
+                level = int(np.argmin(np.abs(R_rest[2])))
+                yaw_rest = math.atan2(R_rest[1, level], R_rest[0, level])
+                measured = self.locator.perception.locate("camera2", frame, yaw_hint_rad=yaw_rest)
                 tipped = _tipped(measured, info, self.config.place)
                 if tipped is not None:
                     # The part did not stay as released: the second leg, planned from the
