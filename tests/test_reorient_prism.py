@@ -256,7 +256,7 @@ def test_a_standing_prism_that_would_not_rest_on_a_side_is_rejected():
     triangle, three, _ = lying_prism("WP3.4")
     R_120 = rpy_to_matrix([0, 0, YAW]) @ rpy_to_matrix([math.radians(120), 0, 0])
     goal = prism_side_goal(_standing(YAW), R_120, triangle, three, site, 0.003)
-    assert isinstance(goal, str) and "flat sides are not known" in goal
+    assert isinstance(goal, str) and "flat side is not known" in goal
 
 
 def test_a_standing_hexagonal_prism_is_planned_onto_a_side(panda):
@@ -294,3 +294,95 @@ def test_the_prism_axis_of_measured_boxes(extents_mm, sides, axis):
     from kinematics.reorient.stability import prism_axis
 
     assert prism_axis(np.array(extents_mm) / 1000.0, sides) == axis
+
+
+@pytest.mark.parametrize(("flat_z", "accepted", "refused"), [(-1.0, 120, 180), (1.0, 180, 120)])
+def test_a_standing_triangle_with_its_flat_side_measured_is_laid_on_it(flat_z, accepted, refused):
+    """Standing on a cap, a triangle fits its box two ways; camera 1's flat side (here the
+    lying frame's -z or +z) says which: a turn is a side rest only from that side."""
+    extents, sides, apothem = lying_prism("WP3.4")
+    site, clearance = PlacementSite((0.5, 0.0), 0.1), 0.003
+    flat = np.array([0.0, 0.0, flat_z])
+
+    def goal(deg):
+        R_goal = rpy_to_matrix([0, 0, YAW]) @ rpy_to_matrix([math.radians(deg), 0, 0])
+        return prism_side_goal(_standing(YAW), R_goal, extents, sides, site, clearance, flat)
+
+    good = goal(accepted)
+    assert not isinstance(good, str), good
+    low = np.sort(world_points(good.T_world_part, good.points_part)[:, 2])
+    np.testing.assert_allclose(low[:4], site.top_z + clearance, atol=1e-9)  # a side down
+    assert low[4] > site.top_z + clearance + 0.01
+    centroid_z = world_points(good.T_world_part, good.points_part)[:, 2].mean()
+    assert centroid_z == pytest.approx(site.top_z + apothem + clearance, abs=1e-9)
+    bad = goal(refused)
+    assert isinstance(bad, str) and "would not rest on a side" in bad
+
+
+def test_the_measured_flat_side_picks_a_standing_triangles_hull():
+    from kinematics.reorient.stability import part_hulls
+
+    extents, sides, _ = lying_prism("WP3.4")
+    R = _standing(YAW)
+    assert len(part_hulls(extents, R, sides)) == 2
+    for flat_z in (-1.0, 1.0):
+        (hull,) = part_hulls(extents, R, sides, np.array([0.0, 0.03, flat_z]))
+        assert hull.com[2] * flat_z > 0.0  # the centroid towards the flat side
+        on_flat = np.abs(hull.points[:, 2] - flat_z * extents[2] / 2) < 1e-9
+        assert int(on_flat.sum()) == 4  # the flat side is a face of the box
+
+
+def test_a_standing_triangles_regrasp_rests_on_its_flat_side(panda):
+    """A half flip of a standing triangle goes through a 90° tilt: with its true hull and
+    measured flat side, the planner refuses the tilt onto its ridge and keeps the one onto its
+    flat side (or finds none), never an intermediate rest that rolls."""
+    from kinematics.reorient.stability import part_hulls, rest_check
+
+    extents, sides, _ = lying_prism("WP3.4")
+    x, y = panda.cell.input_xy
+    o = panda.planner.options
+    checked = 0
+    for flat_z in (-1.0, 1.0):
+        flat = np.array([0.0, 0.0, flat_z])
+        for yaw in (1.2, 0.4, 2.0):
+            R_pick = _standing(yaw)
+            box = PartBox(make_T(R_pick, [x, y, BELT_TOP + extents[0] / 2]), extents)
+            R_flip = rpy_to_matrix([0, math.pi, 0])  # the other cap up
+            try:
+                plan = panda.planner.plan(
+                    box, [R_flip], panda.model.q_home, pick_support_z=BELT_TOP,
+                    prism_flat_normal=flat, rest_prism_sides=sides,
+                )  # fmt: skip
+            except NoFeasiblePlanError as error:
+                ridge = [r for v in error.reasons.values() for r in v if "edge or a corner" in r]
+                assert ridge, error.reasons  # the tilt onto the ridge was refused
+                continue
+            if not plan.needs_regrasp:
+                continue
+            hulls = part_hulls(extents, R_pick, sides, flat)
+            T_mid = plan.regrasp.T_world_part_intermediate
+            assert (
+                rest_check(T_mid, hulls, panda.site, o.stability_margin, o.min_tip_angle_deg)
+                is None
+            )
+            down = T_mid[:3, :3].T @ np.array([0.0, 0.0, -1.0])
+            assert down[2] * flat_z > 0.9  # it rests on its flat side
+            checked += 1
+    # Without the flat side, both hulls are checked: no tilt rests both, none is planned.
+    with pytest.raises(NoFeasiblePlanError):
+        panda.planner.plan(
+            PartBox(make_T(_standing(1.2), [x, y, BELT_TOP + extents[0] / 2]), extents),
+            [rpy_to_matrix([0, math.pi, 0])], panda.model.q_home, pick_support_z=BELT_TOP,
+            rest_prism_sides=sides, allow_regrasp=True, goal_kinds="box",
+        )  # fmt: skip
+    print("checked", checked)
+
+
+def test_a_bad_flat_normal_is_a_clear_error(panda):
+    from kinematics.exceptions import KinematicsError
+
+    extents, sides, _ = lying_prism("WP3.4")
+    with pytest.raises(KinematicsError, match="prism_flat_normal"):
+        panda.planner.plan(
+            panda.box(extents), [np.eye(3)], panda.model.q_home, prism_flat_normal=[0, 0]
+        )

@@ -332,9 +332,14 @@ class PlannedMotionExecutor:
             # A box goal is planned as today (the estimated box); the prism's own hull is used
             # only for the side rests it alone has: its side count as camera 1 measured it,
             # else the catalogue's for the believed part type (another perception service's
-            # estimate may not measure it).
+            # estimate may not measure it). A box goal's regrasp rest is checked on the
+            # measured prism's hull (a triangle tilted onto its ridge rolls), and camera 1's
+            # flat side says which of a standing triangle's two hulls is its own.
+            # (The estimate's own measure first; a dead-reckoned estimate has none: camera 1's
+            # observation then, in the same part frame.)
             seen = part.observation.estimate if part.observation is not None else None
-            measured_sides = getattr(seen, "prism_sides", None)
+            measured_sides = _measured(part.estimate, seen, "prism_sides")
+            flat_normal = _measured(part.estimate, seen, "prism_flat_normal")
             sides = None
             if decision.goal_kind == "prism-side":
                 sides = measured_sides or self.prism_sides.get(decision.part_type)
@@ -344,15 +349,9 @@ class PlannedMotionExecutor:
                 self.q(),
                 goal_kinds=decision.goal_kind,
                 prism_sides=sides,
+                prism_flat_normal=flat_normal,
+                rest_prism_sides=measured_sides,
             )
-            tips = self._prism_rest_tips(
-                part.estimate, plan, measured_sides, getattr(seen, "prism_flat_normal", None)
-            )
-            if tips is not None:
-                cpu_ms = 1000 * (time.thread_time() - c0)
-                return PlanOutcome(
-                    None, 1000 * (time.perf_counter() - t0), cpu_ms, {"regrasp": [tips]}
-                )
         except KinematicsError as error:
             # NoFeasiblePlanError, or a part pose the planner cannot use (e.g. not resting on
             # anything it knows): either way, this hypothesis cannot be tried from here.
@@ -379,33 +378,6 @@ class PlannedMotionExecutor:
             duration = float(sum(m.trajectory.duration for m in motions))
             plan = plan._replace(motions=tuple(motions), duration=duration)
         return PlanOutcome(plan, 1000 * (time.perf_counter() - t0), cpu_ms)
-
-    def _prism_rest_tips(self, estimate, plan, sides: int | None, flat_normal) -> str | None:
-        """Why a box goal's regrasp would tip the prism camera 1 measured off its intermediate
-        rest, or ``None``.
-
-        A box goal is planned on the box (its grasps on the box's faces: a lying triangle's
-        ridge), so the regrasp's rest is checked on the box; the prism's hull can rest on an
-        edge there (a lying prism tilted about its axis), roll onto a side, and the second leg
-        then starts from a pose it did not predict: the part ends turned. ``flat_normal``
-        (camera 1's, in the part frame) says which of a standing triangle's two hulls is its.
-        """
-        if sides is None or not plan.needs_regrasp or plan.regrasp.prism_sides is not None:
-            return None
-        from kinematics.reorient.stability import part_hulls, rest_check
-
-        o = self.planner.options
-        hulls = part_hulls(estimate.extents_xyz, estimate.T_world_part[:3, :3], sides)
-        if flat_normal is not None and len(hulls) > 1:
-            # The centroid lies towards the flat side.
-            hulls = [h for h in hulls if float(h.com @ np.asarray(flat_normal)) > 0] or hulls
-        unstable = rest_check(
-            plan.regrasp.T_world_part_intermediate, hulls, self.planner.place_site,
-            o.stability_margin, o.min_tip_angle_deg,
-        )  # fmt: skip
-        if unstable is None:
-            return None
-        return f"the regrasp's intermediate rest tips the {sides}-sided prism: {unstable}"
 
     def pick(self, part: PartContext) -> MotionResult:
         grasp_motions = motions_between(part.plan, None, "attach")
@@ -599,3 +571,9 @@ class PlannedMotionExecutor:
 
     def part_done(self, part: PartContext) -> None:
         return None
+
+
+def _measured(estimate, seen, field: str):
+    """A prism field of the part's estimate, else of camera 1's observation, else ``None``."""
+    value = getattr(estimate, field, None)
+    return value if value is not None else getattr(seen, field, None)

@@ -124,6 +124,23 @@ def check_goal_kinds(
     return kinds
 
 
+def check_flat_normal(normal: Sequence[float] | None) -> np.ndarray | None:
+    """A measured prism flat side (``plan(..., prism_flat_normal=...)``) as a unit (3,) vector,
+    or ``None``.
+
+    Raises:
+        KinematicsError: Not three finite numbers of non-zero length.
+    """
+    if normal is None:
+        return None
+    n = np.asarray(normal, float)
+    if n.shape != (3,) or not np.all(np.isfinite(n)) or np.linalg.norm(n) < 1e-6:
+        raise KinematicsError(
+            f"prism_flat_normal must be three finite numbers, not all 0, got {normal!r}"
+        )
+    return n / np.linalg.norm(n)
+
+
 def checked_samples(q: np.ndarray, step: float) -> list[int]:
     """Indices of the samples checked along a joint path: one each time the joint travel (max
     over joints, summed along the samples, an upper bound of the distance moved) passes a

@@ -71,9 +71,10 @@ def box_goal(
     sides: int | None,
     site: PlacementSite,
     clearance: float,
+    flat_normal: np.ndarray | None = None,
 ) -> Goal | str:
-    """The box resting on the face that ends down, or why not (``R_pick``, ``sides`` unused:
-    the signature of every entry of :data:`GOALS`)."""
+    """The box resting on the face that ends down, or why not (``R_pick``, ``sides``,
+    ``flat_normal`` unused: the signature of every entry of :data:`GOALS`)."""
     face = down_face(R_goal)
     if face is None:
         return "the goal rests on no face (not a multiple of 90° tilts)"
@@ -128,12 +129,15 @@ def prism_side_goal(
     sides: int | None,
     site: PlacementSite,
     clearance: float,
+    flat_normal: np.ndarray | None = None,
 ) -> Goal | str:
     """The prism resting on a side after a turn about its lying axis, or why not.
 
     The prism's axis is the box axis that is level at the pick and at the goal, about which the
     way down turns by a multiple of ``360° / sides``; for a half turn (both level axes qualify)
-    of an even-sided prism, the one whose cross-section fits the box's width.
+    of an even-sided prism, the one whose cross-section fits the box's width. ``flat_normal``
+    (part frame, camera 1's measure of an odd-sided prism's flat side) lets a standing triangle
+    be laid on a side.
     """
     if sides is None:
         return "prism-side goal without prism_sides: the planner needs the prism's side count"
@@ -142,7 +146,7 @@ def prism_side_goal(
         return "prism-side goal: the prism rests on no side of its box at the pick"
     down_axis, down_sign = FACES[pick_face]
     if down_axis == _prism_axis(extents, sides):
-        return _standing_side_goal(R_goal, extents, sides, down_axis, site, clearance)
+        return _standing_side_goal(R_goal, extents, sides, down_axis, site, clearance, flat_normal)
     n_d = np.zeros(3)
     n_d[down_axis] = down_sign
     d_goal = R_goal.T @ np.array([0.0, 0.0, -1.0])  # the way down at the goal, part frame
@@ -188,27 +192,31 @@ def _standing_side_goal(
     axis: int,
     site: PlacementSite,
     clearance: float,
+    flat_normal: np.ndarray | None = None,
 ) -> Goal | str:
-    """An even-sided prism standing on a cap at the pick, laid on a side at the goal (a part
+    """A prism standing on a cap at the pick, laid on a side at the goal (a part
     a wrong turn stood up, turned to the side its decision asks for).
 
     Its flat sides face along the cross axis with the smaller extent (across flats), so the
     goal's way down must be that axis turned about the prism's axis by a multiple of the side
     angle. An odd-sided prism's flat side is on one end of that axis only, which the box does
-    not say: it is rejected.
+    not say: without ``flat_normal`` (which end, measured) it is rejected.
     """
-    if sides % 2:
-        return (
-            f"prism-side goal: a standing {sides}-sided prism's flat sides are not known from "
-            "its box (it must lie on a side at the pick)"
-        )
-    d_goal = R_goal.T @ np.array([0.0, 0.0, -1.0])  # the way down at the goal, part frame
-    if abs(d_goal[axis]) > _LEVEL_SIN:
-        return "prism-side goal: the standing prism's axis is not level at the goal"
     others = [i for i in range(3) if i != axis]
     flat = min(others, key=lambda i: float(extents[i]))
     n_flat = np.zeros(3)
     n_flat[flat] = 1.0
+    if sides % 2:
+        if flat_normal is None:
+            return (
+                f"prism-side goal: a standing {sides}-sided prism's flat side is not known from "
+                "its box (it must lie on a side at the pick, or its flat side be measured)"
+            )
+        if float(np.asarray(flat_normal, float) @ n_flat) < 0.0:
+            n_flat = -n_flat
+    d_goal = R_goal.T @ np.array([0.0, 0.0, -1.0])  # the way down at the goal, part frame
+    if abs(d_goal[axis]) > _LEVEL_SIN:
+        return "prism-side goal: the standing prism's axis is not level at the goal"
     e_axis = np.zeros(3)
     e_axis[axis] = 1.0
     angle = math.atan2(float(np.cross(n_flat, d_goal) @ e_axis), float(n_flat @ d_goal))

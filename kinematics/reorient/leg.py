@@ -112,6 +112,7 @@ class LegSearch:
         pick_cache: dict | None = None,
         goal_kinds: list[str] | None = None,
         prism_sides: int | None = None,
+        prism_flat_normal: np.ndarray | None = None,
     ) -> PickPlacePlan | list[LegCheck] | None:
         """The fastest feasible pick-place of ``box`` for any of ``rotations``, or ``None``.
 
@@ -120,7 +121,8 @@ class LegSearch:
         :meth:`build_best`.
         ``pick_cache`` shares the pick IK between calls with the same box and ``q_start``.
         ``goal_kinds`` says per rotation what it may rest on (:mod:`kinematics.reorient.goals`;
-        default ``"box"``); ``prism_sides`` is the prism's side count for ``"prism-side"``.
+        default ``"box"``); ``prism_sides`` is the prism's side count for ``"prism-side"``,
+        ``prism_flat_normal`` (part frame) an odd-sided prism's measured flat side.
         """
         o = self.options
         T_pick = box.T_world_part
@@ -131,7 +133,7 @@ class LegSearch:
         kinds = goal_kinds if goal_kinds is not None else ["box"] * len(rotations)
         # The part's hull: its box, or a prism's vertices (which box faces are real faces, and
         # where its centre of mass is).
-        hulls = part_hulls(extents, R_pick, prism_sides)
+        hulls = part_hulls(extents, R_pick, prism_sides, prism_flat_normal)
         flat = flat_faces(hulls, extents)
         com = np.mean([h.com for h in hulls], axis=0)
         # Per face, shared by every candidate rotation: the pick IK and its collision-free rolls.
@@ -144,7 +146,13 @@ class LegSearch:
                 goal: Goal | str = Goal(T_goal_override, None, box_corners(extents))
             else:
                 goal = GOALS[kinds[index]](
-                    R_pick, R_goal, extents, prism_sides, self.site, o.place_clearance
+                    R_pick,
+                    R_goal,
+                    extents,
+                    prism_sides,
+                    self.site,
+                    o.place_clearance,
+                    prism_flat_normal,
                 )
             if isinstance(goal, str):
                 reasons.append(goal)

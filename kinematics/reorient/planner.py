@@ -28,6 +28,7 @@ from kinematics.ik.base import IKSolver
 from kinematics.model import RobotModel
 from kinematics.reorient.checks import (
     MotionChecks,
+    check_flat_normal,
     check_goal_kinds,
     check_part,
     check_q,
@@ -130,6 +131,8 @@ class ReorientationPlanner:
         allow_regrasp: bool = True,
         goal_kinds: str | Sequence[str] | None = None,
         prism_sides: int | None = None,
+        prism_flat_normal: Sequence[float] | None = None,
+        rest_prism_sides: int | None = None,
     ) -> PickPlacePlan:
         """Plan the reorientation ``R_world_part_goal = R_delta @ R_world_part_pick``.
 
@@ -150,6 +153,13 @@ class ReorientationPlanner:
                 triangular; ``None``: a box). Needed by ``"prism-side"`` goals; it also gives
                 the part's true hull: a cup only on box faces that are faces of the prism,
                 centred over its centroid, and a regrasp's intermediate rest checked on it.
+            prism_flat_normal: (3,) an odd-sided prism's flat side, its outward normal in the
+                part frame (camera 1's ``PartEstimate.prism_flat_normal``), or ``None``. A
+                standing triangle fits its box two ways; this says which is the part's, so
+                it can be laid on a side and its regrasp rests are checked on its own hull.
+            rest_prism_sides: The part is a prism of this many sides for the regrasp's
+                intermediate rest check only (its grasps and goal stay on the box: a
+                ``"box"`` goal of a prism); ignored when ``prism_sides`` is given.
 
         Returns:
             The plan of the fastest feasible candidate; a regrasp's first leg when no single
@@ -165,19 +175,23 @@ class ReorientationPlanner:
         q_start = self._check_q(q_start)
         rotations = check_rotations(R_deltas)
         kinds = check_goal_kinds(goal_kinds, len(rotations), prism_sides)
+        flat_normal = check_flat_normal(prism_flat_normal)
+        if rest_prism_sides is not None:
+            check_goal_kinds(None, 1, rest_prism_sides)  # an int >= 3
         rejections: dict[str, list[str]] = {}
         # The pick IK per face depends only on the box and q_start: shared by every leg-1 search.
         pick_cache: dict = {}
         plan = self._leg.plan_leg(
             box, rotations, q_start, rejections, pick_cache=pick_cache, goal_kinds=kinds,
-            prism_sides=prism_sides,
+            prism_sides=prism_sides, prism_flat_normal=flat_normal,
         )  # fmt: skip
         if plan is not None:
             return plan._replace(planning_time=time.perf_counter() - t0, rejections=rejections)
         if allow_regrasp:
             plan = plan_regrasp(
-                self._leg, box, rotations, q_start, rejections, pick_cache, kinds, prism_sides
-            )
+                self._leg, box, rotations, q_start, rejections, pick_cache, kinds, prism_sides,
+                flat_normal, rest_prism_sides,
+            )  # fmt: skip
             if plan is not None:
                 return plan._replace(planning_time=time.perf_counter() - t0, rejections=rejections)
         raise NoFeasiblePlanError("no feasible pick-place plan for any candidate", rejections)

@@ -35,6 +35,8 @@ def plan_regrasp(
     pick_cache: dict,
     goal_kinds: list[str] | None = None,
     prism_sides: int | None = None,
+    prism_flat_normal: np.ndarray | None = None,
+    rest_prism_sides: int | None = None,
 ) -> PickPlacePlan | None:
     """First leg of a two-step reorientation through a rest on the place site.
 
@@ -47,12 +49,15 @@ def plan_regrasp(
     turn of a hexagonal prism is two sixth turns. The intermediate rest must be stable
     (:func:`~kinematics.reorient.stability.rest_check` on the part's hull: its box, or with
     ``prism_sides`` a prism's vertices), checked before any IK: a part released where it tips
-    is lost off the site's small top.
+    is lost off the site's small top. ``rest_prism_sides`` checks a ``"box"`` goal's rest on
+    the prism's hull while its grasps and goal stay on the box (a triangle tilted onto its
+    ridge would roll); ``prism_flat_normal`` says which of a standing triangle's two hulls is
+    its own, so a tilt onto its flat side is kept and the one onto its ridge refused.
     """
     o = leg.options
     R_pick = box.T_world_part[:3, :3]
     extents = np.asarray(box.extents_xyz, float)
-    hulls = part_hulls(extents, R_pick, prism_sides)
+    hulls = part_hulls(extents, R_pick, prism_sides or rest_prism_sides, prism_flat_normal)
     for index, R_delta in enumerate(rotations):
         kind = "box" if goal_kinds is None else goal_kinds[index]
         if kind == "prism-side":
@@ -73,7 +78,9 @@ def plan_regrasp(
             rejections[f"regrasp R_delta[{index}]"] = [f"no intermediate {kind} rest"]
         for name, R_first in ordered:
             key = f"regrasp R_delta[{index}] via {name}"
-            rest = GOALS[kind](R_pick, R_first @ R_pick, extents, prism_sides, leg.site, 0.0)
+            rest = GOALS[kind](
+                R_pick, R_first @ R_pick, extents, prism_sides, leg.site, 0.0, prism_flat_normal
+            )
             unstable = (
                 rest if isinstance(rest, str) else
                 rest_check(rest.T_world_part, hulls, leg.site, o.stability_margin,
@@ -85,7 +92,7 @@ def plan_regrasp(
             first_rej: dict[str, list[str]] = {}
             checks = leg.plan_leg(
                 box, [R_first], q_start, first_rej, build=False, pick_cache=pick_cache,
-                goal_kinds=[kind], prism_sides=prism_sides,
+                goal_kinds=[kind], prism_sides=prism_sides, prism_flat_normal=prism_flat_normal,
             )  # fmt: skip
             if not checks:
                 rejections[key] = ["first leg: " + r for r in first_rej["R_delta[0]"]]

@@ -12,7 +12,8 @@ The part's hull (:func:`part_hulls`) is its box's corners, centre of mass at the
 for a regular prism (``prism_sides``) its vertices, centre of mass at its centroid. A prism's
 axis is the box axis whose cross-section fits a regular polygon. Lying on a side at the pick,
 the polygon is known; standing on a cap, an odd-sided prism (a triangle) fits its box two ways
-(the flat side on either end), and both are returned: a check must hold for every variant.
+(the flat side on either end), and both are returned, a check must hold for every variant,
+unless camera 1's measured flat side (``flat_normal``) says which one it is.
 """
 
 from __future__ import annotations
@@ -68,7 +69,10 @@ def prism_axis(extents: np.ndarray, sides: int) -> int:
 
 
 def part_hulls(
-    extents: np.ndarray, R_world_part: np.ndarray, prism_sides: int | None
+    extents: np.ndarray,
+    R_world_part: np.ndarray,
+    prism_sides: int | None,
+    flat_normal: np.ndarray | None = None,
 ) -> list[Hull]:
     """The part's hull variants in its box frame (see the module doc).
 
@@ -76,6 +80,9 @@ def part_hulls(
         extents: The box's extents [m].
         R_world_part: (3, 3) its orientation now (which face it rests on).
         prism_sides: The prism's side count, or ``None`` for a box.
+        flat_normal: (3,) an odd-sided prism's flat side as its outward normal in the part
+            frame, as camera 1 measures it (``PartEstimate.prism_flat_normal``), or ``None``:
+            standing on a cap, it picks the one hull of the two that is the part's.
     """
     extents = np.asarray(extents, float)
     if prism_sides is None:
@@ -98,6 +105,11 @@ def part_hulls(
         n_d[flat] = sign
         vertices, _, centroid = prism_vertices(extents, axis, n_d, prism_sides)
         hulls.append(Hull(vertices, centroid))
+    if flat_normal is not None and len(hulls) > 1:
+        # The centroid lies towards the flat side (a measured normal off the box axis by noise
+        # still picks one: the two variants' centroids are opposite).
+        n = np.asarray(flat_normal, float)
+        hulls = [h for h in hulls if float(h.com @ n) > 0.0] or hulls
     return hulls
 
 
