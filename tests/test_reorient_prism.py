@@ -26,6 +26,7 @@ from kinematics.reorient import (
     PLACE,
     PartBox,
     PlacementSite,
+    PlannerOptions,
     ReorientationPlanner,
 )
 from kinematics.reorient.goals import box_corners, prism_side_goal, prism_vertices
@@ -198,7 +199,12 @@ def test_a_third_turn_of_a_hexagonal_prism_is_two_sixth_turns_through_the_site(p
     extents, sides, apothem = lying_prism("WP3.3")
     box = panda.box(extents)
     R_delta = panda.turn([math.radians(120), 0, 0])
-    plan = panda.planner.plan(
+    # Box-face grasps only (with a cup on a slanted side it is one leg: the test below).
+    planner = ReorientationPlanner(
+        panda.model, QPIK(panda.model), panda.limits, panda.site, panda.collision,
+        options=PlannerOptions(prism_side_grasps=False),
+    )  # fmt: skip
+    plan = planner.plan(
         box, [R_delta], panda.model.q_home, pick_support_z=BELT_TOP,
         goal_kinds="prism-side", prism_sides=sides,
     )  # fmt: skip
@@ -216,7 +222,7 @@ def test_a_third_turn_of_a_hexagonal_prism_is_two_sixth_turns_through_the_site(p
     # As camera 2 would measure it (z up again: the hexagon's symmetry), the second leg turns
     # it the rest of the way and releases it at its apothem.
     measured = PartBox(info.T_world_part_intermediate, extents)
-    second = panda.planner.plan_second_leg(measured, plan, plan.q_end)
+    second = planner.plan_second_leg(measured, plan, plan.q_end)
     T_final = second.T_world_part_goal
     assert T_final[2, 3] == pytest.approx(panda.site.top_z + apothem + 0.003, abs=1e-6)
     # The final pose is the goal up to the prism's own symmetry (a sixth turn about its axis).
@@ -386,3 +392,40 @@ def test_a_bad_flat_normal_is_a_clear_error(panda):
         panda.planner.plan(
             panda.box(extents), [np.eye(3)], panda.model.q_home, prism_flat_normal=[0, 0]
         )
+
+
+def test_a_measured_flat_side_keeps_a_lying_triangle_lying():
+    """WP3.4 lying, its box's top 61 x 52 mm: that fits a triangle's outline better than the
+    true cross-section does (the z axis would be taken for its axis, standing); the measured
+    flat side (down) is across the axis."""
+    from kinematics.reorient.stability import prism_axis
+
+    extents = np.array([0.061, 0.052, 0.0441])
+    assert prism_axis(extents, 3) == 2
+    assert prism_axis(extents, 3, np.array([0.0, 0.0, -1.0])) == 0
+
+
+@pytest.mark.parametrize("deg", [120, -120])
+def test_a_lying_triangle_is_turned_onto_a_side_with_the_cup_on_a_slanted_side(panda, deg):
+    """Lying on a side, a triangle shows its ridge on top and edges at its box's sides: the cup
+    seals on a slanted side (no box face), and the turn rests it on another side."""
+    from kinematics.reorient.stability import part_hulls, prism_side_faces
+
+    extents, sides, _ = lying_prism("WP3.4")
+    box = panda.box(extents)
+    (hull,) = part_hulls(extents, box.T_world_part[:3, :3], sides)
+    slanted = prism_side_faces(hull, extents, box.T_world_part[:3, :3])
+    assert len(slanted) == 2
+    _, _, apothem = lying_prism("WP3.4")
+    for _, normal, centre, _ in slanted:
+        # A side's centre over the centroid, an apothem out; four vertices on its plane.
+        assert abs(float(normal[2])) == pytest.approx(0.5, abs=1e-9)  # 60° from the vertical
+        assert float((centre - hull.com) @ normal) == pytest.approx(apothem, abs=1e-9)
+        on_side = np.abs((hull.points - hull.com) @ normal - apothem) < 1e-9
+        assert int(on_side.sum()) == 4
+    plan = panda.planner.plan(
+        box, [panda.turn([math.radians(deg), 0, 0])], panda.model.q_home,
+        pick_support_z=BELT_TOP, goal_kinds="prism-side", prism_sides=sides,
+        prism_flat_normal=(0.0, 0.0, -1.0),
+    )  # fmt: skip
+    assert plan.grasp.face.startswith("side"), plan.grasp.face

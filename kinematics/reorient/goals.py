@@ -145,7 +145,7 @@ def prism_side_goal(
     if pick_face is None:
         return "prism-side goal: the prism rests on no side of its box at the pick"
     down_axis, down_sign = FACES[pick_face]
-    if down_axis == _prism_axis(extents, sides):
+    if down_axis == _prism_axis(extents, sides, flat_normal):
         return _standing_side_goal(R_goal, extents, sides, down_axis, site, clearance, flat_normal)
     n_d = np.zeros(3)
     n_d[down_axis] = down_sign
@@ -179,10 +179,10 @@ def prism_side_goal(
     return Goal(make_T(R_goal, centre - R_goal @ centroid), None, vertices)
 
 
-def _prism_axis(extents: np.ndarray, sides: int) -> int:
+def _prism_axis(extents: np.ndarray, sides: int, flat_normal: np.ndarray | None) -> int:
     from kinematics.reorient.stability import prism_axis  # stability builds on this module
 
-    return prism_axis(np.asarray(extents, float), sides)
+    return prism_axis(np.asarray(extents, float), sides, flat_normal)
 
 
 def _standing_side_goal(

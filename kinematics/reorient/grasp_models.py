@@ -102,6 +102,14 @@ class SuctionGrasps:
         inset = o.press_depth if from_above else -o.side_standoff
         return inset, self.rolls
 
+    def normal_grasp(self, up_pick: float) -> tuple[float, list[float]]:
+        """The inset [m] and rolls [rad] of the cup on a face that is no box face (a lying
+        triangle's slanted side) whose outward normal has ``up_pick`` as world z at the pick:
+        pressed from above within 45° of vertical, else stopped short as a side grasp."""
+        o = self.options
+        inset = o.press_depth if up_pick > math.sqrt(0.5) else -o.side_standoff
+        return inset, self.rolls
+
     def goal_grasp(self, face, roll, hold, R_pick, R_goal, extents, reasons):
         # The cup holds far more than a part's weight and moment (cell.tool.SuctionSpec): the
         # centre of mass is taken care of by centring the cup over it (the leg search).

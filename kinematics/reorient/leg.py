@@ -37,7 +37,7 @@ from kinematics.reorient.grasp_models import GraspModel
 from kinematics.reorient.joint_motions import blend_check, checked_joint_motion
 from kinematics.reorient.options import PlannerOptions
 from kinematics.reorient.seeds import IKSeeds
-from kinematics.reorient.stability import flat_faces, part_hulls
+from kinematics.reorient.stability import flat_faces, part_hulls, prism_side_faces
 from kinematics.reorient.straight import StraightMoves
 from kinematics.reorient.types import (
     APPROACH,
@@ -136,6 +136,16 @@ class LegSearch:
         hulls = part_hulls(extents, R_pick, prism_sides, prism_flat_normal)
         flat = flat_faces(hulls, extents)
         com = np.mean([h.com for h in hulls], axis=0)
+        # A lying prism's sides that are no box faces (a triangle's slanted sides): faces a cup
+        # can seal on too (its box faces there are its ridge and edges).
+        slanted = (
+            prism_side_faces(hulls[0], extents, R_pick)
+            if o.prism_side_grasps
+            and self.grasps.needs_flat_face
+            and len(hulls) == 1
+            and prism_sides is not None
+            else []
+        )
         # Per face, shared by every candidate rotation: the pick IK and its collision-free rolls.
         pick_ik = {} if pick_cache is None else pick_cache
         candidates: list[Candidate] = []
@@ -162,6 +172,7 @@ class LegSearch:
                 # A box face of a prism can be one of its edges: it would roll on release.
                 reasons.append(f"the goal rests the prism on an edge (box face {goal_down})")
                 continue
+            grasp_faces = []  # (face, inset, rolls, T_part_tool at roll 0)
             for face, (axis, sign) in FACES.items():
                 if face in (pick_down, goal_down):
                     continue
@@ -188,6 +199,10 @@ class LegSearch:
                 # Over the centre of mass (off the box centre on a triangular prism's cap).
                 normal = np.eye(3)[axis]
                 T_part_tool[:3, 3] += com - normal * float(com @ normal)
+                grasp_faces.append((face, inset, face_rolls, T_part_tool))
+            if slanted and not drop:
+                grasp_faces += self._slanted_grasps(slanted, R_pick, R_goal, reasons)
+            for face, inset, face_rolls, T_part_tool in grasp_faces:
                 if face not in pick_ik:
                     pick_ik[face] = (
                         self.pick_rolls(T_pick @ T_part_tool, q_start, face_rolls)
@@ -242,6 +257,24 @@ class LegSearch:
         if not build:
             return checks
         return self.build_best(checks, q_start, drop, rejections)
+
+    def _slanted_grasps(self, slanted, R_pick, R_goal, reasons) -> list[tuple]:
+        """The cup on each of a lying prism's slanted sides that looks up at pick and goal:
+        ``(face, inset, rolls, T_part_tool)`` as for a box face (tool z into the side, x
+        along the prism's axis), on the side's centre line over the centre of mass."""
+        out = []
+        for face, normal, centre, e_axis in slanted:
+            up_pick, up_goal = float((R_pick @ normal)[2]), float((R_goal @ normal)[2])
+            if up_pick < -0.2 or up_goal < -0.2:
+                reasons.append(f"grasp {face}: the side looks down (tool would point up)")
+                continue
+            inset, rolls = self.grasps.normal_grasp(up_pick)
+            z = -normal
+            R = np.column_stack([e_axis, np.cross(z, e_axis), z])
+            T = np.eye(4)
+            T[:3, :3], T[:3, 3] = R, centre - normal * inset
+            out.append((face, inset, rolls, T))
+        return out
 
     def build_best(
         self,

@@ -81,6 +81,9 @@ class PlannerOptions:
             tool does nothing there (lift into transfer, transfer into place, retreat into
             return; :mod:`kinematics.reorient.blend`); ``False``: every motion from rest to
             rest.
+        prism_side_grasps: Suction: a cup may also seal on a lying prism's sides that are no
+            box faces (a triangle's slanted sides: its box's top is its ridge), given the
+            prism's side count (``plan(..., prism_sides=...)``); ``False``: box faces only.
     """
 
     approach_offset: float = 0.06  # [m]
@@ -110,6 +113,7 @@ class PlannerOptions:
     max_com_offset: float = 0.003  # [m]
     return_home: bool = True
     blend: bool = True
+    prism_side_grasps: bool = True
 
     def __post_init__(self) -> None:
         if self.tool not in TOOLS:
@@ -160,7 +164,7 @@ class PlannerOptions:
             raise KinematicsError(
                 f"PlannerOptions.ik_restarts must be an int >= 0, got {self.ik_restarts!r}"
             )
-        for name in ("return_home", "blend"):
+        for name in ("return_home", "blend", "prism_side_grasps"):
             if getattr(self, name) not in (True, False):
                 raise KinematicsError(
                     f"PlannerOptions.{name} must be True or False, got {getattr(self, name)!r}"

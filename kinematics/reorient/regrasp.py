@@ -61,7 +61,7 @@ def plan_regrasp(
     for index, R_delta in enumerate(rotations):
         kind = "box" if goal_kinds is None else goal_kinds[index]
         if kind == "prism-side":
-            steps = _side_steps(R_pick, R_delta, extents, prism_sides)
+            steps = _side_steps(R_pick, R_delta, extents, prism_sides, prism_flat_normal)
         else:
             steps = tilts(R_pick).items()
         # Both steps near equal first: the step whose remainder is the smallest rotation.
@@ -135,12 +135,16 @@ def plan_regrasp(
 
 
 def _side_steps(
-    R_pick: np.ndarray, R_delta: np.ndarray, extents: np.ndarray, sides: int | None
+    R_pick: np.ndarray,
+    R_delta: np.ndarray,
+    extents: np.ndarray,
+    sides: int | None,
+    flat_normal: np.ndarray | None = None,
 ) -> list[tuple[str, np.ndarray]]:
     """One side step each way about a lying prism's axis (world rotations)."""
     if sides is None or down_face(R_pick) is None:
         return []
-    axis = prism_axis(extents, sides)
+    axis = prism_axis(extents, sides, flat_normal)
     if abs(R_pick[2, axis]) > 0.1:
         return []  # standing on a cap: no side turns
     step = 360.0 / sides

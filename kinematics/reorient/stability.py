@@ -26,7 +26,7 @@ from kinematics.reorient.geometry import FACES, down_face
 from kinematics.reorient.goals import box_corners, prism_vertices
 from kinematics.reorient.types import DEFAULT_SITE_SIZE, PlacementSite
 
-__all__ = ["Hull", "flat_faces", "part_hulls", "prism_axis", "rest_check"]
+__all__ = ["Hull", "flat_faces", "part_hulls", "prism_axis", "prism_side_faces", "rest_check"]
 
 _ON_PLANE = 1e-3  # [m] hull points this close to a plane are on it
 
@@ -53,14 +53,19 @@ def _cross_fit(extents: np.ndarray, axis: int, sides: int) -> float:
 _AXIS_TIE = 0.015  # cross-section misfits this close fit equally (measured boxes: ~0.005)
 
 
-def prism_axis(extents: np.ndarray, sides: int) -> int:
+def prism_axis(extents: np.ndarray, sides: int, flat_normal: np.ndarray | None = None) -> int:
     """The box axis along a regular prism's axis: the one whose cross-section fits best.
 
     Some prisms fit two ways (WP3.3: 45 mm long, 52 mm across flats, the hexagon's own
     ratio 2/sqrt(3)): on a near tie, the frame a camera gives decides, z (a prism standing on a
-    cap, seen from above) before x (a prism lying on a side: x along its top, the axis).
+    cap, seen from above) before x (a prism lying on a side: x along its top, the axis). A
+    measured flat side (``flat_normal``, part frame) is across the axis: a triangle lying on it
+    is not taken for one standing (its box's top can fit a triangle's outline as well).
     """
     fits = [_cross_fit(extents, axis, sides) for axis in range(3)]
+    if flat_normal is not None:
+        n = np.abs(np.asarray(flat_normal, float))
+        fits = [f if n[axis] < 0.5 else math.inf for axis, f in enumerate(fits)]
     ties = [axis for axis in range(3) if fits[axis] <= min(fits) + _AXIS_TIE]
     for preferred in (2, 0):
         if preferred in ties:
@@ -87,7 +92,7 @@ def part_hulls(
     extents = np.asarray(extents, float)
     if prism_sides is None:
         return [Hull(box_corners(extents), np.zeros(3))]
-    axis = prism_axis(extents, prism_sides)
+    axis = prism_axis(extents, prism_sides, flat_normal)
     face = down_face(R_world_part)
     if face is not None and FACES[face][0] != axis:
         # Lying on a side: that side's normal is the polygon's way down.
@@ -111,6 +116,40 @@ def part_hulls(
         n = np.asarray(flat_normal, float)
         hulls = [h for h in hulls if float(h.com @ n) > 0.0] or hulls
     return hulls
+
+
+def prism_side_faces(
+    hull: Hull, extents: np.ndarray, R_world_part: np.ndarray
+) -> list[tuple[str, np.ndarray, np.ndarray, np.ndarray]]:
+    """A lying prism's sides that are not box faces (a triangle's two slanted sides), in its
+    box frame: ``(label, outward unit normal, centre over the centre of mass, unit axis)``.
+
+    Empty unless the hull is a prism's (``2 sides`` vertices, :func:`prism_vertices` order:
+    each ring vertex at both ends of the axis) and its axis is level (it lies on a side).
+    """
+    points = hull.points
+    if len(points) < 6 or len(points) % 2:
+        return []
+    axis_vec = points[1] - points[0]
+    length = float(np.linalg.norm(axis_vec))
+    if length < 1e-9:
+        return []
+    e_axis = axis_vec / length
+    if abs(float((R_world_part @ e_axis)[2])) > 0.1:
+        return []  # standing on a cap: its sides are upright, the box's side grasps
+    ring = 0.5 * (points[0::2] + points[1::2])  # the cross-section at the axis's middle
+    centroid = hull.com - e_axis * float((hull.com - ring.mean(axis=0)) @ e_axis)
+    out = []
+    for k in range(len(ring)):
+        centre = 0.5 * (ring[k] + ring[(k + 1) % len(ring)])
+        normal = centre - centroid
+        normal -= e_axis * float(normal @ e_axis)
+        normal /= np.linalg.norm(normal)
+        if float(np.max(np.abs(normal))) > 0.99:
+            continue  # a box face: the box-face grasps have it
+        centre_com = centre + e_axis * float((hull.com - centre) @ e_axis)
+        out.append((f"side{k}", normal, centre_com, e_axis))
+    return out
 
 
 def flat_faces(hulls: list[Hull], extents: np.ndarray) -> set[str]:
