@@ -14,7 +14,8 @@ rotation may end on is said by its goal kind (``plan(..., goal_kinds=...)``), ne
   of sides, ``h / (1 + 1 / cos(π / sides))`` for an odd one (a triangle lying on a side is
   ``apothem + circumradius`` high); the centroid is ``h / 2 - apothem`` below the box centre.
   An even-sided prism standing on a cap (a box face along its axis down) may be laid on a side
-  too: its flat sides face along its box's smaller cross axis.
+  too: its flat sides face along its box's smaller cross axis; an odd-sided one (a triangle)
+  only with its measured flat side (``flat_normal``: which end of that axis it is on).
 """
 
 from __future__ import annotations

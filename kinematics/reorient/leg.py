@@ -7,7 +7,9 @@ Where it sits: :class:`~kinematics.reorient.planner.ReorientationPlanner` runs o
    the site's top, centred on its xy; a rotation that leaves no face down is rejected.
 2. Per face, the grasp model (:mod:`kinematics.reorient.grasp_models`) gives the tool's inset
    and its rolls; IK of the two key poses (grasp at pick, place at the goal), collision checks,
-   ranked by the Ruckig time of approach + transfer.
+   ranked by the Ruckig time of approach + transfer. With a prism's side count, a cup may also
+   seal on a lying prism's slanted sides (``side0``, ...: a triangle's box shows its ridge on
+   top), tool z into the side (``PlannerOptions.prism_side_grasps``).
 3. The best ``max_detailed`` get all waypoints (:meth:`LegSearch.waypoints`) and the Ruckig
    durations of the whole chain.
 4. Only the winner gets sampled trajectories (:meth:`LegSearch.build`), densely checked; a
