@@ -381,7 +381,7 @@ def test_a_standing_triangles_regrasp_rests_on_its_flat_side(panda):
             [rpy_to_matrix([0, math.pi, 0])], panda.model.q_home, pick_support_z=BELT_TOP,
             rest_prism_sides=sides, allow_regrasp=True, goal_kinds="box",
         )  # fmt: skip
-    print("checked", checked)
+    assert checked >= 1  # some yaw is reachable (3 of the 6 poses today)
 
 
 def test_a_bad_flat_normal_is_a_clear_error(panda):
