@@ -26,6 +26,7 @@ from kinematics.reorient import (
     PLACE,
     PartBox,
     PlacementSite,
+    PlannerOptions,
     ReorientationPlanner,
 )
 from kinematics.reorient.goals import box_corners, prism_side_goal, prism_vertices
@@ -198,7 +199,12 @@ def test_a_third_turn_of_a_hexagonal_prism_is_two_sixth_turns_through_the_site(p
     extents, sides, apothem = lying_prism("WP3.3")
     box = panda.box(extents)
     R_delta = panda.turn([math.radians(120), 0, 0])
-    plan = panda.planner.plan(
+    # Box-face grasps only (with a cup on a slanted side it is one leg: the test below).
+    planner = ReorientationPlanner(
+        panda.model, QPIK(panda.model), panda.limits, panda.site, panda.collision,
+        options=PlannerOptions(prism_side_grasps=False),
+    )  # fmt: skip
+    plan = planner.plan(
         box, [R_delta], panda.model.q_home, pick_support_z=BELT_TOP,
         goal_kinds="prism-side", prism_sides=sides,
     )  # fmt: skip
@@ -216,7 +222,7 @@ def test_a_third_turn_of_a_hexagonal_prism_is_two_sixth_turns_through_the_site(p
     # As camera 2 would measure it (z up again: the hexagon's symmetry), the second leg turns
     # it the rest of the way and releases it at its apothem.
     measured = PartBox(info.T_world_part_intermediate, extents)
-    second = panda.planner.plan_second_leg(measured, plan, plan.q_end)
+    second = planner.plan_second_leg(measured, plan, plan.q_end)
     T_final = second.T_world_part_goal
     assert T_final[2, 3] == pytest.approx(panda.site.top_z + apothem + 0.003, abs=1e-6)
     # The final pose is the goal up to the prism's own symmetry (a sixth turn about its axis).
@@ -256,7 +262,7 @@ def test_a_standing_prism_that_would_not_rest_on_a_side_is_rejected():
     triangle, three, _ = lying_prism("WP3.4")
     R_120 = rpy_to_matrix([0, 0, YAW]) @ rpy_to_matrix([math.radians(120), 0, 0])
     goal = prism_side_goal(_standing(YAW), R_120, triangle, three, site, 0.003)
-    assert isinstance(goal, str) and "flat sides are not known" in goal
+    assert isinstance(goal, str) and "flat side is not known" in goal
 
 
 def test_a_standing_hexagonal_prism_is_planned_onto_a_side(panda):
@@ -294,3 +300,132 @@ def test_the_prism_axis_of_measured_boxes(extents_mm, sides, axis):
     from kinematics.reorient.stability import prism_axis
 
     assert prism_axis(np.array(extents_mm) / 1000.0, sides) == axis
+
+
+@pytest.mark.parametrize(("flat_z", "accepted", "refused"), [(-1.0, 120, 180), (1.0, 180, 120)])
+def test_a_standing_triangle_with_its_flat_side_measured_is_laid_on_it(flat_z, accepted, refused):
+    """Standing on a cap, a triangle fits its box two ways; camera 1's flat side (here the
+    lying frame's -z or +z) says which: a turn is a side rest only from that side."""
+    extents, sides, apothem = lying_prism("WP3.4")
+    site, clearance = PlacementSite((0.5, 0.0), 0.1), 0.003
+    flat = np.array([0.0, 0.0, flat_z])
+
+    def goal(deg):
+        R_goal = rpy_to_matrix([0, 0, YAW]) @ rpy_to_matrix([math.radians(deg), 0, 0])
+        return prism_side_goal(_standing(YAW), R_goal, extents, sides, site, clearance, flat)
+
+    good = goal(accepted)
+    assert not isinstance(good, str), good
+    low = np.sort(world_points(good.T_world_part, good.points_part)[:, 2])
+    np.testing.assert_allclose(low[:4], site.top_z + clearance, atol=1e-9)  # a side down
+    assert low[4] > site.top_z + clearance + 0.01
+    centroid_z = world_points(good.T_world_part, good.points_part)[:, 2].mean()
+    assert centroid_z == pytest.approx(site.top_z + apothem + clearance, abs=1e-9)
+    bad = goal(refused)
+    assert isinstance(bad, str) and "would not rest on a side" in bad
+
+
+def test_the_measured_flat_side_picks_a_standing_triangles_hull():
+    from kinematics.reorient.stability import part_hulls
+
+    extents, sides, _ = lying_prism("WP3.4")
+    R = _standing(YAW)
+    assert len(part_hulls(extents, R, sides)) == 2
+    for flat_z in (-1.0, 1.0):
+        (hull,) = part_hulls(extents, R, sides, np.array([0.0, 0.03, flat_z]))
+        assert hull.com[2] * flat_z > 0.0  # the centroid towards the flat side
+        on_flat = np.abs(hull.points[:, 2] - flat_z * extents[2] / 2) < 1e-9
+        assert int(on_flat.sum()) == 4  # the flat side is a face of the box
+
+
+def test_a_standing_triangles_regrasp_rests_on_its_flat_side(panda):
+    """A half flip of a standing triangle goes through a 90° tilt: with its true hull and
+    measured flat side, the planner refuses the tilt onto its ridge and keeps the one onto its
+    flat side (or finds none), never an intermediate rest that rolls."""
+    from kinematics.reorient.stability import part_hulls, rest_check
+
+    extents, sides, _ = lying_prism("WP3.4")
+    x, y = panda.cell.input_xy
+    o = panda.planner.options
+    checked = 0
+    for flat_z in (-1.0, 1.0):
+        flat = np.array([0.0, 0.0, flat_z])
+        for yaw in (1.2, 0.4, 2.0):
+            R_pick = _standing(yaw)
+            box = PartBox(make_T(R_pick, [x, y, BELT_TOP + extents[0] / 2]), extents)
+            R_flip = rpy_to_matrix([0, math.pi, 0])  # the other cap up
+            try:
+                plan = panda.planner.plan(
+                    box, [R_flip], panda.model.q_home, pick_support_z=BELT_TOP,
+                    prism_flat_normal=flat, rest_prism_sides=sides,
+                )  # fmt: skip
+            except NoFeasiblePlanError as error:
+                ridge = [r for v in error.reasons.values() for r in v if "edge or a corner" in r]
+                assert ridge, error.reasons  # the tilt onto the ridge was refused
+                continue
+            if not plan.needs_regrasp:
+                continue
+            hulls = part_hulls(extents, R_pick, sides, flat)
+            T_mid = plan.regrasp.T_world_part_intermediate
+            assert (
+                rest_check(T_mid, hulls, panda.site, o.stability_margin, o.min_tip_angle_deg)
+                is None
+            )
+            down = T_mid[:3, :3].T @ np.array([0.0, 0.0, -1.0])
+            assert down[2] * flat_z > 0.9  # it rests on its flat side
+            checked += 1
+    # Without the flat side, both hulls are checked: no tilt rests both, none is planned.
+    with pytest.raises(NoFeasiblePlanError):
+        panda.planner.plan(
+            PartBox(make_T(_standing(1.2), [x, y, BELT_TOP + extents[0] / 2]), extents),
+            [rpy_to_matrix([0, math.pi, 0])], panda.model.q_home, pick_support_z=BELT_TOP,
+            rest_prism_sides=sides, allow_regrasp=True, goal_kinds="box",
+        )  # fmt: skip
+    assert checked >= 1  # some yaw is reachable (3 of the 6 poses today)
+
+
+def test_a_bad_flat_normal_is_a_clear_error(panda):
+    from kinematics.exceptions import KinematicsError
+
+    extents, sides, _ = lying_prism("WP3.4")
+    with pytest.raises(KinematicsError, match="prism_flat_normal"):
+        panda.planner.plan(
+            panda.box(extents), [np.eye(3)], panda.model.q_home, prism_flat_normal=[0, 0]
+        )
+
+
+def test_a_measured_flat_side_keeps_a_lying_triangle_lying():
+    """WP3.4 lying, its box's top 61 x 52 mm: that fits a triangle's outline better than the
+    true cross-section does (the z axis would be taken for its axis, standing); the measured
+    flat side (down) is across the axis."""
+    from kinematics.reorient.stability import prism_axis
+
+    extents = np.array([0.061, 0.052, 0.0441])
+    assert prism_axis(extents, 3) == 2
+    assert prism_axis(extents, 3, np.array([0.0, 0.0, -1.0])) == 0
+
+
+@pytest.mark.parametrize("deg", [120, -120])
+def test_a_lying_triangle_is_turned_onto_a_side_with_the_cup_on_a_slanted_side(panda, deg):
+    """Lying on a side, a triangle shows its ridge on top and edges at its box's sides: the cup
+    seals on a slanted side (no box face), and the turn rests it on another side."""
+    from kinematics.reorient.stability import part_hulls, prism_side_faces
+
+    extents, sides, _ = lying_prism("WP3.4")
+    box = panda.box(extents)
+    (hull,) = part_hulls(extents, box.T_world_part[:3, :3], sides)
+    slanted = prism_side_faces(hull, extents, box.T_world_part[:3, :3])
+    assert len(slanted) == 2
+    _, _, apothem = lying_prism("WP3.4")
+    for _, normal, centre, _ in slanted:
+        # A side's centre over the centroid, an apothem out; four vertices on its plane.
+        assert abs(float(normal[2])) == pytest.approx(0.5, abs=1e-9)  # 60° from the vertical
+        assert float((centre - hull.com) @ normal) == pytest.approx(apothem, abs=1e-9)
+        on_side = np.abs((hull.points - hull.com) @ normal - apothem) < 1e-9
+        assert int(on_side.sum()) == 4
+    plan = panda.planner.plan(
+        box, [panda.turn([math.radians(deg), 0, 0])], panda.model.q_home,
+        pick_support_z=BELT_TOP, goal_kinds="prism-side", prism_sides=sides,
+        prism_flat_normal=(0.0, 0.0, -1.0),
+    )  # fmt: skip
+    assert plan.grasp.face.startswith("side"), plan.grasp.face

@@ -7,7 +7,9 @@ Where it sits: :class:`~kinematics.reorient.planner.ReorientationPlanner` runs o
    the site's top, centred on its xy; a rotation that leaves no face down is rejected.
 2. Per face, the grasp model (:mod:`kinematics.reorient.grasp_models`) gives the tool's inset
    and its rolls; IK of the two key poses (grasp at pick, place at the goal), collision checks,
-   ranked by the Ruckig time of approach + transfer.
+   ranked by the Ruckig time of approach + transfer. With a prism's side count, a cup may also
+   seal on a lying prism's slanted sides (``side0``, ...: a triangle's box shows its ridge on
+   top), tool z into the side (``PlannerOptions.prism_side_grasps``).
 3. The best ``max_detailed`` get all waypoints (:meth:`LegSearch.waypoints`) and the Ruckig
    durations of the whole chain.
 4. Only the winner gets sampled trajectories (:meth:`LegSearch.build`), densely checked; a
@@ -37,7 +39,7 @@ from kinematics.reorient.grasp_models import GraspModel
 from kinematics.reorient.joint_motions import blend_check, checked_joint_motion
 from kinematics.reorient.options import PlannerOptions
 from kinematics.reorient.seeds import IKSeeds
-from kinematics.reorient.stability import flat_faces, part_hulls
+from kinematics.reorient.stability import flat_faces, part_hulls, prism_side_faces
 from kinematics.reorient.straight import StraightMoves
 from kinematics.reorient.types import (
     APPROACH,
@@ -112,6 +114,7 @@ class LegSearch:
         pick_cache: dict | None = None,
         goal_kinds: list[str] | None = None,
         prism_sides: int | None = None,
+        prism_flat_normal: np.ndarray | None = None,
     ) -> PickPlacePlan | list[LegCheck] | None:
         """The fastest feasible pick-place of ``box`` for any of ``rotations``, or ``None``.
 
@@ -120,7 +123,8 @@ class LegSearch:
         :meth:`build_best`.
         ``pick_cache`` shares the pick IK between calls with the same box and ``q_start``.
         ``goal_kinds`` says per rotation what it may rest on (:mod:`kinematics.reorient.goals`;
-        default ``"box"``); ``prism_sides`` is the prism's side count for ``"prism-side"``.
+        default ``"box"``); ``prism_sides`` is the prism's side count for ``"prism-side"``,
+        ``prism_flat_normal`` (part frame) an odd-sided prism's measured flat side.
         """
         o = self.options
         T_pick = box.T_world_part
@@ -131,9 +135,19 @@ class LegSearch:
         kinds = goal_kinds if goal_kinds is not None else ["box"] * len(rotations)
         # The part's hull: its box, or a prism's vertices (which box faces are real faces, and
         # where its centre of mass is).
-        hulls = part_hulls(extents, R_pick, prism_sides)
+        hulls = part_hulls(extents, R_pick, prism_sides, prism_flat_normal)
         flat = flat_faces(hulls, extents)
         com = np.mean([h.com for h in hulls], axis=0)
+        # A lying prism's sides that are no box faces (a triangle's slanted sides): faces a cup
+        # can seal on too (its box faces there are its ridge and edges).
+        slanted = (
+            prism_side_faces(hulls[0], extents, R_pick)
+            if o.prism_side_grasps
+            and self.grasps.needs_flat_face
+            and len(hulls) == 1
+            and prism_sides is not None
+            else []
+        )
         # Per face, shared by every candidate rotation: the pick IK and its collision-free rolls.
         pick_ik = {} if pick_cache is None else pick_cache
         candidates: list[Candidate] = []
@@ -144,7 +158,13 @@ class LegSearch:
                 goal: Goal | str = Goal(T_goal_override, None, box_corners(extents))
             else:
                 goal = GOALS[kinds[index]](
-                    R_pick, R_goal, extents, prism_sides, self.site, o.place_clearance
+                    R_pick,
+                    R_goal,
+                    extents,
+                    prism_sides,
+                    self.site,
+                    o.place_clearance,
+                    prism_flat_normal,
                 )
             if isinstance(goal, str):
                 reasons.append(goal)
@@ -154,6 +174,7 @@ class LegSearch:
                 # A box face of a prism can be one of its edges: it would roll on release.
                 reasons.append(f"the goal rests the prism on an edge (box face {goal_down})")
                 continue
+            grasp_faces = []  # (face, inset, rolls, T_part_tool at roll 0)
             for face, (axis, sign) in FACES.items():
                 if face in (pick_down, goal_down):
                     continue
@@ -180,6 +201,10 @@ class LegSearch:
                 # Over the centre of mass (off the box centre on a triangular prism's cap).
                 normal = np.eye(3)[axis]
                 T_part_tool[:3, 3] += com - normal * float(com @ normal)
+                grasp_faces.append((face, inset, face_rolls, T_part_tool))
+            if slanted and not drop:
+                grasp_faces += self._slanted_grasps(slanted, R_pick, R_goal, reasons)
+            for face, inset, face_rolls, T_part_tool in grasp_faces:
                 if face not in pick_ik:
                     pick_ik[face] = (
                         self.pick_rolls(T_pick @ T_part_tool, q_start, face_rolls)
@@ -234,6 +259,24 @@ class LegSearch:
         if not build:
             return checks
         return self.build_best(checks, q_start, drop, rejections)
+
+    def _slanted_grasps(self, slanted, R_pick, R_goal, reasons) -> list[tuple]:
+        """The cup on each of a lying prism's slanted sides that looks up at pick and goal:
+        ``(face, inset, rolls, T_part_tool)`` as for a box face (tool z into the side, x
+        along the prism's axis), on the side's centre line over the centre of mass."""
+        out = []
+        for face, normal, centre, e_axis in slanted:
+            up_pick, up_goal = float((R_pick @ normal)[2]), float((R_goal @ normal)[2])
+            if up_pick < -0.2 or up_goal < -0.2:
+                reasons.append(f"grasp {face}: the side looks down (tool would point up)")
+                continue
+            inset, rolls = self.grasps.normal_grasp(up_pick)
+            z = -normal
+            R = np.column_stack([e_axis, np.cross(z, e_axis), z])
+            T = np.eye(4)
+            T[:3, :3], T[:3, 3] = R, centre - normal * inset
+            out.append((face, inset, rolls, T))
+        return out
 
     def build_best(
         self,

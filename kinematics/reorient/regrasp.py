@@ -35,6 +35,8 @@ def plan_regrasp(
     pick_cache: dict,
     goal_kinds: list[str] | None = None,
     prism_sides: int | None = None,
+    prism_flat_normal: np.ndarray | None = None,
+    rest_prism_sides: int | None = None,
 ) -> PickPlacePlan | None:
     """First leg of a two-step reorientation through a rest on the place site.
 
@@ -47,16 +49,19 @@ def plan_regrasp(
     turn of a hexagonal prism is two sixth turns. The intermediate rest must be stable
     (:func:`~kinematics.reorient.stability.rest_check` on the part's hull: its box, or with
     ``prism_sides`` a prism's vertices), checked before any IK: a part released where it tips
-    is lost off the site's small top.
+    is lost off the site's small top. ``rest_prism_sides`` checks a ``"box"`` goal's rest on
+    the prism's hull while its grasps and goal stay on the box (a triangle tilted onto its
+    ridge would roll); ``prism_flat_normal`` says which of a standing triangle's two hulls is
+    its own, so a tilt onto its flat side is kept and the one onto its ridge refused.
     """
     o = leg.options
     R_pick = box.T_world_part[:3, :3]
     extents = np.asarray(box.extents_xyz, float)
-    hulls = part_hulls(extents, R_pick, prism_sides)
+    hulls = part_hulls(extents, R_pick, prism_sides or rest_prism_sides, prism_flat_normal)
     for index, R_delta in enumerate(rotations):
         kind = "box" if goal_kinds is None else goal_kinds[index]
         if kind == "prism-side":
-            steps = _side_steps(R_pick, R_delta, extents, prism_sides)
+            steps = _side_steps(R_pick, R_delta, extents, prism_sides, prism_flat_normal)
         else:
             steps = tilts(R_pick).items()
         # Both steps near equal first: the step whose remainder is the smallest rotation.
@@ -73,7 +78,9 @@ def plan_regrasp(
             rejections[f"regrasp R_delta[{index}]"] = [f"no intermediate {kind} rest"]
         for name, R_first in ordered:
             key = f"regrasp R_delta[{index}] via {name}"
-            rest = GOALS[kind](R_pick, R_first @ R_pick, extents, prism_sides, leg.site, 0.0)
+            rest = GOALS[kind](
+                R_pick, R_first @ R_pick, extents, prism_sides, leg.site, 0.0, prism_flat_normal
+            )
             unstable = (
                 rest if isinstance(rest, str) else
                 rest_check(rest.T_world_part, hulls, leg.site, o.stability_margin,
@@ -85,7 +92,7 @@ def plan_regrasp(
             first_rej: dict[str, list[str]] = {}
             checks = leg.plan_leg(
                 box, [R_first], q_start, first_rej, build=False, pick_cache=pick_cache,
-                goal_kinds=[kind], prism_sides=prism_sides,
+                goal_kinds=[kind], prism_sides=prism_sides, prism_flat_normal=prism_flat_normal,
             )  # fmt: skip
             if not checks:
                 rejections[key] = ["first leg: " + r for r in first_rej["R_delta[0]"]]
@@ -128,12 +135,16 @@ def plan_regrasp(
 
 
 def _side_steps(
-    R_pick: np.ndarray, R_delta: np.ndarray, extents: np.ndarray, sides: int | None
+    R_pick: np.ndarray,
+    R_delta: np.ndarray,
+    extents: np.ndarray,
+    sides: int | None,
+    flat_normal: np.ndarray | None = None,
 ) -> list[tuple[str, np.ndarray]]:
     """One side step each way about a lying prism's axis (world rotations)."""
     if sides is None or down_face(R_pick) is None:
         return []
-    axis = prism_axis(extents, sides)
+    axis = prism_axis(extents, sides, flat_normal)
     if abs(R_pick[2, axis]) > 0.1:
         return []  # standing on a cap: no side turns
     step = 360.0 / sides
