@@ -329,18 +329,19 @@ class PlannedMotionExecutor:
         t0, c0 = time.perf_counter(), time.thread_time()
         try:
             decision = part.decision
-            # A box goal is planned as today (the estimated box); the prism's own hull is used
-            # only for the side rests it alone has: its side count as camera 1 measured it,
-            # else the catalogue's for the believed part type (another perception service's
-            # estimate may not measure it). A box goal's regrasp rest is checked on the
-            # measured prism's hull (a triangle tilted onto its ridge rolls), and camera 1's
-            # flat side says which of a standing triangle's two hulls is its own.
+            # A part camera 1 measured as a prism is planned on its own hull for every goal
+            # kind: a box goal's grasps then avoid its slanted faces (as a box, a lying
+            # triangle's side grasps met faces 30 deg off the cup axis and missed) and its
+            # regrasp rests avoid the ridge. A prism-side goal without a measured side count
+            # takes the catalogue's for the believed part type (another perception service's
+            # estimate may not measure it). Camera 1's flat side says which of a standing
+            # triangle's two hulls is its own.
             # (The estimate's own measure first; a dead-reckoned estimate has none: camera 1's
             # observation then, in the same part frame.)
             seen = part.observation.estimate if part.observation is not None else None
             measured_sides = _measured(part.estimate, seen, "prism_sides")
             flat_normal = _measured(part.estimate, seen, "prism_flat_normal")
-            sides = None
+            sides = measured_sides
             if decision.goal_kind == "prism-side":
                 sides = measured_sides or self.prism_sides.get(decision.part_type)
             plan = self.planner.plan(
