@@ -328,6 +328,14 @@ def _accuracy_at(curve: list[dict], parts: int | None = None) -> dict | None:
     return next((p for p in curve if p["parts"] == parts), None)
 
 
+def _failure_counts(point: dict | None) -> dict | None:
+    """A checkpoint's wrong decisions by cause and by part (its cases left out)."""
+    failures = _get(point, "recognition_failures")
+    if failures is None:
+        return None
+    return {k: v for k, v in failures.items() if k != "cases"}
+
+
 def _get(point: dict | None, key: str):
     return None if point is None else point.get(key)
 
@@ -406,6 +414,8 @@ def summarise(options: ConvergeOptions, repeats: list[dict], bound: dict | None 
         "recognition_final_by_class": _get(final, "by_class"),
         "no_memory_accuracy": _get(zero, "accuracy"),
         "no_memory_accuracy_by_class": _get(zero, "by_class"),
+        # Why the last checkpoint's first decisions were wrong (every checkpoint has its own).
+        "recognition_failures_final": _failure_counts(final),
         **bound,
         "checkpoint_memory_unchanged": all(p["checkpoint_memory_unchanged"] for p in per_repeat),
         # Outcome: the final result of each learning part, after the cycle's retries.

@@ -37,6 +37,13 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from cell.experiments.recognition_failures import (
+    FailureTally,
+    arrival_target_side,
+    face_brought_up,
+    failure_cause,
+    merge_failures,
+)
 from cell.scoring import TILT_TOLERANCE_DEG, YAW_TOLERANCE_DEG
 
 __all__ = [
@@ -225,6 +232,7 @@ def evaluate_checkpoint(run, arrivals: Sequence[TestArrival], learning: str, par
     right: list[bool] = []
     by_class: dict[str, list[bool]] = {}
     errors = {"not_seen": 0, "no_decision": 0, "face": 0, "yaw": 0}
+    failures = FailureTally()
     type_right = []
     with snapshot_learner(run, learning) as learner:
         for arrival in arrivals:
@@ -234,17 +242,30 @@ def evaluate_checkpoint(run, arrivals: Sequence[TestArrival], learning: str, par
                 observation = run.perception.observe(capture.frames, views=capture.views)
             except PerceptionError:
                 errors["not_seen"] += 1
+                failures.add(arrival.part_type, arrival.face_down, "not_seen")
                 observation = None
             decision = learner.decide(observation) if observation is not None else None
             if observation is not None and decision is None:
                 errors["no_decision"] += 1
+                failures.add(arrival.part_type, arrival.face_down, "no_decision")
             if decision is not None:
+                meta = run.metas[arrival.part_type]
                 R_est = np.asarray(observation.estimate.T_world_part)[:3, :3]
                 R_delta = decided_rotation(decision.R_world_goal, R_est)
-                score = score_rotation(run.metas[arrival.part_type], quat_rest, R_delta)
+                score = score_rotation(meta, quat_rest, R_delta)
                 ok = score.success
                 if not ok:
                     errors["face" if score.tilt_deg >= TILT_TOLERANCE_DEG else "yaw"] += 1
+                    failures.add(
+                        arrival.part_type, arrival.face_down,
+                        failure_cause(meta, decision.part_type, score.tilt_deg,
+                                      score.yaw_error_deg),
+                        source=decision.source, decided_type=decision.part_type,
+                        face_up=face_brought_up(meta, quat_rest, R_delta),
+                        target_at_arrival=arrival_target_side(meta, quat_rest),
+                        tilt_deg=round(score.tilt_deg, 1),
+                        yaw_error_deg=round(score.yaw_error_deg, 1),
+                    )  # fmt: skip
                 type_right.append(decision.part_type == arrival.part_type)
             right.append(ok)
             by_class.setdefault(_part_class(arrival.part_type), []).append(ok)
@@ -255,12 +276,14 @@ def evaluate_checkpoint(run, arrivals: Sequence[TestArrival], learning: str, par
         "by_class": {c: float(np.mean(v)) for c, v in sorted(by_class.items())},
         "n": len(right),
         "errors": errors,
+        "recognition_failures": failures.result(),
         "part_type_right": float(np.mean(type_right)) if type_right else None,
         "memory_unchanged": before == after,
         "wall_s": time.perf_counter() - t0,
         "sim_s": run.world.sim_time - sim0,
     }
-    run.recorder.event("checkpoint", **{k: v for k, v in result.items() if k != "by_class"},
+    logged = {k: v for k, v in result.items() if k not in ("by_class", "recognition_failures")}
+    run.recorder.event("checkpoint", **logged, failures=result["recognition_failures"]["by_cause"],
                        by_class=result["by_class"], memory=after)  # fmt: skip
     return result
 
@@ -323,10 +346,15 @@ def average_curves(curves: Sequence[Sequence[dict]]) -> list[dict]:
         for p in points:
             for kind, count in p.get("errors", {}).items():
                 errors[kind] = errors.get(kind, 0) + int(count)
-        out.append({
+        point = {
             "parts": parts, "accuracy": float(np.mean(accs)) if accs else None,
             "by_class": by_class, "n": int(sum(p["n"] for p in points)), "errors": errors,
-        })  # fmt: skip
+        }  # fmt: skip
+        if any("recognition_failures" in p for p in points):
+            point["recognition_failures"] = merge_failures(
+                [p["recognition_failures"] for p in points if "recognition_failures" in p]
+            )
+        out.append(point)
     return out
 
 

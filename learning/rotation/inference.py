@@ -114,7 +114,13 @@ from learning.rotation.hypotheses import (
     rot_z,
 )
 from learning.rotation.memory import RotationMemory, rotation_angle_deg
-from learning.rotation.views import FaceModels, box_views_of, target_colours, view_agreement
+from learning.rotation.views import (
+    ColourSet,
+    FaceModels,
+    box_views_of,
+    target_colours,
+    view_agreement,
+)
 from learning.rotation.window import WindowAccuracy, WindowState
 
 __all__ = ["RotationLearner"]
@@ -189,7 +195,11 @@ class RotationLearner:
         self.last_match_score = 0.0  # best memory match of the last ranking (for the logs)
         self._faces_cache: tuple | None = None
         self.face_models = FaceModels(memory.state(FACE_MODELS_KEY, {}))
-        self._target_colours = {t.part_type: target_colours(t.descriptor) for t in self.targets}
+        self._target_colours = {
+            t.part_type: None if c is None else ColourSet.of(c)
+            for t in self.targets
+            for c in [target_colours(t.descriptor)]
+        }
 
     # ------------------------------------------------------------------ cycles
 

@@ -29,6 +29,7 @@ import numpy as np
 from perception.base import BoxViewDescriptor, BoxViews, KeyAtomDescriptor
 
 __all__ = [
+    "ColourSet",
     "FaceModels",
     "ViewScore",
     "box_views_of",
@@ -100,30 +101,55 @@ def target_colours(descriptor) -> Colours | None:
     ]
 
 
-def colour_agreement(a: Colours, b: Colours, sigma: float = CHROMA_SIGMA,
+class ColourSet(NamedTuple):
+    """A colour list as arrays (what the comparisons run on): shares (n,), chromaticities
+    (n, 3), centroids (n, 3; NaN where unknown)."""
+
+    share: np.ndarray
+    chroma: np.ndarray
+    pos: np.ndarray
+
+    @classmethod
+    def of(cls, colours: Colours) -> ColourSet:
+        if isinstance(colours, ColourSet):
+            return colours
+        if not colours:
+            return cls(np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)))
+        return cls(
+            np.array([x[0] for x in colours], float),
+            np.array([x[1] for x in colours], float),
+            np.array([x[2] for x in colours], float),
+        )
+
+    def select(self, keep: np.ndarray) -> ColourSet:
+        return ColourSet(self.share[keep], self.chroma[keep], self.pos[keep])
+
+    def without_positions(self) -> ColourSet:
+        return ColourSet(self.share, self.chroma, np.full_like(self.pos, np.nan))
+
+
+def _set_agreement(a: ColourSet, b: ColourSet, sigma: float, sigma_m: float) -> float:
+    if not len(a.share) or not len(b.share):
+        return 0.0
+    # Every (a, b) colour pair at once: this runs thousands of times per decision (every
+    # hypothesis against every seen face). The kernel is symmetric, so one matrix serves both
+    # ways: each colour of a by its best in b (rows), each colour of b by its best in a.
+    dc2 = np.sum((a.chroma[:, None, :] - b.chroma[None, :, :]) ** 2, axis=2)
+    dp = b.pos[None, :, :] - a.pos[:, None, :]
+    d2 = np.sum(np.where(np.isfinite(dp), dp, 0.0) ** 2, axis=2)
+    k = np.exp(-0.5 * dc2 / sigma**2 - 0.5 * d2 / sigma_m**2)
+    ab = float(a.share @ k.max(axis=1)) / max(float(a.share.sum()), 1e-9)
+    ba = float(b.share @ k.max(axis=0)) / max(float(b.share.sum()), 1e-9)
+    return 0.5 * (ab + ba)
+
+
+def colour_agreement(a: Colours | ColourSet, b: Colours | ColourSet, sigma: float = CHROMA_SIGMA,
                      sigma_m: float = POSITION_SIGMA_M) -> float:  # fmt: skip
     """Share-weighted agreement of two colour sets in [0, 1]: each colour of one set scored by
     the best colour of the other, ``exp(-dc^2 / 2 sigma^2) exp(-dp^2 / 2 sigma_m^2)`` (dc the
     chromaticity difference, dp the centroids' offset over the coordinates both know),
     averaged both ways. Where a face shows marks, their place tells its turns apart."""
-    if not a or not b:
-        return 0.0
-
-    def one_way(src: Colours, dst: Colours) -> float:
-        # Every (source, destination) colour pair at once: this runs thousands of times per
-        # decision (every hypothesis against every seen face).
-        share = np.array([s for s, _, _ in src], float)
-        src_c = np.array([c for _, c, _ in src], float)
-        src_p = np.array([p for _, _, p in src], float)
-        dst_c = np.array([c for _, c, _ in dst], float)
-        dst_p = np.array([p for _, _, p in dst], float)
-        dc2 = np.sum((src_c[:, None, :] - dst_c[None, :, :]) ** 2, axis=2)
-        dp = dst_p[None, :, :] - src_p[:, None, :]
-        d2 = np.sum(np.where(np.isfinite(dp), dp, 0.0) ** 2, axis=2)
-        k = np.exp(-0.5 * dc2 / sigma**2 - 0.5 * d2 / sigma_m**2)
-        return float(share @ k.max(axis=1)) / max(float(share.sum()), 1e-9)
-
-    return 0.5 * (one_way(a, b) + one_way(b, a))
+    return _set_agreement(ColourSet.of(a), ColourSet.of(b), sigma, sigma_m)
 
 
 def _base_colour(box: BoxViews) -> tuple[float, float, float] | None:
@@ -137,29 +163,31 @@ def _base_colour(box: BoxViews) -> tuple[float, float, float] | None:
     return best
 
 
-def _marks(colours: Colours, base, sigma: float = CHROMA_SIGMA) -> Colours:
-    """The colours of a face that are not the body colour (its marks)."""
+def _marks_mask(colours: ColourSet, base, sigma: float = CHROMA_SIGMA) -> np.ndarray:
+    """Which colours of a face are not the body colour (its marks)."""
     if base is None:
-        return list(colours)
-    b = np.asarray(base)
-    return [x for x in colours if float(np.sum((np.asarray(x[1]) - b) ** 2)) > (2 * sigma) ** 2]
+        return np.ones(len(colours.share), bool)
+    d2 = np.sum((colours.chroma - np.asarray(base, float)) ** 2, axis=1)
+    return d2 > (2 * sigma) ** 2
 
 
-def face_agreement(seen: Colours, predicted: Colours, base, min_share: float = 0.05) -> float:
+def face_agreement(seen: Colours | ColourSet, predicted: Colours | ColourSet, base,
+                   min_share: float = 0.05) -> float:  # fmt: skip
     """Agreement of a seen face with a predicted one in [0, 1]: half the whole colour sets'
     (:func:`colour_agreement`), half their marks' (the colours other than the body colour
     ``base``): both plain agree, marks against a plain face do not, marks against marks by
     colour and place. The body colour covers most of a face, so without the second half a
     part's faces would all look alike."""
-    whole = colour_agreement(seen, predicted)
-    ms, mp = _marks(seen, base), _marks(predicted, base)
-    ss, sp = sum(x[0] for x in ms), sum(x[0] for x in mp)
+    a, b = ColourSet.of(seen), ColourSet.of(predicted)
+    whole = _set_agreement(a, b, CHROMA_SIGMA, POSITION_SIGMA_M)
+    ka, kb = _marks_mask(a, base), _marks_mask(b, base)
+    ss, sp = float(a.share[ka].sum()), float(b.share[kb].sum())
     if ss < min_share and sp < min_share:
         marks = 1.0
     elif ss < min_share or sp < min_share:
         marks = 0.0
     else:
-        marks = colour_agreement(ms, mp)
+        marks = _set_agreement(a.select(ka), b.select(kb), CHROMA_SIGMA, POSITION_SIGMA_M)
     return 0.5 * (whole + marks)
 
 
@@ -181,6 +209,7 @@ class FaceModels:
         self.k = int(shortlist)
         self._shortlist: tuple | None = None
         self._by_goal: tuple | None = None  # (box, {goal key: seen faces and signature score})
+        self._sets: dict[int, tuple] = {}  # id(part) -> (part, its faces as ColourSets, placeless)
 
     def to_json(self) -> dict:
         return {"parts": self.parts}
@@ -213,22 +242,37 @@ class FaceModels:
             self._by_goal = (box, {})
         return self._by_goal[1]
 
-    def _signature(self, k: int) -> list[tuple[np.ndarray, Colours]]:
-        return [
-            (np.asarray(g, float), [(float(s), tuple(c), tuple(p)) for s, c, p in cols])
-            for g, cols in self.parts[k]["faces"]
-        ]
+    def _signature(self, k: int) -> list[tuple[np.ndarray, ColourSet]]:
+        part = self.parts[k]
+        hit = self._sets.get(id(part))
+        if hit is None or hit[0] is not part:
+            sig = [
+                (np.asarray(g, float), ColourSet.of([(float(s), tuple(c), tuple(p))
+                                                     for s, c, p in cols]))
+                for g, cols in part["faces"]
+            ]  # fmt: skip
+            # The part dict is kept with its arrays: an id is only reused once it is freed.
+            hit = (part, sig, [c.without_positions() for _, c in sig])
+            self._sets[id(part)] = hit
+        return hit[1]
 
-    def shortlist(self, box: BoxViews) -> list[list[tuple[np.ndarray, Colours]]]:
+    def _placeless(self, k: int) -> list[ColourSet]:
+        self._signature(k)
+        return self._sets[id(self.parts[k])][2]
+
+    def shortlist(self, box: BoxViews) -> list[list[tuple[np.ndarray, ColourSet]]]:
         """The signatures most like ``box`` whatever the orientation: each seen face scored by
         the best face of the signature (colours only, no places), averaged."""
         if self._shortlist is not None and self._shortlist[0] is box:
             return self._shortlist[1]
         base = _base_colour(box)
-        seen = [_face_colours(f) for f in box.faces if f.px >= MIN_FACE_PX and f.colours]
+        seen = [ColourSet.of(_face_colours(f)) for f in box.faces
+                if f.px >= MIN_FACE_PX and f.colours]  # fmt: skip
+        live = {id(p) for p in self.parts}
+        self._sets = {k: v for k, v in self._sets.items() if k in live}
         scored = []
         for k in range(len(self.parts)):
-            sig = [[(s, c, _NO_POSITION) for s, c, _ in cols] for _, cols in self._signature(k)]
+            sig = self._placeless(k)
             if not seen or not sig:
                 continue
             a = np.mean([max(face_agreement(f, g, base) for g in sig) for f in seen])
@@ -243,7 +287,7 @@ def view_agreement(
     box: BoxViews | None,
     R_world_goal: np.ndarray,
     part_type: str,
-    target: Colours | None,
+    target: Colours | ColourSet | None,
     models: FaceModels,
     faces: Iterable[str] | None = None,
 ) -> ViewScore:
@@ -264,7 +308,7 @@ def view_agreement(
         for face in box.faces:
             if face.px < MIN_FACE_PX or not face.colours or (wanted and face.face not in wanted):
                 continue
-            seen.append((_face_colours(face, R), R @ np.asarray(face.normal_xyz)))
+            seen.append((ColourSet.of(_face_colours(face, R)), R @ np.asarray(face.normal_xyz)))
         best, best_n = None, 0
         for sig in models.shortlist(box) if len(models) else ():
             t, m = 0.0, 0
@@ -278,7 +322,8 @@ def view_agreement(
         cache[key] = (seen, best, best_n)
     seen, best, best_n = cache[key]
     total, n = 0.0, 0
-    if target:
+    target = None if target is None else ColourSet.of(target)
+    if target is not None and len(target.share):
         for colours, g in seen:
             if g[2] > SAME_DIRECTION:
                 total += 2.0 * face_agreement(colours, target, base) - 1.0
