@@ -64,6 +64,8 @@ class CostWeights:
             predictions (:func:`learning.rotation.views.view_agreement`, in [-1, 1] per face
             compared, summed over the faces).
         view_memory_weight: The same for the rotations of a matched memory face.
+        view_yaw_margin: Agreement of the face sent up with the target (in [0, 1]) by which one
+            yaw of a tilt must beat another for the views to order them.
         unseen_prism_goal_cost: Extra cost, after the views' term, of a goal only a prism can
             rest in (its up direction along no box axis) when the image shows no prism: the
             views compare colours, they cannot argue a box onto a prism's side.
@@ -87,6 +89,7 @@ class CostWeights:
     prism_cap_seen_cost: float = 0.5
     view_weight: float = 6.0
     view_memory_weight: float = 6.0
+    view_yaw_margin: float = 0.05
     unseen_prism_goal_cost: float = 50.0
     wrong_tilt_cost: float = 3.0
     top_share_like_target: float = 0.3

@@ -119,6 +119,7 @@ from learning.rotation.views import (
     FaceModels,
     box_views_of,
     target_colours,
+    up_face_agreement,
     view_agreement,
 )
 from learning.rotation.window import WindowAccuracy, WindowState
@@ -415,6 +416,7 @@ class RotationLearner:
                            else ())
         )  # fmt: skip
         appearance = observation.appearance
+        box = box_views_of(descriptor)
         out = []
         for p_index, target in enumerate(self.targets):
             colour = 0.0
@@ -455,7 +457,7 @@ class RotationLearner:
                 d = tilt.R @ np.eye(3)[long_axis]
                 alpha0 = target.yaw_rad - math.atan2(d[1], d[0])
                 yaws = in_plane_yaws(target.square)
-                rank = self._yaw_ranks(descriptor, target, tilt, yaws, alpha0, R_pick, votes)
+                rank = self._yaw_ranks(descriptor, target, tilt, yaws, alpha0, R_pick, votes, box)
                 if tilt.name == "id" and votes["psi"] is not None:
                     # The target face is up: the shared atoms' Procrustes angle is the yaw.
                     code = HypothesisId("infer", p_index, t_index, MEASURED_YAW).encode()
@@ -476,26 +478,46 @@ class RotationLearner:
         return out
 
     def _yaw_ranks(self, descriptor, target: TargetFace, tilt: Tilt, yaws, alpha0: float,
-                   R_pick: np.ndarray, votes: dict) -> list[int]:  # fmt: skip
+                   R_pick: np.ndarray, votes: dict, box=None) -> list[int]:  # fmt: skip
         """Rank of each yaw variant of ``tilt`` (0 first), by the evidence there is; the
-        variants' own order without any."""
+        variants' own order without any. The views' face sent up, compared with the target's
+        colours and places (:func:`up_face_agreement`), orders them first where it tells them
+        apart; near-ties keep the order of the descriptor's evidence."""
+        order = self._yaw_order(descriptor, target, tilt, yaws, alpha0, R_pick, votes)
+        target_set = self._target_colours.get(target.part_type)
+        agree = [
+            up_face_agreement(box, rot_z(alpha0 + yaw) @ tilt.R, target_set, self.face_models)
+            for yaw in yaws
+        ]
+        if all(a is not None for a in agree):
+            best = max(agree)
+            margin = self.weights.view_yaw_margin
+
+            def key(k: int) -> tuple:
+                far = best - agree[k] >= margin
+                return (far, -agree[k] if far else 0.0, order.index(k))
+
+            order = sorted(range(len(yaws)), key=key)
+        return [order.index(k) for k in range(len(yaws))]
+
+    def _yaw_order(self, descriptor, target: TargetFace, tilt: Tilt, yaws, alpha0: float,
+                   R_pick: np.ndarray, votes: dict) -> list[int]:  # fmt: skip
+        """Yaw variants of ``tilt``, best first, by camera 1's descriptor alone."""
         if tilt.name == "id" and target.descriptor is not None:
             # The top face is seen: order its yaws by how well all its key atoms land on the
             # target image's (the target's atoms are known before any memory).
             est_yaw = math.atan2(R_pick[1, 0], R_pick[0, 0])
             psis = [alpha0 + yaw - est_yaw for yaw in yaws]
-            order = rank_by_alignment(self.describer, descriptor, target.descriptor, psis)
-        elif votes["sides"]:
+            return rank_by_alignment(self.describer, descriptor, target.descriptor, psis)
+        if votes["sides"]:
             # A side seen in a serial frame with target colours: its atoms' place along the
             # side tells the half turn of the tilt that brings it up.
             agree = [
                 side_yaw_agreement(votes["sides"], tilt.name, rot_z(alpha0 + yaw) @ tilt.R)
                 for yaw in yaws
             ]
-            order = sorted(range(len(yaws)), key=lambda k: (-agree[k], k))
-        else:
-            return list(range(len(yaws)))
-        return [order.index(k) for k in range(len(yaws))]
+            return sorted(range(len(yaws)), key=lambda k: (-agree[k], k))
+        return list(range(len(yaws)))
 
     def decide(self, observation, exclude: Sequence[int] = ()) -> Candidate | None:
         """The next rotation to try for this part, or ``None`` when none is left."""

@@ -36,6 +36,7 @@ __all__ = [
     "colour_agreement",
     "face_agreement",
     "target_colours",
+    "up_face_agreement",
     "view_agreement",
 ]
 
@@ -196,13 +197,13 @@ class FaceModels:
     faced at the goal (target face up at the target yaw): one signature per part, with the
     part type the learner held (JSON-able for the memory's state).
 
-    A signature is not filed under its type alone: with camera 2's yes/no verdict a part of a
-    look-alike type can be accepted under another type's name, and its faces at the goal are
-    still what they were. A hypothesis is compared with the signatures that look most like the
-    part whatever its orientation (:meth:`shortlist`), any type.
+    A hypothesis "part type P, goal R" is compared with P's own signatures only, those that
+    look most like the part whatever its orientation (:meth:`shortlist`, a few per type):
+    compared with any type's, a look-alike type's signature (the same designs on other faces)
+    outscores the right pose of a type that has none yet, and that type is then never learned.
     """
 
-    def __init__(self, data: dict | None = None, keep: int = 400, shortlist: int = 4) -> None:
+    def __init__(self, data: dict | None = None, keep: int = 400, shortlist: int = 3) -> None:
         parts = (data or {}).get("parts", []) if isinstance(data, dict) else []
         self.parts: list[dict] = [p for p in parts if isinstance(p, dict) and "faces" in p]
         self.keep = int(keep)
@@ -235,9 +236,9 @@ class FaceModels:
         self._by_goal = None
 
     def goal_cache(self, box: BoxViews) -> dict:
-        """Per-sighting cache of what only the goal orientation decides (the seen faces turned
-        to the goal and the best signature's agreement): every part type's hypothesis with the
-        same tilt and yaw shares it, and a decision ranks thousands of them."""
+        """Per-sighting cache of what the goal orientation decides (the seen faces turned to the
+        goal, and per part type its best signature's agreement): every hypothesis with the same
+        tilt and yaw shares it, and a decision ranks thousands of them."""
         if self._by_goal is None or self._by_goal[0] is not box:
             self._by_goal = (box, {})
         return self._by_goal[1]
@@ -260,9 +261,10 @@ class FaceModels:
         self._signature(k)
         return self._sets[id(self.parts[k])][2]
 
-    def shortlist(self, box: BoxViews) -> list[list[tuple[np.ndarray, ColourSet]]]:
-        """The signatures most like ``box`` whatever the orientation: each seen face scored by
-        the best face of the signature (colours only, no places), averaged."""
+    def shortlist(self, box: BoxViews) -> dict[str, list[list[tuple[np.ndarray, ColourSet]]]]:
+        """Per part type, its ``k`` signatures most like ``box`` whatever the orientation: each
+        seen face scored by the best face of the signature (colours only, no places),
+        averaged."""
         if self._shortlist is not None and self._shortlist[0] is box:
             return self._shortlist[1]
         base = _base_colour(box)
@@ -270,17 +272,57 @@ class FaceModels:
                 if f.px >= MIN_FACE_PX and f.colours]  # fmt: skip
         live = {id(p) for p in self.parts}
         self._sets = {k: v for k, v in self._sets.items() if k in live}
-        scored = []
+        scored: dict[str, list[tuple[float, int]]] = {}
         for k in range(len(self.parts)):
             sig = self._placeless(k)
             if not seen or not sig:
                 continue
             a = np.mean([max(face_agreement(f, g, base) for g in sig) for f in seen])
-            scored.append((float(a), k))
-        scored.sort(key=lambda t: -t[0])
-        out = [self._signature(k) for _, k in scored[: self.k]]
+            scored.setdefault(str(self.parts[k]["type"]), []).append((float(a), k))
+        out = {}
+        for part_type, ks in scored.items():
+            ks.sort(key=lambda t: -t[0])
+            out[part_type] = [self._signature(k) for _, k in ks[: self.k]]
         self._shortlist = (box, out)
         return out
+
+
+def _seen_at(box: BoxViews, R: np.ndarray, models: FaceModels, faces=None) -> tuple:
+    """The seen faces turned to the goal ``R`` (colours, goal direction), and the per-type
+    memo of signature agreements, from the sighting's cache."""
+    wanted = None if faces is None else set(faces)
+    cache = models.goal_cache(box)
+    key = (np.round(R, 9).tobytes(), None if wanted is None else tuple(sorted(wanted)))
+    if key not in cache:
+        seen = []
+        for face in box.faces:
+            if face.px < MIN_FACE_PX or not face.colours or (wanted and face.face not in wanted):
+                continue
+            seen.append((ColourSet.of(_face_colours(face, R)), R @ np.asarray(face.normal_xyz)))
+        cache[key] = (seen, {})
+    return cache[key]
+
+
+def up_face_agreement(
+    box: BoxViews | None,
+    R_world_goal: np.ndarray,
+    target: Colours | ColourSet | None,
+    models: FaceModels,
+) -> float | None:
+    """Agreement in [0, 1] of the seen face that the goal ``R_world_goal`` sends up with the
+    target face's colours and places (:func:`face_agreement`), or ``None`` when no seen face
+    goes up or there is no target. The places tell the turns of one face apart wherever its
+    marks are off its centre: the yaw of a tilt from the views alone."""
+    if box is None or target is None:
+        return None
+    target = ColourSet.of(target)
+    if not len(target.share):
+        return None
+    seen, _ = _seen_at(box, np.asarray(R_world_goal, float), models)
+    ups = [c for c, g in seen if g[2] > SAME_DIRECTION]
+    if not ups:
+        return None
+    return face_agreement(ups[0], target, _base_colour(box))
 
 
 def view_agreement(
@@ -294,23 +336,16 @@ def view_agreement(
     """How well the seen faces agree with what the hypothesis ``R_world_goal`` (part type
     ``part_type``) predicts for them (see the module docstring): the face it sends up against
     the target's colours and places, and every seen face against the face of the best of the
-    shortlisted signatures (:meth:`FaceModels.shortlist`) that faced the same way at the goal.
-    ``score`` is the mean of ``2 a - 1`` over the faces compared."""
+    shortlisted signatures of ``part_type`` (:meth:`FaceModels.shortlist`) that faced the same
+    way at the goal. ``score`` is the mean of ``2 a - 1`` over the faces compared."""
     if box is None:
         return ViewScore(0.0, 0)
     R = np.asarray(R_world_goal, float)
     base = _base_colour(box)
-    wanted = None if faces is None else set(faces)
-    cache = models.goal_cache(box)
-    key = (np.round(R, 9).tobytes(), None if wanted is None else tuple(sorted(wanted)))
-    if key not in cache:
-        seen = []
-        for face in box.faces:
-            if face.px < MIN_FACE_PX or not face.colours or (wanted and face.face not in wanted):
-                continue
-            seen.append((ColourSet.of(_face_colours(face, R)), R @ np.asarray(face.normal_xyz)))
+    seen, by_type = _seen_at(box, R, models, faces)
+    if part_type not in by_type:
         best, best_n = None, 0
-        for sig in models.shortlist(box) if len(models) else ():
+        for sig in models.shortlist(box).get(part_type, ()) if len(models) else ():
             t, m = 0.0, 0
             for colours, g in seen:
                 match = [cols for gs, cols in sig if float(np.dot(gs, g)) > SAME_DIRECTION]
@@ -319,8 +354,8 @@ def view_agreement(
                     m += 1
             if m >= 2 and (best is None or t > best):
                 best, best_n = t, m
-        cache[key] = (seen, best, best_n)
-    seen, best, best_n = cache[key]
+        by_type[part_type] = (best, best_n)
+    best, best_n = by_type[part_type]
     total, n = 0.0, 0
     target = None if target is None else ColourSet.of(target)
     if target is not None and len(target.share):
