@@ -10,7 +10,12 @@ import _synthetic_faces as synth
 import numpy as np
 
 from learning.rotation.hypotheses import rot_x, rot_z
-from learning.rotation.views import FaceModels, colour_agreement, view_agreement
+from learning.rotation.views import (
+    FaceModels,
+    colour_agreement,
+    up_face_agreement,
+    view_agreement,
+)
 from perception.base import BoxFace, BoxViews, SurfaceColour
 from perception.box_views import face_of_points
 
@@ -70,12 +75,40 @@ def test_identified_faces_tell_the_half_turn_and_survive_json():
     wrong = view_agreement(turned, np.eye(3), "P", None, models)
     assert right.score > 0.9 and right.compared == 3
     assert wrong.score < right.score - 1.0
-    # A signature is not filed under its type only: a look-alike accepted under another
-    # type's name still tells the turn (camera 2's yes/no verdict does not name the type).
-    assert view_agreement(turned, rot_z(math.pi), "Q", None, models).score > 0.9
+    # A signature speaks for its own type only: another type's hypothesis compares nothing
+    # with it (a look-alike's signature must not outscore a type that has none yet).
+    assert view_agreement(turned, rot_z(math.pi), "Q", None, models).compared == 0
     # A part that looks like no signature (all blue) takes no support from it beyond chance.
     other = _box(pz=BLUE, px=BLUE, mx=BLUE)
     assert view_agreement(other, np.eye(3), "P", None, models).score < 0.0
+
+
+def test_each_type_is_compared_with_its_best_signature_only():
+    models = FaceModels()
+    models.add("P", _box(pz=GREY, px=RED, mx=GREEN), np.eye(3))
+    models.add("Q", _box(pz=GREY, px=GREEN, mx=RED), np.eye(3))  # Q: the colours swapped
+    seen = _box(pz=GREY, px=RED, mx=GREEN)
+    assert set(models.shortlist(seen)) == {"P", "Q"}
+    p = view_agreement(seen, np.eye(3), "P", None, models)
+    q = view_agreement(seen, np.eye(3), "Q", None, models)
+    assert p.score > 0.9 and p.compared == 3
+    assert q.compared == 3 and q.score < p.score - 1.0
+    # Q's own signature fits the half turn: its best pose is another one.
+    assert view_agreement(seen, rot_z(math.pi), "Q", None, models).score > 0.9
+
+
+def test_the_face_sent_up_tells_the_yaw_by_where_its_mark_lies():
+    mark = SurfaceColour(3, 0.2, RED, (0.015, 0.0, 0.02))  # on +z, towards +x
+    top = BoxFace("+z", "test", 800, (SurfaceColour(7, 0.8, GREY, (0.0, 0.0, 0.02)), mark))
+    box = BoxViews((top, _face("-z", GREY)))
+    # The target image knows (x, y) at the goal only.
+    target = [_c(GREY, 0.8, pos=(0.0, 0.0, math.nan)), _c(RED, 0.2, pos=(0.015, 0.0, math.nan))]
+    models = FaceModels()
+    right = up_face_agreement(box, np.eye(3), target, models)
+    half = up_face_agreement(box, rot_z(math.pi), target, models)
+    assert right > 0.9 and half < right - 0.1
+    assert up_face_agreement(box, rot_x(math.pi / 2), target, models) is None  # no seen face up
+    assert up_face_agreement(box, np.eye(3), None, models) is None
 
 
 def test_small_faces_and_no_views_say_nothing():

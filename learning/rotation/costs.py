@@ -24,6 +24,7 @@ from learning.exceptions import RotationInputError
 __all__ = [
     "CostWeights",
     "box_from_views",
+    "cap_footprint",
     "elimination_cost",
     "known_dims_cost",
     "size_cost",
@@ -64,6 +65,8 @@ class CostWeights:
             predictions (:func:`learning.rotation.views.view_agreement`, in [-1, 1] per face
             compared, summed over the faces).
         view_memory_weight: The same for the rotations of a matched memory face.
+        view_uncompared: What a seen face the hypothesis predicts nothing for costs, as a share
+            of a full disagreement (its view term is ``-1`` per face at worst).
         view_yaw_margin: Agreement of the face sent up with the target (in [0, 1]) by which one
             yaw of a tilt must beat another for the views to order them.
         unseen_prism_goal_cost: Extra cost, after the views' term, of a goal only a prism can
@@ -89,6 +92,7 @@ class CostWeights:
     prism_cap_seen_cost: float = 0.5
     view_weight: float = 6.0
     view_memory_weight: float = 6.0
+    view_uncompared: float = 0.5
     view_yaw_margin: float = 0.05
     unseen_prism_goal_cost: float = 50.0
     wrong_tilt_cost: float = 3.0
@@ -150,6 +154,16 @@ def square_footprint(descriptor, tolerance: float = 0.12) -> bool:
         return False
     length, width = float(descriptor.geometry.size_m[0]), float(descriptor.geometry.size_m[1])
     return abs(length - width) <= tolerance * max(length, width)
+
+
+def cap_footprint(descriptor, fill: float = 0.85) -> bool:
+    """The descriptor's footprint fills its rectangle poorly (hexagon 0.75, triangle 0.5): a
+    prism's cap seen from above, whose turns are sixths, not the rectangle's half turns."""
+    if descriptor is None:
+        return False
+    g = descriptor.geometry
+    area = float(g.size_m[0]) * float(g.size_m[1])
+    return area > 0 and float(g.area_m2) / area < fill
 
 
 def box_from_views(top: np.ndarray, R_pick: np.ndarray, descriptor) -> tuple:

@@ -113,8 +113,12 @@ def tilts() -> list[Tilt]:
 TILTS = tuple(tilts())
 
 
-def in_plane_yaws(square: bool) -> list[float]:
-    """Yaw variants of a face: a half turn apart, or quarter turns for a square face [rad]."""
+def in_plane_yaws(square: bool, sixths: bool = False) -> list[float]:
+    """Yaw variants of a face: a half turn apart, quarter turns for a square face, or sixth
+    turns for a prism's cap (a triangle or hexagon: its bounding rectangle lies along any of
+    its edges), the half turn first [rad]."""
+    if sixths:
+        return [k * math.pi / 3 for k in (0, 3, 1, 4, 2, 5)]
     return [k * math.pi / 2 for k in range(4)] if square else [0.0, math.pi]
 
 

@@ -83,6 +83,7 @@ from learning.exceptions import RotationInputError
 from learning.rotation.costs import (
     CostWeights,
     box_from_views,
+    cap_footprint,
     elimination_cost,
     known_dims_cost,
     size_cost,
@@ -94,7 +95,6 @@ from learning.rotation.evidence import (
     eq9_votes,
     object_overlap,
     rank_by_alignment,
-    side_yaw_agreement,
 )
 from learning.rotation.feedback import (
     Cycle,
@@ -108,19 +108,16 @@ from learning.rotation.hypotheses import (
     Candidate,
     HypothesisId,
     TargetFace,
-    Tilt,
-    goal_kind_of,
     in_plane_yaws,
     rot_z,
 )
 from learning.rotation.memory import RotationMemory, rotation_angle_deg
+from learning.rotation.ranking import rank_by_views, yaw_order, yaw_ranks_by_views
 from learning.rotation.views import (
     ColourSet,
     FaceModels,
     box_views_of,
     target_colours,
-    up_face_agreement,
-    view_agreement,
 )
 from learning.rotation.window import WindowAccuracy, WindowState
 
@@ -128,7 +125,6 @@ __all__ = ["RotationLearner"]
 
 
 FACE_MODELS_KEY = "face_models"  # the memory state holding :class:`FaceModels`
-VIEW_UNCOMPARED = 0.5  # a seen face a hypothesis predicts nothing for: half a disagreement
 
 
 class RotationLearner:
@@ -196,6 +192,8 @@ class RotationLearner:
         self.last_match_score = 0.0  # best memory match of the last ranking (for the logs)
         self._faces_cache: tuple | None = None
         self.face_models = FaceModels(memory.state(FACE_MODELS_KEY, {}))
+        # A target image showing a prism's cap: its yaws are sixth turns (from the image alone).
+        self._target_caps = {t.part_type: cap_footprint(t.descriptor) for t in self.targets}
         self._target_colours = {
             t.part_type: None if c is None else ColourSet.of(c)
             for t in self.targets
@@ -308,6 +306,8 @@ class RotationLearner:
                 # turn for a square footprint (measured: unambiguous yaws were all within 2 deg,
                 # ambiguous ones off by these turns half the time).
                 step = math.pi / 2 if square_footprint(descriptor) else math.pi
+                if cap_footprint(descriptor):
+                    step = math.pi / 3  # a prism's cap: its rectangle lies along any edge
                 variants = [psi + k * step for k in range(int(round(2 * math.pi / step)))]
             # The variant whose key atoms (all of them, colour and position) land best on the
             # stored face's comes first; the footprint's own yaw when they cannot tell.
@@ -349,7 +349,11 @@ class RotationLearner:
         inferred = self.infer(observation)
         box = box_views_of(descriptor)
         if box is not None:
-            memory_cands, inferred = self._by_views(box, observation, memory_cands, inferred), []
+            ranked = rank_by_views(
+                self.weights, box, observation, [*memory_cands, *inferred],
+                self._target_colours, self.face_models,
+            )  # fmt: skip
+            memory_cands, inferred = ranked, []
         out, seen = [], set(int(e) for e in exclude)
         for c in [*cycle.hints, *memory_cands, *inferred]:
             if c.hypothesis in seen or self._rejected(cycle, c.part_type, c.R_delta,
@@ -358,42 +362,6 @@ class RotationLearner:
             seen.add(c.hypothesis)
             out.append(c)
         return out
-
-    def _by_views(self, box, observation, memory_cands: list, inferred: list) -> list:
-        """Memory matches and inferred hypotheses in one ranking, each shifted by how well the
-        side views and the camera below the belt agree with what it predicts
-        (:func:`view_agreement`, summed over the faces compared): a memory match the views
-        contradict gives way to an inferred hypothesis they support."""
-        R_pick = np.asarray(observation.estimate.T_world_part)[:3, :3]
-        w = self.weights
-        top = np.asarray(observation.estimate.extents_xyz, float)
-        _, prism_side, prism_cap = box_from_views(top, R_pick, observation.descriptor)
-        prism_seen = prism_side or prism_cap
-
-        def agreement(c: Candidate):
-            R_world_goal = np.asarray(c.R_delta) @ R_pick
-            target = self._target_colours.get(c.part_type)
-            return view_agreement(box, R_world_goal, c.part_type, target, self.face_models)
-
-        every = [*memory_cands, *inferred]
-        scores = [agreement(c) for c in every]
-        most = max((v.compared for v in scores), default=0)
-
-        def key(c: Candidate, v) -> float:
-            weight = w.view_memory_weight if c.source == "memory" else w.view_weight
-            # A face the hypothesis predicts nothing for (it sends no face up, or a face where
-            # no identified part had one: a box turned by a prism's sixth turn) counts as half
-            # a disagreement: predicting nothing must not beat predicting right.
-            shifted = c.cost - weight * (
-                v.score * v.compared - VIEW_UNCOMPARED * (most - v.compared)
-            )
-            if not prism_seen and goal_kind_of(np.asarray(c.R_delta) @ R_pick) != "box":
-                shifted += w.unseen_prism_goal_cost
-            return shifted
-
-        keyed = [(key(c, v), k, c) for k, (c, v) in enumerate(zip(every, scores, strict=True))]
-        keyed.sort(key=lambda t: (t[0], t[1]))
-        return [c for _, _, c in keyed]
 
     def infer(self, observation) -> list[Candidate]:
         """Inference for an unknown face: every (part type, tilt, yaw) ranked by cost."""
@@ -456,8 +424,13 @@ class RotationLearner:
                 long_axis = sides[0] if a >= b else sides[1]
                 d = tilt.R @ np.eye(3)[long_axis]
                 alpha0 = target.yaw_rad - math.atan2(d[1], d[0])
-                yaws = in_plane_yaws(target.square)
-                rank = self._yaw_ranks(descriptor, target, tilt, yaws, alpha0, R_pick, votes, box)
+                yaws = in_plane_yaws(target.square, sixths=self._target_caps[target.part_type])
+                order = yaw_order(self.describer, descriptor, target, tilt, yaws, alpha0, R_pick,
+                                  votes)  # fmt: skip
+                rank = yaw_ranks_by_views(
+                    self.weights, order, box, tilt, yaws, alpha0,
+                    self._target_colours.get(target.part_type), self.face_models,
+                )  # fmt: skip
                 if tilt.name == "id" and votes["psi"] is not None:
                     # The target face is up: the shared atoms' Procrustes angle is the yaw.
                     code = HypothesisId("infer", p_index, t_index, MEASURED_YAW).encode()
@@ -476,48 +449,6 @@ class RotationLearner:
                     )
         out.sort(key=lambda c: c.cost)
         return out
-
-    def _yaw_ranks(self, descriptor, target: TargetFace, tilt: Tilt, yaws, alpha0: float,
-                   R_pick: np.ndarray, votes: dict, box=None) -> list[int]:  # fmt: skip
-        """Rank of each yaw variant of ``tilt`` (0 first), by the evidence there is; the
-        variants' own order without any. The views' face sent up, compared with the target's
-        colours and places (:func:`up_face_agreement`), orders them first where it tells them
-        apart; near-ties keep the order of the descriptor's evidence."""
-        order = self._yaw_order(descriptor, target, tilt, yaws, alpha0, R_pick, votes)
-        target_set = self._target_colours.get(target.part_type)
-        agree = [
-            up_face_agreement(box, rot_z(alpha0 + yaw) @ tilt.R, target_set, self.face_models)
-            for yaw in yaws
-        ]
-        if all(a is not None for a in agree):
-            best = max(agree)
-            margin = self.weights.view_yaw_margin
-
-            def key(k: int) -> tuple:
-                far = best - agree[k] >= margin
-                return (far, -agree[k] if far else 0.0, order.index(k))
-
-            order = sorted(range(len(yaws)), key=key)
-        return [order.index(k) for k in range(len(yaws))]
-
-    def _yaw_order(self, descriptor, target: TargetFace, tilt: Tilt, yaws, alpha0: float,
-                   R_pick: np.ndarray, votes: dict) -> list[int]:  # fmt: skip
-        """Yaw variants of ``tilt``, best first, by camera 1's descriptor alone."""
-        if tilt.name == "id" and target.descriptor is not None:
-            # The top face is seen: order its yaws by how well all its key atoms land on the
-            # target image's (the target's atoms are known before any memory).
-            est_yaw = math.atan2(R_pick[1, 0], R_pick[0, 0])
-            psis = [alpha0 + yaw - est_yaw for yaw in yaws]
-            return rank_by_alignment(self.describer, descriptor, target.descriptor, psis)
-        if votes["sides"]:
-            # A side seen in a serial frame with target colours: its atoms' place along the
-            # side tells the half turn of the tilt that brings it up.
-            agree = [
-                side_yaw_agreement(votes["sides"], tilt.name, rot_z(alpha0 + yaw) @ tilt.R)
-                for yaw in yaws
-            ]
-            return sorted(range(len(yaws)), key=lambda k: (-agree[k], k))
-        return list(range(len(yaws)))
 
     def decide(self, observation, exclude: Sequence[int] = ()) -> Candidate | None:
         """The next rotation to try for this part, or ``None`` when none is left."""
