@@ -246,8 +246,14 @@ def test_a_tiny_placed_converge_run_reports_recognition(tmp_path):
     repeat = s["per_repeat"][0]
     assert repeat["checkpoint_wall_s"] > 0
     for mine, mean in zip(repeat["recognition_curve"], curve, strict=True):  # one repeat
-        assert {k: mine[k] for k in ("parts", "accuracy", "by_class", "n", "errors")} == mean
+        keys = ("parts", "accuracy", "by_class", "n", "errors")
+        assert {k: mine[k] for k in keys} == {k: mean[k] for k in keys}
         assert sum(mine["errors"].values()) == round(3 * (1 - mine["accuracy"]))
+        # Every wrong first decision has a cause, counted by part too.
+        failures = mine["recognition_failures"]
+        assert failures["n"] == sum(mine["errors"].values()) == len(failures["cases"])
+        assert sum(sum(v.values()) for v in failures["by_part"].values()) == failures["n"]
+        assert mean["recognition_failures"]["by_cause"] == failures["by_cause"]
     summary = json.loads((tmp_path / "c" / "repeat_1" / "summary.json").read_text())
     assert summary["motion"] == "placed"
     assert summary["recognition_curve"] == repeat["recognition_curve"]

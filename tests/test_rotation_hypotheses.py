@@ -14,7 +14,8 @@ from learning.rotation.hypotheses import HINT_BASE, MEASURED_YAW, MEMORY_BASE, T
     "hid",
     [HypothesisId("infer", 0, 0, 0), HypothesisId("infer", 5, len(TILTS) - 1, 1),
      HypothesisId("infer", 98, 3, MEASURED_YAW), HypothesisId("memory", 0, 0, 0),
-     HypothesisId("memory", 12345, 0, 3), HypothesisId("hint", 0), HypothesisId("hint", 7)],
+     HypothesisId("memory", 12345, 0, 3), HypothesisId("memory", 12345, 0, 4),
+     HypothesisId("memory", 7, 0, 5), HypothesisId("hint", 0), HypothesisId("hint", 7)],
 )  # fmt: skip
 def test_ids_round_trip_through_the_int_the_cell_sees(hid):
     code = hid.encode()
@@ -32,7 +33,7 @@ def test_codes_are_the_historical_offsets():
 def test_codes_of_distinct_ids_are_distinct():
     ids = {HypothesisId("infer", p, t, v) for p in range(3) for t in range(len(TILTS))
            for v in (0, 1, 2, 3, MEASURED_YAW)}  # fmt: skip
-    ids |= {HypothesisId("memory", r, 0, v) for r in range(50) for v in range(4)}
+    ids |= {HypothesisId("memory", r, 0, v) for r in range(50) for v in range(6)}
     ids |= {HypothesisId("hint", k) for k in range(10)}
     assert len({h.encode() for h in ids}) == len(ids)
 
@@ -40,7 +41,7 @@ def test_codes_of_distinct_ids_are_distinct():
 @pytest.mark.parametrize(
     "hid",
     [HypothesisId("infer", 100, 0, 0), HypothesisId("infer", 0, 0, 10),
-     HypothesisId("memory", 0, 0, 4), HypothesisId("memory", -1, 0, 0),
+     HypothesisId("memory", 0, 0, 6), HypothesisId("memory", -1, 0, 0),
      HypothesisId("hint", 0, 1, 0), HypothesisId("guess", 0)],
 )  # fmt: skip
 def test_out_of_range_ids_are_refused(hid):

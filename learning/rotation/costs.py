@@ -90,7 +90,7 @@ class CostWeights:
     prism_side_cost: float = 3.0
     prism_cap_cost: float = 3.5
     prism_cap_seen_cost: float = 0.5
-    view_weight: float = 6.0
+    view_weight: float = 12.0
     view_memory_weight: float = 6.0
     view_uncompared: float = 0.5
     view_yaw_margin: float = 0.05

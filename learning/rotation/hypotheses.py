@@ -35,9 +35,11 @@ __all__ = [
 
 # Encoded ranges of the cell-visible hypothesis int (stable across versions: memory files and
 # logs carry it). infer: part * 10000 + tilt * 10 + variant; memory: MEMORY_BASE + 4 * record
-# + variant; hint: HINT_BASE + ordinal.
+# + variant, or for the two further variants of a prism cap's sixth turns MEMORY_CAP_BASE +
+# 2 * record + variant - 4; hint: HINT_BASE + ordinal.
 MEMORY_BASE = 1_000_000
 HINT_BASE = 2_000_000
+MEMORY_CAP_BASE = 3_000_000
 MEASURED_YAW = 9  # the infer variant whose yaw the shared key atoms measured
 _SOURCES = ("infer", "memory", "hint")
 
@@ -131,7 +133,8 @@ class HypothesisId(NamedTuple):
             rotation record's id; hint: ordinal of the correction in the part's cycle.
         tilt: infer: index into :data:`TILTS` (0 otherwise).
         variant: infer: yaw variant (:data:`MEASURED_YAW` for the yaw the shared key atoms
-            measured); memory: yaw variant of an ambiguous sighting (0..3); 0 for hints.
+            measured); memory: yaw variant of an ambiguous sighting (0..3, 0..5 for a prism's
+            cap); 0 for hints.
     """
 
     source: str
@@ -151,11 +154,11 @@ class HypothesisId(NamedTuple):
                 raise RotationInputError(f"infer hypothesis out of range: {tuple(self)!r}")
             return i * 10000 + t * 10 + v
         if s == "memory":
-            if not (0 <= i < (HINT_BASE - MEMORY_BASE) // 4 and 0 <= v < 4 and t == 0):
+            if not (0 <= i < (HINT_BASE - MEMORY_BASE) // 4 and 0 <= v < 6 and t == 0):
                 raise RotationInputError(f"memory hypothesis out of range: {tuple(self)!r}")
-            return MEMORY_BASE + 4 * i + v
+            return MEMORY_BASE + 4 * i + v if v < 4 else MEMORY_CAP_BASE + 2 * i + v - 4
         if s == "hint":
-            if not (i >= 0 and t == 0 and v == 0):
+            if not (0 <= i < MEMORY_CAP_BASE - HINT_BASE and t == 0 and v == 0):
                 raise RotationInputError(f"hint hypothesis out of range: {tuple(self)!r}")
             return HINT_BASE + i
         raise RotationInputError(
@@ -172,6 +175,9 @@ class HypothesisId(NamedTuple):
         if not isinstance(code, int | np.integer) or isinstance(code, bool) or code < 0:
             raise RotationInputError(f"hypothesis code must be an integer >= 0, got {code!r}")
         code = int(code)
+        if code >= MEMORY_CAP_BASE:
+            record, variant = divmod(code - MEMORY_CAP_BASE, 2)
+            return cls("memory", record, 0, 4 + variant)
         if code >= HINT_BASE:
             return cls("hint", code - HINT_BASE)
         if code >= MEMORY_BASE:

@@ -42,7 +42,15 @@ __all__ = [
 
 CHROMA_SIGMA = 0.05  # chromaticity difference of one colour seen twice [1]
 POSITION_SIGMA_M = 0.012  # offset of one colour's centroid seen twice (partial views) [m]
+# The same, for telling one face's turns apart against the target image (whose places are a
+# top view's, exact): half the above orders a tilt's yaws better (dev seeds 0/1 without memory:
+# 0.81 -> 0.82 first decisions) where comparing part types at it would mistake look-alikes.
+YAW_POSITION_SIGMA_M = 0.006
 SAME_DIRECTION = 0.9  # cosine from which two goal directions are the same face (30 deg apart: not)
+# Cosine within which a signature's faces are pooled to predict a face none of them faces
+# exactly (a prism's sides, labelled by the estimated box's axes, turn by sixths between
+# sightings): the colours' places, in the goal's axes, still tell where each mark must lie.
+NEAR_DIRECTION = 0.45
 MIN_FACE_PX = 40  # fewer seen pixels: the face says nothing
 
 
@@ -129,7 +137,8 @@ class ColourSet(NamedTuple):
         return ColourSet(self.share, self.chroma, np.full_like(self.pos, np.nan))
 
 
-def _set_agreement(a: ColourSet, b: ColourSet, sigma: float, sigma_m: float) -> float:
+def _set_agreement(a: ColourSet, b: ColourSet, sigma: float, sigma_m: float,
+                   both: bool = True) -> float:  # fmt: skip
     if not len(a.share) or not len(b.share):
         return 0.0
     # Every (a, b) colour pair at once: this runs thousands of times per decision (every
@@ -140,6 +149,8 @@ def _set_agreement(a: ColourSet, b: ColourSet, sigma: float, sigma_m: float) -> 
     d2 = np.sum(np.where(np.isfinite(dp), dp, 0.0) ** 2, axis=2)
     k = np.exp(-0.5 * dc2 / sigma**2 - 0.5 * d2 / sigma_m**2)
     ab = float(a.share @ k.max(axis=1)) / max(float(a.share.sum()), 1e-9)
+    if not both:
+        return ab
     ba = float(b.share @ k.max(axis=0)) / max(float(b.share.sum()), 1e-9)
     return 0.5 * (ab + ba)
 
@@ -173,14 +184,17 @@ def _marks_mask(colours: ColourSet, base, sigma: float = CHROMA_SIGMA) -> np.nda
 
 
 def face_agreement(seen: Colours | ColourSet, predicted: Colours | ColourSet, base,
-                   min_share: float = 0.05) -> float:  # fmt: skip
+                   min_share: float = 0.05, both: bool = True,
+                   sigma_m: float = POSITION_SIGMA_M) -> float:  # fmt: skip
     """Agreement of a seen face with a predicted one in [0, 1]: half the whole colour sets'
     (:func:`colour_agreement`), half their marks' (the colours other than the body colour
     ``base``): both plain agree, marks against a plain face do not, marks against marks by
     colour and place. The body colour covers most of a face, so without the second half a
-    part's faces would all look alike."""
+    part's faces would all look alike. ``both=False`` scores the seen colours only (each by
+    the best predicted one): a prediction pooled from several faces shows more than one face.
+    """
     a, b = ColourSet.of(seen), ColourSet.of(predicted)
-    whole = _set_agreement(a, b, CHROMA_SIGMA, POSITION_SIGMA_M)
+    whole = _set_agreement(a, b, CHROMA_SIGMA, sigma_m, both)
     ka, kb = _marks_mask(a, base), _marks_mask(b, base)
     ss, sp = float(a.share[ka].sum()), float(b.share[kb].sum())
     if ss < min_share and sp < min_share:
@@ -188,7 +202,7 @@ def face_agreement(seen: Colours | ColourSet, predicted: Colours | ColourSet, ba
     elif ss < min_share or sp < min_share:
         marks = 0.0
     else:
-        marks = _set_agreement(a.select(ka), b.select(kb), CHROMA_SIGMA, POSITION_SIGMA_M)
+        marks = _set_agreement(a.select(ka), b.select(kb), CHROMA_SIGMA, sigma_m, both)
     return 0.5 * (whole + marks)
 
 
@@ -303,6 +317,21 @@ def _seen_at(box: BoxViews, R: np.ndarray, models: FaceModels, faces=None) -> tu
     return cache[key]
 
 
+def _predicted_agreement(colours: ColourSet, g: np.ndarray, sig, base) -> float | None:
+    """A seen face (colours in the goal's axes, facing ``g`` at the goal) against a signature:
+    its face facing the same way, else its faces within :data:`NEAR_DIRECTION` pooled (the
+    seen colours scored against them, one way); ``None`` when none faces near ``g``."""
+    dots = [float(np.dot(gs, g)) for gs, _ in sig]
+    best = int(np.argmax(dots)) if dots else -1
+    if best < 0 or dots[best] <= NEAR_DIRECTION:
+        return None
+    if dots[best] > SAME_DIRECTION:
+        return face_agreement(colours, sig[best][1], base)
+    near = [cols for (_, cols), d in zip(sig, dots, strict=True) if d > NEAR_DIRECTION]
+    pooled = ColourSet(*(np.concatenate([getattr(c, f) for c in near]) for f in ColourSet._fields))
+    return face_agreement(colours, pooled, base, both=False)
+
+
 def up_face_agreement(
     box: BoxViews | None,
     R_world_goal: np.ndarray,
@@ -322,7 +351,7 @@ def up_face_agreement(
     ups = [c for c, g in seen if g[2] > SAME_DIRECTION]
     if not ups:
         return None
-    return face_agreement(ups[0], target, _base_colour(box))
+    return face_agreement(ups[0], target, _base_colour(box), sigma_m=YAW_POSITION_SIGMA_M)
 
 
 def view_agreement(
@@ -348,9 +377,9 @@ def view_agreement(
         for sig in models.shortlist(box).get(part_type, ()) if len(models) else ():
             t, m = 0.0, 0
             for colours, g in seen:
-                match = [cols for gs, cols in sig if float(np.dot(gs, g)) > SAME_DIRECTION]
-                if match:
-                    t += 2.0 * face_agreement(colours, match[0], base) - 1.0
+                a = _predicted_agreement(colours, g, sig, base)
+                if a is not None:
+                    t += 2.0 * a - 1.0
                     m += 1
             if m >= 2 and (best is None or t > best):
                 best, best_n = t, m
