@@ -44,8 +44,10 @@ class CostWeights:
         object_weight: Weight of the co-cluster evidence (colour-label overlap with a part
             type's target and known faces, seed 000 §II).
         evidence_weight: Weight of the eq. 9 votes of shared key atoms.
-        yaw_cost: Extra cost of each further yaw variant of a tilt: camera 2 tells "right face,
-            turned" from "wrong face", so the other yaws come after every tilt's first.
+        yaw_cost: Extra cost of each further yaw variant of a tilt, in the order the evidence
+            gives them (the views' face sent up against the target image, else camera 1's
+            atoms): small, so that the view term, which scores every variant, decides (dev
+            seeds 0/1 without memory: 3.0 -> 0.2 took first decisions 0.82 -> 0.865).
         max_size_cost: Cap of the size term: target silhouettes of prisms lose their shaded
             slanted sides, so a large mismatch is evidence, not proof.
         max_dims_err: Whole-box error [in ``dims_sigma_m``] beyond which a known size costs no
@@ -83,7 +85,7 @@ class CostWeights:
     colour_weight: float = 0.5
     object_weight: float = 2.0
     evidence_weight: float = 2.0
-    yaw_cost: float = 3.0
+    yaw_cost: float = 0.2
     max_size_cost: float = 8.0
     max_dims_err: float = 2.5
     prism_size_factor: float = 2.5

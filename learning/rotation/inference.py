@@ -33,12 +33,13 @@ Decision, in order (eq. 8, 9, 11):
    half turns about its x and y axes; sixth turns about a lying prism's axis; quarter turns
    about the 60/120 degree in-plane axes for a prism standing on a cap), with the in-plane yaw
    chosen so that the new top face's long side lies along the target's (two yaws, four for a
-   square target; the other yaws come after every tilt's first, since camera 2 says when the
-   right face is up but turned). A tilt's yaws are ordered by evidence where there is some:
-   for the top face kept up, by how well all its key atoms line up with the target image's
-   (before any memory exists); for a side seen in a serial frame, by where its target-coloured
-   atoms lie along it. The box is the estimate's top face widened to the footprint
-   (slanted prism sides show there). Each hypothesis costs:
+   square target, six for a prism's cap; the other yaws come after every tilt's first). A
+   tilt's yaws are ordered by evidence where there is some: by how well the face it sends up,
+   as the arrival views saw it, lines up with the target image's colours and places
+   (:mod:`learning.rotation.ranking`); where that cannot tell, for the top face kept up, by how
+   well all its key atoms line up with the target image's; for a side seen in a serial frame,
+   by where its target-coloured atoms lie along it. The box is the estimate's top face widened
+   to the footprint (slanted prism sides show there). Each hypothesis costs:
 
    * size: the new top face against the target face's size at the new height (target image
      size / focal length x camera distance); once P has a known face, also the whole box;

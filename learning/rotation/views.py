@@ -10,8 +10,9 @@ direction ``g = R_world_goal n`` it will face once placed. It predicts what that
 * every identified part (a success pins the whole pose: camera 1 the top, the oblique cameras
   the sides, the camera below the belt the face lying down) is kept as a signature, its faces
   by the direction each faced at the goal (:class:`FaceModels`, in the memory's state); a
-  hypothesis predicts each seen face to look like the face of the best-matching signature
-  that faced the direction the hypothesis sends it to.
+  hypothesis of part type P predicts each seen face to look like the face of P's
+  best-matching signature that faced the direction the hypothesis sends it to (or, where none
+  faced it exactly, like that signature's faces around it, pooled: a prism's sides).
 
 :func:`view_agreement` scores a hypothesis by how well the seen faces agree with its
 predictions: colours are compared by chromaticity (shading of a side changes its brightness, not
