@@ -62,3 +62,46 @@ def test_a_footprint_that_fills_its_rectangle_poorly_is_a_cap():
 
     assert cap_footprint(descriptor(0.5)) and cap_footprint(descriptor(0.75))
     assert not cap_footprint(descriptor(0.97)) and not cap_footprint(None)
+
+
+def _observation():
+    estimate = SimpleNamespace(T_world_part=np.eye(4), extents_xyz=(0.04, 0.03, 0.02))
+    return SimpleNamespace(estimate=estimate, descriptor=None)
+
+
+def _faces(**rgb) -> BoxViews:
+    return BoxViews(tuple(
+        BoxFace(k.replace("p", "+").replace("m", "-"), "test", 500,
+                (SurfaceColour(7, 1.0, v, (0.0, 0.0, 0.0)),))
+        for k, v in rgb.items()
+    ))  # fmt: skip
+
+
+def test_a_type_without_signatures_is_not_ruled_out_by_one_whose_signature_disagrees():
+    from learning.rotation.hypotheses import Candidate
+    from learning.rotation.ranking import rank_by_views
+    from learning.rotation.views import ColourSet
+
+    blue, green = (30.0, 40.0, 200.0), (30.0, 180.0, 40.0)
+    models = FaceModels()
+    models.add("P", _faces(pz=blue, px=blue, mx=blue, py=blue), np.eye(3))  # P is all blue
+    seen = _faces(pz=RED, px=green, mx=green, py=green)
+    red_target = ColourSet.of([(1.0, _chroma(RED), (0.0, 0.0, math.nan))])
+    targets = {"P": red_target, "Q": red_target}
+    p = Candidate(1, "P", np.eye(3), "infer", 0.0)
+    q = Candidate(2, "Q", np.eye(3), "infer", 0.0)
+    for u in (0.5, 0.0, -0.3):
+        w = CostWeights(view_uncompared=u)
+        ranked = rank_by_views(w, seen, _observation(), [p, q], targets, models)
+        assert ranked[0].part_type == "Q", u
+
+
+def test_view_uncompared_is_checked():
+    import pytest
+
+    from learning.exceptions import RotationInputError
+
+    for bad in (-1.5, 2.0, True, float("nan")):
+        with pytest.raises(RotationInputError, match="view_uncompared"):
+            CostWeights(view_uncompared=bad)
+    assert CostWeights(view_uncompared=-0.3).view_uncompared == -0.3

@@ -68,7 +68,11 @@ class CostWeights:
             compared, summed over the faces).
         view_memory_weight: The same for the rotations of a matched memory face.
         view_uncompared: What a seen face the hypothesis predicts nothing for costs, as a share
-            of a full disagreement (its view term is ``-1`` per face at worst).
+            of a full disagreement (its view term is ``-1`` per face at worst), in [-1, 1]: a
+            negative value counts it as agreeing that much (what a wrong pose's or a look-alike
+            type's signature typically scores), so that a part type with no signature yet is
+            not ruled out by the types that have one (dev seed 0, 75 parts: 0.5 -> -0.3 took
+            first decisions 0.78 -> 0.96, WP2 0.28 -> 1.0).
         view_yaw_margin: Agreement of the face sent up with the target (in [0, 1]) by which one
             yaw of a tilt must beat another for the views to order them.
         unseen_prism_goal_cost: Extra cost, after the views' term, of a goal only a prism can
@@ -94,7 +98,7 @@ class CostWeights:
     prism_cap_seen_cost: float = 0.5
     view_weight: float = 12.0
     view_memory_weight: float = 6.0
-    view_uncompared: float = 0.5
+    view_uncompared: float = -0.3
     view_yaw_margin: float = 0.05
     unseen_prism_goal_cost: float = 50.0
     wrong_tilt_cost: float = 3.0
@@ -106,6 +110,10 @@ class CostWeights:
     def __post_init__(self) -> None:
         for f in fields(self):
             v = getattr(self, f.name)
+            if f.name == "view_uncompared":
+                if not isinstance(v, int | float) or isinstance(v, bool) or not -1 <= v <= 1:
+                    raise RotationInputError(f"view_uncompared must be in [-1, 1], got {v!r}")
+                continue
             if f.name == "up_faces":
                 if not isinstance(v, int) or isinstance(v, bool) or v < 2:
                     raise RotationInputError(f"up_faces must be an integer >= 2, got {v!r}")

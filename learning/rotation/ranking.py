@@ -83,9 +83,10 @@ def rank_by_views(w: CostWeights, box, observation, candidates: list[Candidate],
     def key(c: Candidate, v) -> float:
         weight = w.view_memory_weight if c.source == "memory" else w.view_weight
         # A face the hypothesis predicts nothing for (it sends no face up, or a face its part
-        # type's signatures never showed there: a box turned by a prism's sixth turn, or a type
-        # not identified yet) counts as part of a disagreement: predicting nothing must not
-        # beat predicting right.
+        # type's signatures never showed there: a type not identified yet) counts as agreeing
+        # as much as a wrong pose's signature typically does: predicting nothing must not
+        # beat predicting right, nor must a type with no signature yet lose to every type
+        # with one (it would never be tried, so never learned).
         shifted = c.cost - weight * (v.score * v.compared - w.view_uncompared * (most - v.compared))
         if not prism_seen and goal_kind_of(np.asarray(c.R_delta) @ R_pick) != "box":
             shifted += w.unseen_prism_goal_cost
