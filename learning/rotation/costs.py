@@ -24,6 +24,7 @@ from learning.exceptions import RotationInputError
 __all__ = [
     "CostWeights",
     "box_from_views",
+    "cap_footprint",
     "elimination_cost",
     "known_dims_cost",
     "size_cost",
@@ -43,8 +44,10 @@ class CostWeights:
         object_weight: Weight of the co-cluster evidence (colour-label overlap with a part
             type's target and known faces, seed 000 §II).
         evidence_weight: Weight of the eq. 9 votes of shared key atoms.
-        yaw_cost: Extra cost of each further yaw variant of a tilt: camera 2 tells "right face,
-            turned" from "wrong face", so the other yaws come after every tilt's first.
+        yaw_cost: Extra cost of each further yaw variant of a tilt, in the order the evidence
+            gives them (the views' face sent up against the target image, else camera 1's
+            atoms): small, so that the view term, which scores every variant, decides (dev
+            seeds 0/1 without memory: 3.0 -> 0.2 took first decisions 0.82 -> 0.865).
         max_size_cost: Cap of the size term: target silhouettes of prisms lose their shaded
             slanted sides, so a large mismatch is evidence, not proof.
         max_dims_err: Whole-box error [in ``dims_sigma_m``] beyond which a known size costs no
@@ -64,6 +67,14 @@ class CostWeights:
             predictions (:func:`learning.rotation.views.view_agreement`, in [-1, 1] per face
             compared, summed over the faces).
         view_memory_weight: The same for the rotations of a matched memory face.
+        view_uncompared: What a seen face the hypothesis predicts nothing for costs, as a share
+            of a full disagreement (its view term is ``-1`` per face at worst), in [-1, 1]: a
+            negative value counts it as agreeing that much (what a wrong pose's or a look-alike
+            type's signature typically scores), so that a part type with no signature yet is
+            not ruled out by the types that have one (dev seed 0, 75 parts: 0.5 -> -0.3 took
+            first decisions 0.78 -> 0.96, WP2 0.28 -> 1.0).
+        view_yaw_margin: Agreement of the face sent up with the target (in [0, 1]) by which one
+            yaw of a tilt must beat another for the views to order them.
         unseen_prism_goal_cost: Extra cost, after the views' term, of a goal only a prism can
             rest in (its up direction along no box axis) when the image shows no prism: the
             views compare colours, they cannot argue a box onto a prism's side.
@@ -78,15 +89,17 @@ class CostWeights:
     colour_weight: float = 0.5
     object_weight: float = 2.0
     evidence_weight: float = 2.0
-    yaw_cost: float = 3.0
+    yaw_cost: float = 0.2
     max_size_cost: float = 8.0
     max_dims_err: float = 2.5
     prism_size_factor: float = 2.5
     prism_side_cost: float = 3.0
     prism_cap_cost: float = 3.5
     prism_cap_seen_cost: float = 0.5
-    view_weight: float = 6.0
+    view_weight: float = 12.0
     view_memory_weight: float = 6.0
+    view_uncompared: float = -0.3
+    view_yaw_margin: float = 0.05
     unseen_prism_goal_cost: float = 50.0
     wrong_tilt_cost: float = 3.0
     top_share_like_target: float = 0.3
@@ -97,6 +110,10 @@ class CostWeights:
     def __post_init__(self) -> None:
         for f in fields(self):
             v = getattr(self, f.name)
+            if f.name == "view_uncompared":
+                if not isinstance(v, int | float) or isinstance(v, bool) or not -1 <= v <= 1:
+                    raise RotationInputError(f"view_uncompared must be in [-1, 1], got {v!r}")
+                continue
             if f.name == "up_faces":
                 if not isinstance(v, int) or isinstance(v, bool) or v < 2:
                     raise RotationInputError(f"up_faces must be an integer >= 2, got {v!r}")
@@ -147,6 +164,16 @@ def square_footprint(descriptor, tolerance: float = 0.12) -> bool:
         return False
     length, width = float(descriptor.geometry.size_m[0]), float(descriptor.geometry.size_m[1])
     return abs(length - width) <= tolerance * max(length, width)
+
+
+def cap_footprint(descriptor, fill: float = 0.85) -> bool:
+    """The descriptor's footprint fills its rectangle poorly (hexagon 0.75, triangle 0.5): a
+    prism's cap seen from above, whose turns are sixths, not the rectangle's half turns."""
+    if descriptor is None:
+        return False
+    g = descriptor.geometry
+    area = float(g.size_m[0]) * float(g.size_m[1])
+    return area > 0 and float(g.area_m2) / area < fill
 
 
 def box_from_views(top: np.ndarray, R_pick: np.ndarray, descriptor) -> tuple:

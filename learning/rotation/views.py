@@ -10,8 +10,9 @@ direction ``g = R_world_goal n`` it will face once placed. It predicts what that
 * every identified part (a success pins the whole pose: camera 1 the top, the oblique cameras
   the sides, the camera below the belt the face lying down) is kept as a signature, its faces
   by the direction each faced at the goal (:class:`FaceModels`, in the memory's state); a
-  hypothesis predicts each seen face to look like the face of the best-matching signature
-  that faced the direction the hypothesis sends it to.
+  hypothesis of part type P predicts each seen face to look like the face of P's
+  best-matching signature that faced the direction the hypothesis sends it to (or, where none
+  faced it exactly, like that signature's faces around it, pooled: a prism's sides).
 
 :func:`view_agreement` scores a hypothesis by how well the seen faces agree with its
 predictions: colours are compared by chromaticity (shading of a side changes its brightness, not
@@ -29,18 +30,28 @@ import numpy as np
 from perception.base import BoxViewDescriptor, BoxViews, KeyAtomDescriptor
 
 __all__ = [
+    "ColourSet",
     "FaceModels",
     "ViewScore",
     "box_views_of",
     "colour_agreement",
     "face_agreement",
     "target_colours",
+    "up_face_agreement",
     "view_agreement",
 ]
 
 CHROMA_SIGMA = 0.05  # chromaticity difference of one colour seen twice [1]
 POSITION_SIGMA_M = 0.012  # offset of one colour's centroid seen twice (partial views) [m]
+# The same, for telling one face's turns apart against the target image (whose places are a
+# top view's, exact): half the above orders a tilt's yaws better (dev seeds 0/1 without memory:
+# 0.81 -> 0.82 first decisions) where comparing part types at it would mistake look-alikes.
+YAW_POSITION_SIGMA_M = 0.006
 SAME_DIRECTION = 0.9  # cosine from which two goal directions are the same face (30 deg apart: not)
+# Cosine within which a signature's faces are pooled to predict a face none of them faces
+# exactly (a prism's sides, labelled by the estimated box's axes, turn by sixths between
+# sightings): the colours' places, in the goal's axes, still tell where each mark must lie.
+NEAR_DIRECTION = 0.45
 MIN_FACE_PX = 40  # fewer seen pixels: the face says nothing
 
 
@@ -100,30 +111,58 @@ def target_colours(descriptor) -> Colours | None:
     ]
 
 
-def colour_agreement(a: Colours, b: Colours, sigma: float = CHROMA_SIGMA,
+class ColourSet(NamedTuple):
+    """A colour list as arrays (what the comparisons run on): shares (n,), chromaticities
+    (n, 3), centroids (n, 3; NaN where unknown)."""
+
+    share: np.ndarray
+    chroma: np.ndarray
+    pos: np.ndarray
+
+    @classmethod
+    def of(cls, colours: Colours) -> ColourSet:
+        if isinstance(colours, ColourSet):
+            return colours
+        if not colours:
+            return cls(np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)))
+        return cls(
+            np.array([x[0] for x in colours], float),
+            np.array([x[1] for x in colours], float),
+            np.array([x[2] for x in colours], float),
+        )
+
+    def select(self, keep: np.ndarray) -> ColourSet:
+        return ColourSet(self.share[keep], self.chroma[keep], self.pos[keep])
+
+    def without_positions(self) -> ColourSet:
+        return ColourSet(self.share, self.chroma, np.full_like(self.pos, np.nan))
+
+
+def _set_agreement(a: ColourSet, b: ColourSet, sigma: float, sigma_m: float,
+                   both: bool = True) -> float:  # fmt: skip
+    if not len(a.share) or not len(b.share):
+        return 0.0
+    # Every (a, b) colour pair at once: this runs thousands of times per decision (every
+    # hypothesis against every seen face). The kernel is symmetric, so one matrix serves both
+    # ways: each colour of a by its best in b (rows), each colour of b by its best in a.
+    dc2 = np.sum((a.chroma[:, None, :] - b.chroma[None, :, :]) ** 2, axis=2)
+    dp = b.pos[None, :, :] - a.pos[:, None, :]
+    d2 = np.sum(np.where(np.isfinite(dp), dp, 0.0) ** 2, axis=2)
+    k = np.exp(-0.5 * dc2 / sigma**2 - 0.5 * d2 / sigma_m**2)
+    ab = float(a.share @ k.max(axis=1)) / max(float(a.share.sum()), 1e-9)
+    if not both:
+        return ab
+    ba = float(b.share @ k.max(axis=0)) / max(float(b.share.sum()), 1e-9)
+    return 0.5 * (ab + ba)
+
+
+def colour_agreement(a: Colours | ColourSet, b: Colours | ColourSet, sigma: float = CHROMA_SIGMA,
                      sigma_m: float = POSITION_SIGMA_M) -> float:  # fmt: skip
     """Share-weighted agreement of two colour sets in [0, 1]: each colour of one set scored by
     the best colour of the other, ``exp(-dc^2 / 2 sigma^2) exp(-dp^2 / 2 sigma_m^2)`` (dc the
     chromaticity difference, dp the centroids' offset over the coordinates both know),
     averaged both ways. Where a face shows marks, their place tells its turns apart."""
-    if not a or not b:
-        return 0.0
-
-    def one_way(src: Colours, dst: Colours) -> float:
-        # Every (source, destination) colour pair at once: this runs thousands of times per
-        # decision (every hypothesis against every seen face).
-        share = np.array([s for s, _, _ in src], float)
-        src_c = np.array([c for _, c, _ in src], float)
-        src_p = np.array([p for _, _, p in src], float)
-        dst_c = np.array([c for _, c, _ in dst], float)
-        dst_p = np.array([p for _, _, p in dst], float)
-        dc2 = np.sum((src_c[:, None, :] - dst_c[None, :, :]) ** 2, axis=2)
-        dp = dst_p[None, :, :] - src_p[:, None, :]
-        d2 = np.sum(np.where(np.isfinite(dp), dp, 0.0) ** 2, axis=2)
-        k = np.exp(-0.5 * dc2 / sigma**2 - 0.5 * d2 / sigma_m**2)
-        return float(share @ k.max(axis=1)) / max(float(share.sum()), 1e-9)
-
-    return 0.5 * (one_way(a, b) + one_way(b, a))
+    return _set_agreement(ColourSet.of(a), ColourSet.of(b), sigma, sigma_m)
 
 
 def _base_colour(box: BoxViews) -> tuple[float, float, float] | None:
@@ -137,29 +176,34 @@ def _base_colour(box: BoxViews) -> tuple[float, float, float] | None:
     return best
 
 
-def _marks(colours: Colours, base, sigma: float = CHROMA_SIGMA) -> Colours:
-    """The colours of a face that are not the body colour (its marks)."""
+def _marks_mask(colours: ColourSet, base, sigma: float = CHROMA_SIGMA) -> np.ndarray:
+    """Which colours of a face are not the body colour (its marks)."""
     if base is None:
-        return list(colours)
-    b = np.asarray(base)
-    return [x for x in colours if float(np.sum((np.asarray(x[1]) - b) ** 2)) > (2 * sigma) ** 2]
+        return np.ones(len(colours.share), bool)
+    d2 = np.sum((colours.chroma - np.asarray(base, float)) ** 2, axis=1)
+    return d2 > (2 * sigma) ** 2
 
 
-def face_agreement(seen: Colours, predicted: Colours, base, min_share: float = 0.05) -> float:
+def face_agreement(seen: Colours | ColourSet, predicted: Colours | ColourSet, base,
+                   min_share: float = 0.05, both: bool = True,
+                   sigma_m: float = POSITION_SIGMA_M) -> float:  # fmt: skip
     """Agreement of a seen face with a predicted one in [0, 1]: half the whole colour sets'
     (:func:`colour_agreement`), half their marks' (the colours other than the body colour
     ``base``): both plain agree, marks against a plain face do not, marks against marks by
     colour and place. The body colour covers most of a face, so without the second half a
-    part's faces would all look alike."""
-    whole = colour_agreement(seen, predicted)
-    ms, mp = _marks(seen, base), _marks(predicted, base)
-    ss, sp = sum(x[0] for x in ms), sum(x[0] for x in mp)
+    part's faces would all look alike. ``both=False`` scores the seen colours only (each by
+    the best predicted one): a prediction pooled from several faces shows more than one face.
+    """
+    a, b = ColourSet.of(seen), ColourSet.of(predicted)
+    whole = _set_agreement(a, b, CHROMA_SIGMA, sigma_m, both)
+    ka, kb = _marks_mask(a, base), _marks_mask(b, base)
+    ss, sp = float(a.share[ka].sum()), float(b.share[kb].sum())
     if ss < min_share and sp < min_share:
         marks = 1.0
     elif ss < min_share or sp < min_share:
         marks = 0.0
     else:
-        marks = colour_agreement(ms, mp)
+        marks = _set_agreement(a.select(ka), b.select(kb), CHROMA_SIGMA, sigma_m, both)
     return 0.5 * (whole + marks)
 
 
@@ -168,19 +212,20 @@ class FaceModels:
     faced at the goal (target face up at the target yaw): one signature per part, with the
     part type the learner held (JSON-able for the memory's state).
 
-    A signature is not filed under its type alone: with camera 2's yes/no verdict a part of a
-    look-alike type can be accepted under another type's name, and its faces at the goal are
-    still what they were. A hypothesis is compared with the signatures that look most like the
-    part whatever its orientation (:meth:`shortlist`), any type.
+    A hypothesis "part type P, goal R" is compared with P's own signatures only, those that
+    look most like the part whatever its orientation (:meth:`shortlist`, a few per type):
+    compared with any type's, a look-alike type's signature (the same designs on other faces)
+    outscores the right pose of a type that has none yet, and that type is then never learned.
     """
 
-    def __init__(self, data: dict | None = None, keep: int = 400, shortlist: int = 4) -> None:
+    def __init__(self, data: dict | None = None, keep: int = 400, shortlist: int = 3) -> None:
         parts = (data or {}).get("parts", []) if isinstance(data, dict) else []
         self.parts: list[dict] = [p for p in parts if isinstance(p, dict) and "faces" in p]
         self.keep = int(keep)
         self.k = int(shortlist)
         self._shortlist: tuple | None = None
         self._by_goal: tuple | None = None  # (box, {goal key: seen faces and signature score})
+        self._sets: dict[int, tuple] = {}  # id(part) -> (part, its faces as ColourSets, placeless)
 
     def to_json(self) -> dict:
         return {"parts": self.parts}
@@ -206,56 +251,60 @@ class FaceModels:
         self._by_goal = None
 
     def goal_cache(self, box: BoxViews) -> dict:
-        """Per-sighting cache of what only the goal orientation decides (the seen faces turned
-        to the goal and the best signature's agreement): every part type's hypothesis with the
-        same tilt and yaw shares it, and a decision ranks thousands of them."""
+        """Per-sighting cache of what the goal orientation decides (the seen faces turned to the
+        goal, and per part type its best signature's agreement): every hypothesis with the same
+        tilt and yaw shares it, and a decision ranks thousands of them."""
         if self._by_goal is None or self._by_goal[0] is not box:
             self._by_goal = (box, {})
         return self._by_goal[1]
 
-    def _signature(self, k: int) -> list[tuple[np.ndarray, Colours]]:
-        return [
-            (np.asarray(g, float), [(float(s), tuple(c), tuple(p)) for s, c, p in cols])
-            for g, cols in self.parts[k]["faces"]
-        ]
+    def _signature(self, k: int) -> list[tuple[np.ndarray, ColourSet]]:
+        part = self.parts[k]
+        hit = self._sets.get(id(part))
+        if hit is None or hit[0] is not part:
+            sig = [
+                (np.asarray(g, float), ColourSet.of([(float(s), tuple(c), tuple(p))
+                                                     for s, c, p in cols]))
+                for g, cols in part["faces"]
+            ]  # fmt: skip
+            # The part dict is kept with its arrays: an id is only reused once it is freed.
+            hit = (part, sig, [c.without_positions() for _, c in sig])
+            self._sets[id(part)] = hit
+        return hit[1]
 
-    def shortlist(self, box: BoxViews) -> list[list[tuple[np.ndarray, Colours]]]:
-        """The signatures most like ``box`` whatever the orientation: each seen face scored by
-        the best face of the signature (colours only, no places), averaged."""
+    def _placeless(self, k: int) -> list[ColourSet]:
+        self._signature(k)
+        return self._sets[id(self.parts[k])][2]
+
+    def shortlist(self, box: BoxViews) -> dict[str, list[list[tuple[np.ndarray, ColourSet]]]]:
+        """Per part type, its ``k`` signatures most like ``box`` whatever the orientation: each
+        seen face scored by the best face of the signature (colours only, no places),
+        averaged."""
         if self._shortlist is not None and self._shortlist[0] is box:
             return self._shortlist[1]
         base = _base_colour(box)
-        seen = [_face_colours(f) for f in box.faces if f.px >= MIN_FACE_PX and f.colours]
-        scored = []
+        seen = [ColourSet.of(_face_colours(f)) for f in box.faces
+                if f.px >= MIN_FACE_PX and f.colours]  # fmt: skip
+        live = {id(p) for p in self.parts}
+        self._sets = {k: v for k, v in self._sets.items() if k in live}
+        scored: dict[str, list[tuple[float, int]]] = {}
         for k in range(len(self.parts)):
-            sig = [[(s, c, _NO_POSITION) for s, c, _ in cols] for _, cols in self._signature(k)]
+            sig = self._placeless(k)
             if not seen or not sig:
                 continue
             a = np.mean([max(face_agreement(f, g, base) for g in sig) for f in seen])
-            scored.append((float(a), k))
-        scored.sort(key=lambda t: -t[0])
-        out = [self._signature(k) for _, k in scored[: self.k]]
+            scored.setdefault(str(self.parts[k]["type"]), []).append((float(a), k))
+        out = {}
+        for part_type, ks in scored.items():
+            ks.sort(key=lambda t: -t[0])
+            out[part_type] = [self._signature(k) for _, k in ks[: self.k]]
         self._shortlist = (box, out)
         return out
 
 
-def view_agreement(
-    box: BoxViews | None,
-    R_world_goal: np.ndarray,
-    part_type: str,
-    target: Colours | None,
-    models: FaceModels,
-    faces: Iterable[str] | None = None,
-) -> ViewScore:
-    """How well the seen faces agree with what the hypothesis ``R_world_goal`` (part type
-    ``part_type``) predicts for them (see the module docstring): the face it sends up against
-    the target's colours and places, and every seen face against the face of the best of the
-    shortlisted signatures (:meth:`FaceModels.shortlist`) that faced the same way at the goal.
-    ``score`` is the mean of ``2 a - 1`` over the faces compared."""
-    if box is None:
-        return ViewScore(0.0, 0)
-    R = np.asarray(R_world_goal, float)
-    base = _base_colour(box)
+def _seen_at(box: BoxViews, R: np.ndarray, models: FaceModels, faces=None) -> tuple:
+    """The seen faces turned to the goal ``R`` (colours, goal direction), and the per-type
+    memo of signature agreements, from the sighting's cache."""
     wanted = None if faces is None else set(faces)
     cache = models.goal_cache(box)
     key = (np.round(R, 9).tobytes(), None if wanted is None else tuple(sorted(wanted)))
@@ -264,21 +313,82 @@ def view_agreement(
         for face in box.faces:
             if face.px < MIN_FACE_PX or not face.colours or (wanted and face.face not in wanted):
                 continue
-            seen.append((_face_colours(face, R), R @ np.asarray(face.normal_xyz)))
+            seen.append((ColourSet.of(_face_colours(face, R)), R @ np.asarray(face.normal_xyz)))
+        cache[key] = (seen, {})
+    return cache[key]
+
+
+def _predicted_agreement(colours: ColourSet, g: np.ndarray, sig, base) -> float | None:
+    """A seen face (colours in the goal's axes, facing ``g`` at the goal) against a signature:
+    its face facing the same way, else its faces within :data:`NEAR_DIRECTION` pooled (the
+    seen colours scored against them, one way); ``None`` when none faces near ``g``."""
+    dots = [float(np.dot(gs, g)) for gs, _ in sig]
+    best = int(np.argmax(dots)) if dots else -1
+    if best < 0 or dots[best] <= NEAR_DIRECTION:
+        return None
+    if dots[best] > SAME_DIRECTION:
+        return face_agreement(colours, sig[best][1], base)
+    near = [cols for (_, cols), d in zip(sig, dots, strict=True) if d > NEAR_DIRECTION]
+    pooled = ColourSet(*(np.concatenate([getattr(c, f) for c in near]) for f in ColourSet._fields))
+    return face_agreement(colours, pooled, base, both=False)
+
+
+def up_face_agreement(
+    box: BoxViews | None,
+    R_world_goal: np.ndarray,
+    target: Colours | ColourSet | None,
+    models: FaceModels,
+) -> float | None:
+    """Agreement in [0, 1] of the seen face that the goal ``R_world_goal`` sends up with the
+    target face's colours and places (:func:`face_agreement`), or ``None`` when no seen face
+    goes up or there is no target. The places tell the turns of one face apart wherever its
+    marks are off its centre: the yaw of a tilt from the views alone."""
+    if box is None or target is None:
+        return None
+    target = ColourSet.of(target)
+    if not len(target.share):
+        return None
+    seen, _ = _seen_at(box, np.asarray(R_world_goal, float), models)
+    ups = [c for c, g in seen if g[2] > SAME_DIRECTION]
+    if not ups:
+        return None
+    return face_agreement(ups[0], target, _base_colour(box), sigma_m=YAW_POSITION_SIGMA_M)
+
+
+def view_agreement(
+    box: BoxViews | None,
+    R_world_goal: np.ndarray,
+    part_type: str,
+    target: Colours | ColourSet | None,
+    models: FaceModels,
+    faces: Iterable[str] | None = None,
+) -> ViewScore:
+    """How well the seen faces agree with what the hypothesis ``R_world_goal`` (part type
+    ``part_type``) predicts for them (see the module docstring): the face it sends up against
+    the target's colours and places, and every seen face against the face of the best of the
+    shortlisted signatures of ``part_type`` (:meth:`FaceModels.shortlist`) that faced the same
+    way at the goal. ``score`` is the mean of ``2 a - 1`` over the faces compared."""
+    if box is None:
+        return ViewScore(0.0, 0)
+    R = np.asarray(R_world_goal, float)
+    base = _base_colour(box)
+    seen, by_type = _seen_at(box, R, models, faces)
+    if part_type not in by_type:
         best, best_n = None, 0
-        for sig in models.shortlist(box) if len(models) else ():
+        for sig in models.shortlist(box).get(part_type, ()) if len(models) else ():
             t, m = 0.0, 0
             for colours, g in seen:
-                match = [cols for gs, cols in sig if float(np.dot(gs, g)) > SAME_DIRECTION]
-                if match:
-                    t += 2.0 * face_agreement(colours, match[0], base) - 1.0
+                a = _predicted_agreement(colours, g, sig, base)
+                if a is not None:
+                    t += 2.0 * a - 1.0
                     m += 1
             if m >= 2 and (best is None or t > best):
                 best, best_n = t, m
-        cache[key] = (seen, best, best_n)
-    seen, best, best_n = cache[key]
+        by_type[part_type] = (best, best_n)
+    best, best_n = by_type[part_type]
     total, n = 0.0, 0
-    if target:
+    target = None if target is None else ColourSet.of(target)
+    if target is not None and len(target.share):
         for colours, g in seen:
             if g[2] > SAME_DIRECTION:
                 total += 2.0 * face_agreement(colours, target, base) - 1.0
