@@ -34,16 +34,22 @@ def scene():
     world.close()
 
 
+def _spawn_resting(config, world, meta, part_id: str, face: int, yaw: float):
+    """Spawn ``part_id`` on ``face`` at ``yaw`` [rad] just above the input station (a few mm off
+    its centre, so the estimate's centre is not the camera axis by luck)."""
+    x, y = config.input_xy
+    z = config.conveyor.top_z + meta.faces[face].distance_m + 0.002
+    return world.spawn_part(part_id, (x + 0.004, y - 0.003, z),
+                            orientation_with_face_down(meta, face, yaw))  # fmt: skip
+
+
 def _seen(scene, part_id: str, face: int, yaw: float, with_mask: bool, hint=None):
     """(estimate, true outline extents along the estimate's x, y and its height [m], true
     outline centre xy [m]) of the part resting on ``face`` at the input station; ``hint``:
     a function of the part's true world vertices giving ``yaw_hint_rad`` (scoring set-up)."""
     config, world, background = scene
     meta = load_part_meta(part_id)
-    x, y = config.input_xy
-    z = config.conveyor.top_z + meta.faces[face].distance_m + 0.002
-    body = world.spawn_part(part_id, (x + 0.004, y - 0.003, z),
-                            orientation_with_face_down(meta, face, yaw))  # fmt: skip
+    body = _spawn_resting(config, world, meta, part_id, face, yaw)
     try:
         world.wait(0.6)
         frame = world.render(config.camera1)
@@ -123,10 +129,7 @@ def _cap_vertices(scene, part_id: str, face: int, yaw: float) -> np.ndarray:
     """The true world vertices (3, 3) of the up cap of the part resting as _seen rests it."""
     config, world, _ = scene
     meta = load_part_meta(part_id)
-    x, y = config.input_xy
-    z = config.conveyor.top_z + meta.faces[face].distance_m + 0.002
-    body = world.spawn_part(part_id, (x + 0.004, y - 0.003, z),
-                            orientation_with_face_down(meta, face, yaw))  # fmt: skip
+    body = _spawn_resting(config, world, meta, part_id, face, yaw)
     try:
         world.wait(0.6)
         xyz, quat = world.part_pose(body)  # scoring only
