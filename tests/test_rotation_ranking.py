@@ -65,7 +65,11 @@ def test_a_footprint_that_fills_its_rectangle_poorly_is_a_cap():
 
 
 def _observation():
-    estimate = SimpleNamespace(T_world_part=np.eye(4), extents_xyz=(0.04, 0.03, 0.02))
+    estimate = SimpleNamespace(
+        T_world_part=np.eye(4),
+        extents_xyz=(0.04, 0.03, 0.02),
+        top_face_extents_xyz=(0.04, 0.03, 0.02),
+    )
     return SimpleNamespace(estimate=estimate, descriptor=None)
 
 
