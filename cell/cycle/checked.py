@@ -86,7 +86,7 @@ class CheckedMotions:
             return None
         return Motion(kind, trajectory, None, None)
 
-    def _part_box(self, measured):
+    def part_box(self, measured):
         """The measured part's axis-aligned bounding box."""
         from cell.collision import ObstacleBox
 
@@ -104,7 +104,7 @@ class CheckedMotions:
             return motions
         if self.collision is None or not hasattr(self.collision, "extra_box"):
             return motions
-        with self.collision.extra_box(self._part_box(measured)) as checker:
+        with self.collision.extra_box(self.part_box(measured)) as checker:
             approach = motions[0]
             if _first_hit(checker, approach.trajectory, self._step()) is None:
                 return motions
@@ -139,6 +139,17 @@ class CheckedMotions:
                     return [routed, *rest]
             return None
 
+    def clear_of_parts(self, motions: list, lying, placed) -> tuple[list | None, str]:
+        """``motions`` with the approach checked against the part where it ``lying`` now and
+        the return home against where it will be ``placed`` (:meth:`clear_of_part`,
+        :meth:`return_clear_of_part`): ``(motions, "")``, or ``(None, "approach")`` /
+        ``(None, "return")`` naming the motion that found no clear way."""
+        motions = self.clear_of_part(motions, lying)
+        if motions is None:
+            return None, "approach"
+        motions = self.return_clear_of_part(motions, placed)
+        return (None, "return") if motions is None else (motions, "")
+
     def return_clear_of_part(self, motions: list, placed) -> list | None:
         """``motions`` with its last motion (the plan's return home) checked against the part
         just put down (``placed``: its pose at the goal and its extents, as ``T_world_part``
@@ -157,7 +168,7 @@ class CheckedMotions:
             return motions
         if self.collision is None or not hasattr(self.collision, "extra_box"):
             return motions
-        with self.collision.extra_box(self._part_box(placed)) as checker:
+        with self.collision.extra_box(self.part_box(placed)) as checker:
             back = motions[-1]
             if self.ik is None:
                 clear = _first_hit(checker, back.trajectory, self._step()) is None

@@ -266,7 +266,7 @@ class PlannedMotionExecutor:
         """
         at_home = np.max(np.abs(self.q() - self.model.q_home)) < 1e-3
         if clear_of is not None and not at_home and hasattr(self.collision, "extra_box"):
-            with self.collision.extra_box(self.checked._part_box(clear_of)):
+            with self.collision.extra_box(self.checked.part_box(clear_of)):
                 motions = self._home_motions(self.q())
             if motions:
                 return self.execute_motions(motions, record=record, label=label)
@@ -362,14 +362,12 @@ class PlannedMotionExecutor:
         # The planner's world has no part in it: the approach is checked here against the part
         # where it lies, the return home against the part where the plan puts it down (each
         # routed over the part where it would sweep through it).
-        motions = self.checked.clear_of_part(list(plan.motions), part.estimate)
-        reasons = "the approach sweeps through the part"
-        if motions is not None:
-            extents = np.asarray(part.estimate.extents_xyz, float)
-            motions = self.checked.return_clear_of_part(
-                motions, PartBox(plan.T_world_part_goal, extents)
-            )
-            reasons = "the return home sweeps through the part put down"
+        placed = PartBox(plan.T_world_part_goal, np.asarray(part.estimate.extents_xyz, float))
+        motions, blocked = self.checked.clear_of_parts(list(plan.motions), part.estimate, placed)
+        reasons = {
+            "approach": "the approach sweeps through the part",
+            "return": "the return home sweeps through the part put down",
+        }.get(blocked)
         cpu_ms = 1000 * (time.thread_time() - c0)
         if motions is None:
             return PlanOutcome(None, 1000 * (time.perf_counter() - t0), cpu_ms, reasons)
@@ -469,24 +467,17 @@ class PlannedMotionExecutor:
             part.planning_ms.append(1000 * leg2.planning_time)
             part.regrasps += 1
             # The planner's world has no part in it: the approach from home to the side of the
-            # part on the pedestal can sweep through it and push it off. Checked here against
-            # the measured part, and routed from above when it does.
-            motions = self.checked.clear_of_part(leg2.motions, measured)
+            # part on the pedestal can sweep through it and push it off, and the return home
+            # can sweep through it where it is put down. Both are checked against the measured
+            # part, and routed from above where they would.
+            now, _ = measured_in_predicted_frame(check_part(measured, None), info)
+            rest = PartBox(leg2.T_world_part_goal, now.extents_xyz)
+            motions, blocked = self.checked.clear_of_parts(leg2.motions, measured, rest)
             if motions is None:
                 self.recorder.event(
-                    "regrasp_infeasible", reasons="the approach sweeps through the part"
+                    "regrasp_infeasible", reasons=f"the {blocked} sweeps through the part"
                 )
-                return MotionResult(MotionStatus.ABORTED, "the regrasp's approach hits the part")
-            # ... and so can the return home, over the part put down at the goal.
-            extents = measured_in_predicted_frame(measured, plan.regrasp)[0].extents_xyz
-            motions = self.checked.return_clear_of_part(
-                motions, PartBox(leg2.T_world_part_goal, extents)
-            )
-            if motions is None:
-                self.recorder.event(
-                    "regrasp_infeasible", reasons="the return sweeps through the part"
-                )
-                return MotionResult(MotionStatus.ABORTED, "the regrasp's return hits the part")
+                return MotionResult(MotionStatus.ABORTED, f"the regrasp's {blocked} hits the part")
             extra = sum(m.trajectory.duration for m in motions) - sum(
                 m.trajectory.duration for m in leg2.motions
             )
@@ -502,8 +493,6 @@ class PlannedMotionExecutor:
                 return MotionResult(outcome.status, outcome.reason)
             part.plan = plan._replace(T_world_part_goal=leg2.T_world_part_goal)
             done = motions
-            now, _ = measured_in_predicted_frame(check_part(measured, None), info)
-            rest = PartBox(leg2.T_world_part_goal, now.extents_xyz)
         part.t_released = self.t_released
         outcome = self.home_unless_returned(done, clear_of=rest)
         return MotionResult(outcome.status, outcome.reason)
