@@ -5,12 +5,15 @@ signatures must not turn a WP1.5 cap by a third (seed 7's memory breaks)."""
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from learning.rotation.ranking import _sides_shared_in_cap_groups
 from learning.rotation.views import ViewScore
+
+DATA = Path(__file__).parent / "data"
 
 
 def test_a_cap_groups_sides_are_shared_and_its_caps_order_it():
@@ -89,3 +92,61 @@ def test_a_taught_learner_turns_the_cap_onto_the_banded_third(taught, index):
     # The memory's recalls (carried by a yaw known to a sixth turn) do not come first wrong.
     recalled = [ok for c, ok in zip(cands, right, strict=True) if c.source == "memory"]
     assert not recalled or recalled[0] or cands[0].source != "memory"
+
+
+# ---------------------------------------------------------------------- sides that differ
+
+
+@pytest.fixture(scope="module")
+def taught_wp34(tmp_path_factory):
+    """A cell on fresh seed 13's own memory after its 150 learning parts
+    (``tests/data/memory/seed13-150parts.sqlite.xz``, written by ``cell experiment converge
+    --motion full --parts 150 --seed 13``, vacuumed): the memory its last checkpoint decided
+    with."""
+    import lzma
+    import shutil
+
+    from cell.layout import load_cell_config
+    from cell.run import CellRun, RunOptions
+
+    out = tmp_path_factory.mktemp("sides-differ")
+    memory = out / "memory.sqlite"
+    with lzma.open(DATA / "memory" / "seed13-150parts.sqlite.xz") as src, memory.open("wb") as dst:
+        shutil.copyfileobj(src, dst)
+    run = CellRun(load_cell_config(), RunOptions(parts=0, seed=13, out=out, lighting="uncontrolled",
+                                                 memory=memory))  # fmt: skip
+    yield run
+    run.close()
+
+
+# Seed 13's test arrivals 26 (cap G up: only a yaw to find) and 31 (lying on a side). WP3.4's
+# sides each show their own colour, so they tell the thirds apart where the caps' glyphs,
+# seen under the uncontrolled light, put a third-turned cap first (both failed before).
+@pytest.mark.parametrize("index", [26, 31])
+def test_sides_that_differ_order_the_thirds(taught_wp34, index):
+    from cell.experiments.recognition import draw_test_arrivals
+
+    arrival = draw_test_arrivals(taught_wp34.part_types, taught_wp34.metas, 100, 13)[index]
+    assert arrival.part_type == "WP3.4"
+    _, cands, right = _decide(taught_wp34, arrival)
+    taught_wp34.learner.learner._cycle = None
+    assert cands[0].part_type == "WP3.4" and right[0], (index, math.degrees(arrival.yaw_rad))
+
+
+def test_faces_alike_reads_the_body_colour_only():
+    from types import SimpleNamespace
+
+    from learning.rotation.views import FaceModels, faces_alike
+
+    def face(name, *colours):
+        cols = [SimpleNamespace(share=s, rgb=rgb, centroid_m=(0.0, 0.0, 0.0)) for s, rgb in colours]
+        return SimpleNamespace(face=name, px=400, colours=cols, normal_xyz=(1.0, 0.0, 0.0))
+
+    orange, grey, teal = (0.9, 0.5, 0.15), (0.5, 0.48, 0.37), (0.1, 0.4, 0.45)
+    models = FaceModels()
+    # One body colour, a neighbour's colour bled into one face: alike.
+    box = SimpleNamespace(faces=[face("+y", (0.8, orange), (0.2, grey)), face("-y", (1.0, orange))])
+    assert faces_alike(box, models, ["+y", "-y"]) is True
+    box = SimpleNamespace(faces=[face("+y", (1.0, teal)), face("-y", (1.0, orange))])
+    assert faces_alike(box, models, ["+y", "-y"]) is False
+    assert faces_alike(box, models, ["+y"]) is None

@@ -22,6 +22,7 @@ from learning.rotation.views import (
     SAME_DIRECTION,
     FaceModels,
     ViewScore,
+    faces_alike,
     up_face_agreement,
     view_agreement,
 )
@@ -87,6 +88,18 @@ def _caps_only(box, R_world_goal: np.ndarray) -> list[str]:
             if abs(float((R @ np.asarray(f.normal_xyz, float))[2])) > SAME_DIRECTION]  # fmt: skip
 
 
+def _sides_order_thirds(box, models: FaceModels, R_world_goal: np.ndarray) -> bool:
+    """Whether the prism's sides, as seen, can tell a cap's thirds apart: the seen faces that
+    the goal stands sideways do not all show one body colour (:func:`faces_alike`). Sides
+    alike (seed 7's WP1.5, all one colour) differ between the thirds only by the estimated
+    box's misfit, so their group shares them (:func:`_sides_shared_in_cap_groups`); sides
+    that differ (seed 13's WP3.4, one colour each) are what orders the thirds where the
+    caps' own marks barely turn with them. Below two sides seen, they are shared."""
+    caps = set(_caps_only(box, R_world_goal))
+    alike = faces_alike(box, models, [f.face for f in box.faces if f.face not in caps])
+    return alike is False
+
+
 def _sides_shared_in_cap_groups(scores: list[ViewScore], caps: list, groups: list) -> list:
     """Each triangular cap hypothesis' view score with its sides' share replaced by the mean
     of its group's (same part type, same cap up): the side views cannot order a cap's thirds.
@@ -122,7 +135,8 @@ def rank_by_views(w: CostWeights, box, observation, candidates: list[Candidate],
 
     With a triangular prism seen (``corners``, camera 1's outline) and a triangular target
     (``target_corners``, per part type), the hypotheses that send one cap up are ordered among
-    themselves by the caps alone (:func:`_sides_shared_in_cap_groups`)."""
+    themselves by the caps alone (:func:`_sides_shared_in_cap_groups`) where the sides seen
+    look alike; sides that differ keep their own say (:func:`_sides_order_thirds`)."""
     R_pick = np.asarray(observation.estimate.T_world_part)[:3, :3]
     top = np.asarray(observation.estimate.top_face_extents_xyz, float)
     _, prism_side, prism_cap = box_from_views(top, R_pick, observation.descriptor)
@@ -135,6 +149,10 @@ def rank_by_views(w: CostWeights, box, observation, candidates: list[Candidate],
 
     scores = [agreement(c) for c in candidates]
     groups = [_cap_group(corners, target_corners or {}, c) for c in candidates]
+    groups = [
+        None if g is None or _sides_order_thirds(box, models, np.asarray(c.R_delta) @ R_pick) else g
+        for c, g in zip(candidates, groups, strict=True)
+    ]
     if any(g is not None for g in groups):
         caps = []
         for c, g in zip(candidates, groups, strict=True):

@@ -37,6 +37,7 @@ __all__ = [
     "box_views_of",
     "colour_agreement",
     "face_agreement",
+    "faces_alike",
     "target_colours",
     "up_face_agreement",
     "view_agreement",
@@ -386,6 +387,22 @@ def _box_faces(box: BoxViews, cache: dict) -> list:
                         np.asarray(face.normal_xyz)))  # fmt: skip
         cache["faces"] = hit
     return hit
+
+
+def faces_alike(box: BoxViews, models: FaceModels, names: Iterable[str]) -> bool | None:
+    """Whether the seen faces ``names`` all show one body colour: each one's most-seen
+    chromaticity within two :data:`CHROMA_SIGMA` of every other's. ``None`` below two faces
+    seen. Only the body colour counts: a neighbouring face's colours bleed into a seen face
+    where the estimated box does not fit the part (a triangle's sides), so marks would mislead."""
+    wanted = set(names)
+    body = [colours.chroma[int(np.argmax(colours.share))]
+            for face, colours, _, _ in _box_faces(box, models.goal_cache(box))
+            if face.face in wanted and len(colours.share)]  # fmt: skip
+    if len(body) < 2:
+        return None
+    body = np.asarray(body, float)
+    spread = np.linalg.norm(body[:, None, :] - body[None, :, :], axis=-1)
+    return bool(spread.max() <= 2.0 * CHROMA_SIGMA)
 
 
 def _box_base_colour(box: BoxViews, models: FaceModels):
