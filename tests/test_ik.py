@@ -293,14 +293,14 @@ def test_mink_step_is_mink_solve_ik(models):
     options = IKOptions(damping=1e-6)
     bound_seen = False
     held = {"accepted": 0}
-    original = solver._held_step
+    original = solver._bounded.held_step
 
     def counted(*args):
         step = original(*args)
         held["accepted"] += step is not None
         return step
 
-    solver._held_step = counted
+    solver._bounded.held_step = counted
     for i in range(60):
         q = model.random_q(rng)
         if i % 3 == 0:
