@@ -187,8 +187,16 @@ def test_checkpoint_decisions_leave_the_memory_alone_and_are_the_learners(tmp_pa
         seen["counts"] = run.learner.memory.counts()
         before = live_digest(run.learner)
         window = run.learner.memory.state("window", [])
-        result = evaluate_checkpoint(run, arrivals, "mln", parts_done)
+        sightings = {}
+        result = evaluate_checkpoint(run, arrivals, "mln", parts_done, sightings)
         seen["result"] = result
+        # A second checkpoint on the kept sightings renders nothing and, with the memory
+        # unchanged, decides the same.
+        again = evaluate_checkpoint(run, arrivals, "mln", parts_done, sightings)
+        seen["kept"] = (result["shown"], again["shown"], again["sim_s"],
+                        [a.get("decided_type") for a in again["arrivals"]]
+                        == [a.get("decided_type") for a in result["arrivals"]],
+                        again["accuracy"] == result["accuracy"])  # fmt: skip
         seen["unchanged"] = (live_digest(run.learner) == before,
                              run.learner.memory.state("window", []) == window)  # fmt: skip
         # The snapshot decides as the live learner would on a new part.
@@ -210,6 +218,7 @@ def test_checkpoint_decisions_leave_the_memory_alone_and_are_the_learners(tmp_pa
     assert seen["counts"]["hypotheses"] > 0  # there was something to leave alone
     assert seen["unchanged"] == (True, True)
     assert seen["result"]["memory_unchanged"] and seen["result"]["n"] == 3
+    assert seen["kept"] == (3, 0, 0.0, True, True)
     assert seen["same"]
     # The arrival views were captured with camera 1's series and reached the descriptor: the
     # top face (camera 1) and the face lying down (the camera below the belt) at least.

@@ -50,6 +50,7 @@ __all__ = [
     "EVAL_STREAM",
     "Checkpoints",
     "RotationScore",
+    "Sighting",
     "TestArrival",
     "average_curves",
     "bound_for",
@@ -59,6 +60,7 @@ __all__ = [
     "identifiability",
     "parts_to_accuracy",
     "score_rotation",
+    "show_and_observe",
 ]
 
 EVAL_STREAM = 2  # the test arrivals' random stream: np.random.default_rng([seed, EVAL_STREAM])
@@ -215,9 +217,38 @@ def _part_class(part_type: str) -> str:
     return part_type.split(".")[0]
 
 
-def evaluate_checkpoint(run, arrivals: Sequence[TestArrival], learning: str, parts: int
-                        ) -> dict:  # fmt: skip
+class Sighting(NamedTuple):
+    """One test arrival as the cell saw it: perception's observation of camera 1's series
+    and the arrival views (``None``: perception found no part), the true resting pose
+    (scoring only) and where the target face lay (scoring only)."""
+
+    observation: Any
+    quat_rest_xyzw: Any
+    target_at_arrival: str
+
+
+def show_and_observe(run, arrival: TestArrival) -> Sighting:
+    """Show ``arrival`` to the input station's cameras and observe it."""
+    from perception.exceptions import PerceptionError
+
+    capture, quat_rest = _show_test_part(run, arrival)
+    try:
+        observation = run.perception.observe(capture.frames, views=capture.views)
+    except PerceptionError:
+        observation = None
+    side = arrival_target_side(run.metas[arrival.part_type], quat_rest)
+    return Sighting(observation, quat_rest, side)
+
+
+def evaluate_checkpoint(run, arrivals: Sequence[TestArrival], learning: str, parts: int,
+                        sightings: dict[int, Sighting] | None = None) -> dict:  # fmt: skip
     """Decide on every test arrival with a snapshot of the memory; score each decision.
+
+    ``sightings`` (index -> :class:`Sighting`) keeps each arrival as first shown: a repeat's
+    checkpoints then decide on the same frames, so only the memory differs between them (and
+    a checkpoint costs the decisions, not the renders). Perception keeps nothing between
+    observations but the empty-scene backgrounds, so a kept sighting is what showing the
+    arrival again would give, up to render noise.
 
     Returns:
         ``{"parts", "accuracy", "by_class", "n", "errors", "recognition_failures",
@@ -226,10 +257,9 @@ def evaluate_checkpoint(run, arrivals: Sequence[TestArrival], learning: str, par
         ``no_decision``: the learner had none; ``face``: the target face does not come up;
         ``yaw``: it comes up turned); ``arrivals`` has one ``{"index", "part", "face_down",
         "target_at_arrival", "right", "decided_type", "source"}`` per test arrival (the
-        last two where there was a decision).
+        last two where there was a decision); ``shown``: arrivals rendered and observed
+        for this checkpoint (the others came from ``sightings``).
     """
-    from perception.exceptions import PerceptionError
-
     t0, sim0 = time.perf_counter(), run.world.sim_time
     before = live_digest(run.learner)
     right: list[bool] = []
@@ -238,19 +268,22 @@ def evaluate_checkpoint(run, arrivals: Sequence[TestArrival], learning: str, par
     failures = FailureTally()
     type_right = []
     seen: list[dict] = []  # per arrival, for what memory adds (cell.experiments.memory_gain)
+    shown = 0
     with snapshot_learner(run, learning) as learner:
         for index, arrival in enumerate(arrivals):
-            capture, quat_rest = _show_test_part(run, arrival)
+            sighting = None if sightings is None else sightings.get(index)
+            if sighting is None:
+                sighting = show_and_observe(run, arrival)
+                shown += 1
+                if sightings is not None:
+                    sightings[index] = sighting
+            observation, quat_rest = sighting.observation, sighting.quat_rest_xyzw
             ok = False
             row = {"index": index, "part": arrival.part_type, "face_down": arrival.face_down,
-                   "target_at_arrival": arrival_target_side(run.metas[arrival.part_type],
-                                                            quat_rest)}  # fmt: skip
-            try:
-                observation = run.perception.observe(capture.frames, views=capture.views)
-            except PerceptionError:
+                   "target_at_arrival": sighting.target_at_arrival}  # fmt: skip
+            if observation is None:
                 errors["not_seen"] += 1
                 failures.add(arrival.part_type, arrival.face_down, "not_seen")
-                observation = None
             decision = learner.decide(observation) if observation is not None else None
             if observation is not None and decision is None:
                 errors["no_decision"] += 1
@@ -289,6 +322,7 @@ def evaluate_checkpoint(run, arrivals: Sequence[TestArrival], learning: str, par
         "part_type_right": float(np.mean(type_right)) if type_right else None,
         "memory_unchanged": before == after,
         "arrivals": seen,
+        "shown": shown,
         "wall_s": time.perf_counter() - t0,
         "sim_s": run.world.sim_time - sim0,
     }
@@ -317,6 +351,9 @@ class Checkpoints:
         self.total = int(total)
         self.learning = learning
         self.results: list[dict] = []
+        # Each test arrival as first shown (evaluate_checkpoint): every checkpoint of the
+        # repeat decides on the same frames.
+        self.sightings: dict[int, Sighting] = {}
 
     def due(self, parts_done: int) -> bool:
         done = {r["parts"] for r in self.results}
@@ -324,7 +361,8 @@ class Checkpoints:
 
     def __call__(self, run, parts_done: int) -> None:
         if self.arrivals and self.due(parts_done):
-            self.results.append(evaluate_checkpoint(run, self.arrivals, self.learning, parts_done))
+            self.results.append(evaluate_checkpoint(run, self.arrivals, self.learning, parts_done,
+                                                    self.sightings))  # fmt: skip
 
 
 # ---------------------------------------------------------------------- curves
