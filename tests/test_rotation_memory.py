@@ -224,3 +224,28 @@ def test_kill_9_mid_cycle_loses_only_that_cycle(tmp_path):
     with m.transaction():
         m.add_face("test", DESC)
     assert len(m.faces()) == 4
+
+
+def test_faces_read_once_per_change_and_every_change_is_seen(tmp_path):
+    # faces() keeps what it read until the file changes: its own writes, a rollback, and a
+    # commit by another connection (another process sharing the memory) are all seen.
+    m = RotationMemory(tmp_path / "m.sqlite")
+    with m.transaction():
+        a = m.add_face("mln", {"k": 1})
+    assert [f.id for f in m.faces("mln")] == [a]
+    assert m.faces("mln") == m.faces("mln")
+    with m.transaction():
+        m.touch(a)
+    assert m.faces("mln")[0].seen == 1
+    with pytest.raises(RuntimeError), m.transaction():
+        m.add_face("mln", {"k": 2})
+        assert len(m.faces("mln")) == 2  # read inside the transaction
+        raise RuntimeError("abort")
+    assert [f.id for f in m.faces("mln")] == [a]  # the rolled-back row is gone
+    other = RotationMemory(tmp_path / "m.sqlite")
+    with other.transaction():
+        b = other.add_face("mln", {"k": 3})
+    other.close()
+    assert [f.id for f in m.faces("mln")] == [a, b]
+    assert [f.id for f in m.faces()] == [a, b]
+    m.close()

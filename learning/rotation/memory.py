@@ -163,6 +163,7 @@ class RotationMemory:
         self.merge_deg = float(merge_deg)
         self.path = Path(path)
         self._in_transaction = False
+        self._faces_read: dict = {}  # describer -> ((changes, data_version), faces): faces()
         fresh = not self.path.exists() or self.path.stat().st_size == 0
         if not fresh:
             self._check_magic()
@@ -266,6 +267,7 @@ class RotationMemory:
             yield self
         except BaseException:
             self.db.execute("ROLLBACK")
+            self._faces_read.clear()  # it may hold rows read inside the transaction
             raise
         else:
             self.db.execute("COMMIT")
@@ -280,7 +282,21 @@ class RotationMemory:
     # ------------------------------------------------------------------ reading
 
     def faces(self, describer: str | None = None) -> list[FaceRecord]:
-        """Every stored face (of one describer when given), in insertion order."""
+        """Every stored face (of one describer when given), in insertion order.
+
+        Read once per change of the file: a decision asks for them several times, and parsing
+        every descriptor's JSON again took about a third of it (100 faces). The cache is keyed
+        by this connection's row changes and SQLite's ``data_version`` (another connection's
+        commits), so a write by anyone is seen."""
+        version = (self.db.total_changes, self.db.execute("PRAGMA data_version").fetchone()[0])
+        hit = self._faces_read.get(describer)
+        if hit is not None and hit[0] == version:
+            return list(hit[1])
+        out = self._read_faces(describer)
+        self._faces_read[describer] = (version, out)
+        return list(out)
+
+    def _read_faces(self, describer: str | None) -> list[FaceRecord]:
         sql = (
             "SELECT f.id, f.describer, f.descriptor, o.part_type, f.evidence, f.seen FROM faces f "
             "LEFT JOIN objects o ON o.id = f.object_id"

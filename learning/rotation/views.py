@@ -278,6 +278,7 @@ class FaceModels:
         self._shortlist: tuple | None = None
         self._by_goal: tuple | None = None  # (box, {goal key: seen faces and signature score})
         self._sets: dict[int, tuple] = {}  # id(part) -> (part, its faces as ColourSets, placeless)
+        self._directions: dict[int, tuple] = {}  # id(signature) -> (it, its face directions)
 
     def to_json(self) -> dict:
         return {"parts": self.parts}
@@ -339,6 +340,7 @@ class FaceModels:
                 if f.px >= MIN_FACE_PX and f.colours]  # fmt: skip
         live = {id(p) for p in self.parts}
         self._sets = {k: v for k, v in self._sets.items() if k in live}
+        self._directions = {}
         scored: dict[str, list[tuple[float, int]]] = {}
         for k in range(len(self.parts)):
             sig = self._placeless(k)
@@ -413,19 +415,33 @@ def _box_base_colour(box: BoxViews, models: FaceModels):
     return cache["base"]
 
 
-def _predicted_agreement(colours: ColourSet, g: np.ndarray, sig, base) -> float | None:
+def _predicted_agreement(colours: ColourSet, g: np.ndarray, sig, base,
+                         dots: np.ndarray | None = None) -> float | None:  # fmt: skip
     """A seen face (colours in the goal's axes, facing ``g`` at the goal) against a signature:
     its face facing the same way, else its faces within :data:`NEAR_DIRECTION` pooled (the
-    seen colours scored against them, one way); ``None`` when none faces near ``g``."""
-    dots = [float(np.dot(gs, g)) for gs, _ in sig]
-    best = int(np.argmax(dots)) if dots else -1
-    if best < 0 or dots[best] <= NEAR_DIRECTION:
+    seen colours scored against them, one way); ``None`` when none faces near ``g``.
+    ``dots``: the signature's face directions dotted with ``g``, when the caller has them."""
+    if dots is None:
+        dots = np.array([float(np.dot(gs, g)) for gs, _ in sig])
+    if not len(dots):
+        return None
+    best = int(np.argmax(dots))
+    if dots[best] <= NEAR_DIRECTION:
         return None
     if dots[best] > SAME_DIRECTION:
         return face_agreement(colours, sig[best][1], base)
-    near = [cols for (_, cols), d in zip(sig, dots, strict=True) if d > NEAR_DIRECTION]
+    near = [sig[i][1] for i in np.flatnonzero(dots > NEAR_DIRECTION)]
     pooled = ColourSet(*(np.concatenate([getattr(c, f) for c in near]) for f in ColourSet._fields))
     return face_agreement(colours, pooled, base, both=False)
+
+
+def _directions(models: FaceModels, sig) -> np.ndarray:
+    """A signature's face directions at its goal, (m, 3), made once per signature."""
+    hit = models._directions.get(id(sig))
+    if hit is None or hit[0] is not sig:
+        hit = (sig, np.array([gs for gs, _ in sig], float).reshape(-1, 3))
+        models._directions[id(sig)] = hit
+    return hit[1]
 
 
 def up_face_agreement(
@@ -471,10 +487,13 @@ def view_agreement(
     seen, by_type = _seen_at(box, R, models, faces)
     if part_type not in by_type:
         best, best_n = None, 0
+        seen_g = np.array([g for _, g in seen], float).reshape(-1, 3)
         for sig in models.shortlist(box).get(part_type, ()) if len(models) else ():
             t, m = 0.0, 0
-            for colours, g in seen:
-                a = _predicted_agreement(colours, g, sig, base)
+            # Every seen face's direction against every face of the signature, at once.
+            dots = _directions(models, sig) @ seen_g.T
+            for j, (colours, g) in enumerate(seen):
+                a = _predicted_agreement(colours, g, sig, base, dots[:, j])
                 if a is not None:
                     t += 2.0 * a - 1.0
                     m += 1
