@@ -134,6 +134,9 @@ class CellConfig:
     suction: SuctionConfig = SuctionConfig()
     cycle: CycleConfig = CycleConfig()
     arrival_views: tuple[ArrivalView, ...] = ()
+    # ``[overview]`` (optional): a camera over the table between and around the stations,
+    # where a part dropped in transfer lands and neither station camera looks.
+    overview: CameraSpec | None = None
 
     def with_lighting(self, mode: str) -> CellConfig:
         if mode not in LIGHTING_MODES:
@@ -163,6 +166,21 @@ def _camera(f: Fields, name: str) -> CameraSpec:
         near=f.number("near", positive=True),
         far=f.number("far", positive=True),
     )
+
+
+CAMERA_KEYS = ("eye_xyz", "target_xyz", "up_xyz", "fov_deg", "width", "height", "near", "far")
+
+
+def _overview(top: Fields) -> CameraSpec | None:
+    """The optional ``[overview]`` camera (``None`` when the section is absent)."""
+    if not top.has("overview"):
+        return None
+    f = top.sub("overview")
+    f.unknown_keys(CAMERA_KEYS)
+    spec = _camera(f, "overview")
+    if not spec.near < spec.far:
+        f.fail("far", f"must be > near ({spec.near})", spec.far)
+    return spec
 
 
 VIEW_KEYS = (
@@ -204,6 +222,7 @@ def load_cell_config(path: str | Path | None = None) -> CellConfig:
         "suction",
         "cycle",
         "arrival_views",
+        "overview",
     )
     top.unknown_keys(sections)
 
@@ -292,4 +311,5 @@ def load_cell_config(path: str | Path | None = None) -> CellConfig:
         suction=suction,
         cycle=cycle,
         arrival_views=_arrival_views(top.sub("arrival_views", required=False), camera1_frames),
+        overview=_overview(top),
     )

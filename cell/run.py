@@ -301,6 +301,7 @@ class CellRun:
             resume_at=self.checkpoint.events_bytes if self.checkpoint is not None else None,
         )
         self.locator = PartLocator(self.world, config, self.perception, self.validator, recorder)
+        self.locator.fit_overview(EMPTY_FRAMES)  # the arm at home, as the station cameras'
         if faults is not None:
             self.faults: FaultInjector = faults(self)
         elif options.faults:
@@ -445,12 +446,15 @@ class CellRun:
         # it was tried (seed 3, part 0: "face normal 30 deg off the cup axis" twice).
         return self.part.grip_retries < 1
 
+    # A part only the overview camera sees lies off the stations: the reject bins it.
     def dropped_part_visible(self) -> bool:
-        return self.locator.find() is not None and self.part.recoveries < 2
+        return self.locator.find_at_station() is not None and self.part.recoveries < 2
 
     def part_visible(self) -> bool:
         return (
-            self.part is not None and self.part.recoveries < 2 and self.locator.find() is not None
+            self.part is not None
+            and self.part.recoveries < 2
+            and self.locator.find_at_station() is not None
         )
 
     def attempts_left(self) -> bool:

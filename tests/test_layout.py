@@ -120,3 +120,45 @@ def test_bad_arrival_view_names_the_field(tmp_path, old, new, field):
     with pytest.raises(CellConfigError) as info:
         load_cell_config(_write(tmp_path, text))
     assert info.value.field == field
+
+
+def _without_overview(text: str) -> str:
+    kept, skipping = [], False
+    for line in text.splitlines():
+        if line.startswith("["):
+            skipping = line == "[overview]"
+        if not skipping:
+            kept.append(line)
+    return "\n".join(kept) + "\n"
+
+
+def test_the_overview_camera_is_optional_and_looks_down_at_the_table(tmp_path):
+    spec = load_cell_config().overview
+    assert spec is not None and spec.name == "overview"
+    assert spec.T_world_camera[2, 2] < -0.99
+    text = _without_overview(DEFAULT_CELL_CONFIG.read_text())
+    assert "[overview]" not in text
+    assert load_cell_config(_write(tmp_path, text)).overview is None
+
+
+@pytest.mark.parametrize(
+    "old, new, field",
+    [
+        ("width = 200", "width = 8", "overview.width"),
+        ("width = 200", 'width = "wide"', "overview.width"),
+        ("far = 2.0", "far = 0.4", "overview.far"),
+        ("far = 2.0", "far = 2.0\nzoom = 2", "overview.zoom"),
+        ("fov_deg = 26.0\n", "", "overview.fov_deg"),
+    ],
+)
+def test_bad_overview_names_the_field(tmp_path, old, new, field):
+    text = DEFAULT_CELL_CONFIG.read_text()
+    start = text.index("[overview]")
+    end = text.index("[lighting]")
+    section = text[start:end]
+    assert old in section
+    text = text[:start] + section.replace(old, new) + text[end:]
+    with pytest.raises(CellConfigError) as info:
+        load_cell_config(_write(tmp_path, text))
+    assert info.value.field == field
+    assert str(tmp_path) in str(info.value)

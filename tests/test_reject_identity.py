@@ -44,8 +44,11 @@ def test_a_part_far_from_where_it_was_last_known_or_of_another_size_is_not_it():
 
 def _locator(seen):
     """A locator over fake cameras: ``seen`` maps each camera to the part it would report."""
-    config = SimpleNamespace(camera1=SimpleNamespace(name="camera1"),
-                             camera2=SimpleNamespace(name="camera2"))  # fmt: skip
+    config = SimpleNamespace(
+        camera1=SimpleNamespace(name="camera1"),
+        camera2=SimpleNamespace(name="camera2"),
+        reject_bin=SimpleNamespace(xy=(0, 0.4), size_xyz=(0.2, 0.2, 0.08)),
+    )
     world = SimpleNamespace(steps=0, render=lambda spec: spec.name)
 
     class Perception:
@@ -99,7 +102,8 @@ def test_the_reject_never_bins_another_part_in_place_of_the_one_meant():
     model = SimpleNamespace(q_min=-np.ones(2), q_max=np.ones(2), q_home=q)
     planner, rec = _Planner(), _Recorder()
     config = SimpleNamespace(
-        input_xy=(0.45, -0.3), reject_bin=SimpleNamespace(xy=(0, 0.4), drop_height=0.1)
+        input_xy=(0.45, -0.3),
+        reject_bin=SimpleNamespace(xy=(0, 0.4), size_xyz=(0.2, 0.2, 0.08), drop_height=0.1),
     )
     ex = PlannedMotionExecutor(world, config, model, None,
                                planner, None, None, locator, rec)  # fmt: skip
@@ -113,6 +117,60 @@ def test_the_reject_never_bins_another_part_in_place_of_the_one_meant():
     # The other part is only ever tried as debris (for the bin), on its own record.
     assert planner.rejects and all(e is debris for e in planner.rejects)
     assert [k for k, _ in rec.events][-1] == "debris_binned"
+
+
+def _executor(locator):
+    q = np.zeros(2)
+    world = SimpleNamespace(joint_state=lambda: SimpleNamespace(q=q), belt_position=1.0,
+                            belt_length=1.0, steps=0, render=lambda spec: spec.name)  # fmt: skip
+    model = SimpleNamespace(q_min=-np.ones(2), q_max=np.ones(2), q_home=q)
+    planner, rec = _Planner(), _Recorder()
+    config = SimpleNamespace(
+        input_xy=(0.45, -0.3),
+        reject_bin=SimpleNamespace(xy=(0, 0.4), size_xyz=(0.2, 0.2, 0.08), drop_height=0.1),
+    )
+    ex = PlannedMotionExecutor(world, config, model, None,
+                               planner, None, None, locator, rec)  # fmt: skip
+    return ex, planner, rec
+
+
+def test_a_part_the_overview_sees_in_the_bin_is_not_picked_again():
+    in_bin = _estimate(0.02, 0.43)
+    locator, _ = _locator({"overview": in_bin})
+    locator.overview = SimpleNamespace(frame=lambda: "overview")
+    ex, planner, rec = _executor(locator)
+    part = PartContext(7, observation=object(), estimate=_estimate(0.45, -0.30))
+    locator.note((0.0, 0.4), DROP_TOL_M, in_bin.extents_xyz)  # let go over the bin
+    outcome = ex.remove(part, "reject")
+    assert outcome.into_bin and outcome.seen_by == "overview" and not outcome.left_in_view
+    assert [k for k, _ in rec.events] == ["part_in_bin"]
+    assert not planner.rejects  # nothing is picked out of the bin
+    # Seen by the overview beside the bin: it is picked (the reject plan), not taken as binned.
+    locator, _ = _locator({"overview": _estimate(0.02, 0.25)})
+    locator.overview = SimpleNamespace(frame=lambda: "overview")
+    ex, planner, rec = _executor(locator)
+    locator.note((0.0, 0.4), DROP_TOL_M, in_bin.extents_xyz)
+    outcome = ex.remove(part, "reject")
+    assert not outcome.into_bin and planner.rejects
+    assert "part_in_bin" not in [k for k, _ in rec.events]
+    # Only the station cameras' parts are perceived and picked again by the cycle.
+    assert locator.find() is not None and locator.find_at_station() is None
+
+
+def test_a_part_let_go_over_the_bin_and_seen_nowhere_is_said_to_be_there():
+    locator, _ = _locator({})
+    ex, _, rec = _executor(locator)
+    part = PartContext(7, observation=object(), estimate=_estimate(0.45, -0.30))
+    locator.note((0.01, 0.41), DROP_TOL_M)
+    ex.remove(part, "reject")
+    missing = dict(rec.events)["part_not_found"]
+    assert "over the reject bin" in missing["reason"], missing
+    locator.note((0.45, -0.30), DROP_TOL_M)
+    ex, _, rec = _executor(locator)
+    ex.remove(part, "reject")
+    assert dict(rec.events)["part_not_found"]["reason"] == (
+        "no camera sees the part where it was lost"
+    )
 
 
 class _LateDrop(NullFaultInjector):

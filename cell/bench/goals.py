@@ -323,7 +323,7 @@ class GoalsBench:
                     on_recover(env, part)
                 # The cycle's table: the part is looked for afresh and re-planned from where
                 # it lies (recover -> perceive), up to the cycle's two recoveries.
-                found = run.locator.find()
+                found = run.locator.find_at_station()
                 if found is None:
                     reasons.append("no camera sees the part")
                     break

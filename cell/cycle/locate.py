@@ -1,8 +1,10 @@
-"""Finding the part by vision alone: camera 2, then camera 1; and re-learning a changed view.
+"""Finding the part by vision alone: camera 2, then camera 1, then the overview camera (when the
+layout has one); and re-learning a changed view.
 
 Where it sits: the phases ask a :class:`PartLocator` where a part is after it fell, was knocked
 or a regrasp failed (no ground truth: the cameras' frames through the perception service), and
-whether camera 2 sees it on the pedestal.
+whether camera 2 sees it on the pedestal. A part only the overview camera sees lies off the
+stations (it is binned by the reject, :mod:`cell.cycle.removal`), or in the bin already.
 """
 
 from __future__ import annotations
@@ -11,12 +13,13 @@ from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ["DROP_TOL_M", "SEEN_TOL_M", "LastKnown", "PartLocator", "expected_yaw"]
+__all__ = ["DROP_TOL_M", "SEEN_TOL_M", "STATIONS", "LastKnown", "PartLocator", "expected_yaw"]
 
 SEEN_TOL_M = 0.10  # [m] a part seen at rest (or knocked by a failed pick) lies this near
 DROP_TOL_M = 0.30  # [m] a part let go of in the air lands (and rolls) this near the drop
 SIZE_TOL = 0.35  # relative, plus SIZE_TOL_M: a camera's measured extents of one part agree
 SIZE_TOL_M = 0.006  # [m]
+STATIONS = ("camera1", "camera2")  # the cameras whose part the cycle picks and perceives again
 
 
 class LastKnown(NamedTuple):
@@ -82,6 +85,16 @@ class PartLocator:
         self.last_known: LastKnown | None = None
         # ``(camera, estimate)`` of each other part the last search passed over.
         self.passed_over: list = []
+        self.overview = None
+        if getattr(config, "overview", None) is not None:
+            from cell.cycle.overview import OverviewCamera
+
+            self.overview = OverviewCamera(world, config.overview, perception, config.conveyor)
+
+    def fit_overview(self, frames: int = 4) -> None:
+        """Learn the overview camera's empty scene (the arm at home); none without one."""
+        if self.overview is not None:
+            self.overview.fit(frames)
 
     def note(self, xy, tol_m: float, extents_xyz=None) -> None:
         """The part in process is now known to lie within ``tol_m`` of ``xy`` [m]; its
@@ -114,13 +127,33 @@ class PartLocator:
         self._found = self._search()
         return self._found
 
+    def find_at_station(self):
+        """:meth:`find`'s part when a station camera (camera 1 or 2) sees it, else ``None``."""
+        found = self.find()
+        return found if found is not None and found[0] in STATIONS else None
+
+    def in_bin(self, xy) -> bool:
+        """``xy`` [m, world] lies within the reject bin's footprint."""
+        b = self.config.reject_bin
+        off = np.asarray(xy, float)[:2] - np.asarray(b.xy, float)
+        return bool(np.all(np.abs(off) < 0.5 * np.asarray(b.size_xyz[:2], float)))
+
+    def _frames(self):
+        """``(camera, frame)`` of each camera in search order, rendered only when asked for:
+        the overview's (about 0.1 s) only where both station cameras found nothing."""
+        yield "camera2", self.world.render(self.config.camera2)
+        yield "camera1", self.world.render(self.config.camera1)
+        if self.overview is not None:
+            frame = self.overview.frame()
+            if frame is not None:
+                yield "overview", frame
+
     def _search(self):
         """The first camera's part that matches :attr:`last_known`; another part seen (one
         the cell lost before) is passed over with a ``wrong_part_seen`` event."""
         from perception.exceptions import PerceptionError
 
-        for name, spec in (("camera2", self.config.camera2), ("camera1", self.config.camera1)):
-            frame = self.world.render(spec)
+        for name, frame in self._frames():
             try:
                 estimate = self.perception.locate(name, frame)
             except PerceptionError:
@@ -181,4 +214,9 @@ class PartLocator:
                     for view in self.config.arrival_views:
                         frames = [self.world.render_view(view) for _ in range(3)]
                         self.perception.fit_background(view.spec.name, frames)
+        if self.overview is not None:
+            frame = self.overview.frame()
+            if frame is not None and self.locate("overview", frame) is not None:
+                self.overview.refit()
+                self.recorder.event("background_refit", camera="overview")
         self._found_at = -1

@@ -14,6 +14,7 @@ import numpy as np
 
 from cell.cycle.context import PartContext, Where
 from cell.cycle.locate import DROP_TOL_M, SEEN_TOL_M
+from cell.cycle.overview import NAME as OVERVIEW
 from cell.cycle.ports import MotionStatus, RemoveOutcome
 
 if TYPE_CHECKING:
@@ -119,8 +120,20 @@ class RemovalMotions:
         known = self.locator.last_known
         if found is None and known is not None:
             # Lost honestly: where it was lost, and that no camera sees it there.
-            self.recorder.event("part_not_found", xy=known.xy, tol_m=known.tol_m,
-                                reason="no camera sees the part where it was lost")  # fmt: skip
+            why = "no camera sees the part where it was lost"
+            if self.locator.in_bin(known.xy):
+                # Let go over the bin (a recovery carried it there): not lost in the cell.
+                why = "let go over the reject bin; no camera sees it (in the bin, or beside it)"
+            self.recorder.event("part_not_found", xy=known.xy, tol_m=known.tol_m, reason=why)
+        if (
+            found is not None
+            and found[0] == OVERVIEW
+            and self.locator.in_bin(found[2].T_world_part[:2, 3])
+        ):
+            # The overview camera sees it in the bin already (let go over it): nothing to move.
+            where = found[0]
+            self.recorder.event("part_in_bin", camera=where, xyz=found[2].T_world_part[:3, 3])
+            done, found = True, None
         if found is not None:
             where, frame, estimate = found
             outcome = self._drop_to_bin(part, estimate)

@@ -80,7 +80,7 @@ def on_perceive(env: CycleEnv, part: PartContext) -> str:
     # The part fell, was knocked or a regrasp failed: camera 1's part frame is lost, so it is
     # seen afresh where it lies, as a new observation (the learner gets no verdict about the
     # old frame's hypotheses from this part any more).
-    found = env.locator.find()
+    found = env.locator.find_at_station()
     if found is None:
         why = "no camera sees the part"
         known = env.locator.last_known
