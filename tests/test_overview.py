@@ -4,7 +4,6 @@ in the bin is not picked again."""
 
 import json
 
-
 from cell.cycle.ports import NullFaultInjector
 
 
