@@ -103,6 +103,9 @@ def test_the_reject_never_bins_another_part_in_place_of_the_one_meant():
     planner, rec = _Planner(), _Recorder()
     config = SimpleNamespace(
         input_xy=(0.45, -0.3),
+        arm=SimpleNamespace(tool="suction"),
+        suction=SimpleNamespace(radius=0.012),
+        place=SimpleNamespace(xy=(0.35, 0.20)),
         reject_bin=SimpleNamespace(xy=(0, 0.4), size_xyz=(0.2, 0.2, 0.08), drop_height=0.1),
     )
     ex = PlannedMotionExecutor(world, config, model, None,
@@ -115,7 +118,12 @@ def test_the_reject_never_bins_another_part_in_place_of_the_one_meant():
     assert "wrong_part_seen" in [k for k, _ in locator.recorder.events]
     assert [k for k, _ in rec.events][0] == "part_not_found"
     # The other part is only ever tried as debris (for the bin), on its own record.
-    assert planner.rejects and all(e is debris for e in planner.rejects)
+    # (as itself, or its box cut for a grasp off its top's centre: on its footprint)
+    xy = debris.T_world_part[:2, 3]
+    assert planner.rejects and all(
+        e is debris or np.hypot(*(e.T_world_part[:2, 3] - xy)) < 0.03 for e in planner.rejects
+    )
+    assert any(e is debris for e in planner.rejects)
     assert [k for k, _ in rec.events][-1] == "debris_binned"
 
 
@@ -127,6 +135,9 @@ def _executor(locator):
     planner, rec = _Planner(), _Recorder()
     config = SimpleNamespace(
         input_xy=(0.45, -0.3),
+        arm=SimpleNamespace(tool="suction"),
+        suction=SimpleNamespace(radius=0.012),
+        place=SimpleNamespace(xy=(0.35, 0.20)),
         reject_bin=SimpleNamespace(xy=(0, 0.4), size_xyz=(0.2, 0.2, 0.08), drop_height=0.1),
     )
     ex = PlannedMotionExecutor(world, config, model, None,

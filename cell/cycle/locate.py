@@ -16,7 +16,9 @@ import numpy as np
 __all__ = ["DROP_TOL_M", "SEEN_TOL_M", "STATIONS", "LastKnown", "PartLocator", "expected_yaw"]
 
 SEEN_TOL_M = 0.10  # [m] a part seen at rest (or knocked by a failed pick) lies this near
-DROP_TOL_M = 0.30  # [m] a part let go of in the air lands (and rolls) this near the drop
+# [m] a part let go of in the air lands (and rolls) this near the drop: the overview camera saw
+# one dropped mid-transfer 0.37 m from where it fell (soak seed 0, part 26)
+DROP_TOL_M = 0.45
 SIZE_TOL = 0.35  # relative, plus SIZE_TOL_M: a camera's measured extents of one part agree
 SIZE_TOL_M = 0.006  # [m]
 STATIONS = ("camera1", "camera2")  # the cameras whose part the cycle picks and perceives again

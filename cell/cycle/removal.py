@@ -29,6 +29,9 @@ WIDER_GRASPS = (
 )
 STATION_RADIUS_M = 0.06  # [m] how near a station's centre the tool counts as over it
 BIN_TOOL_CLEARANCE_M = 0.12  # [m] the tool above the bin's drop height (the part hangs below)
+# An off-centre reject grasp's cup may reach this share of its radius past the face's edge: the
+# rest of its lip seals on the face (the cup's seal is the lip's contact, cell/tool.py).
+CUP_OVERHANG = 0.25
 
 
 class RemovalMotions:
@@ -66,7 +69,66 @@ class RemovalMotions:
                 if wider or shape:
                     self.recorder.event("reject_wider_grasp", options=wider, hull=bool(shape))
                 return plan
+        if self.config.arm.tool == "suction":
+            plan = self._plan_off_centre(part, estimate, tried)
+            if plan is not None:
+                return plan
         self.recorder.event("reject_infeasible", reasons=tried)
+        return None
+
+    def _plan_off_centre(self, part: PartContext, estimate, tried: dict):
+        """The reject plan with the cup off the centre of the part's top face, or ``None``.
+
+        A part lying against the pedestal: every roll of a centred grasp puts the hand on the
+        pedestal. The cup goes to a point of the top face away from it instead: the planner
+        is given the part's box cut on the pedestal's side (same top, same orientation), whose
+        top centre is that point; the cup's lip still lies on the real face (at most
+        :data:`CUP_OVERHANG` of its radius past the face's edge). The directions along the
+        box's level axes are tried farthest from the pedestal first, then the nearer offset
+        before the farther. A lying prism's top is a band along its axis (x): only that axis.
+        """
+        from dataclasses import replace
+
+        from kinematics.exceptions import KinematicsError, NoFeasiblePlanError
+        from kinematics.reorient import PartBox
+
+        b = self.config.reject_bin
+        R = np.asarray(estimate.T_world_part[:3, :3], float)
+        e = np.asarray(estimate.extents_xyz, float)
+        centre = np.asarray(estimate.T_world_part[:3, 3], float)
+        cup_r = self.config.suction.radius
+        lying_prism = getattr(estimate, "prism_sides", None) is not None and not getattr(
+            estimate, "prism_standing", None
+        )
+        axes = [a for a in range(3) if abs(R[2, a]) < 0.5 and (a == 0 or not lying_prism)]
+        away = centre[:2] - np.asarray(self.config.place.xy, float)
+        away = away / max(float(np.linalg.norm(away)), 1e-9)
+        moves = sorted(((a, s) for a in axes for s in (1.0, -1.0)),
+                       key=lambda m: -m[1] * float(R[:2, m[0]] @ away))  # fmt: skip
+        for a, sign in moves:
+            most = 0.5 * e[a] - (1.0 - CUP_OVERHANG) * cup_r  # [m] the cup's centre off centre
+            for offset in (0.5 * most, most):
+                if offset < 0.002:
+                    continue
+                T = np.array(estimate.T_world_part, float)
+                T[:3, 3] = centre + sign * offset * R[:, a]
+                cut = e.copy()
+                cut[a] = e[a] - 2.0 * offset  # the cut box's top centre is the cup's point
+                label = f"off-centre {'+-'[sign < 0]}{'xyz'[a]} {1000 * offset:.0f} mm"
+                for wider in ({}, WIDER_GRASPS[0]):
+                    options = replace(self.planner.options, **wider) if wider else None
+                    try:
+                        plan = self.planner.plan_reject(
+                            PartBox(T, cut), self.q(), b.xy, b.drop_height, options=options
+                        )
+                    except KinematicsError as error:
+                        why = error.reasons if isinstance(error, NoFeasiblePlanError) else error
+                        tried[f"{label} {wider or 'planner'}"] = str(why)[:300]
+                        continue
+                    part.planning_ms.append(1000 * plan.planning_time)
+                    self.recorder.event("reject_off_centre", axis="xyz"[a], sign=sign,
+                                        offset_m=offset, options=wider)  # fmt: skip
+                    return plan
         return None
 
     def _drop_to_bin(self, part: PartContext, estimate) -> ExecOutcome | None:
@@ -151,9 +213,12 @@ class RemovalMotions:
 
     def _bin_debris(self, part: PartContext) -> None:
         """A part lost before that the search passed over in camera 2's view (beside the
-        pedestal) goes into the bin too: left there, camera 2 would keep finding it."""
+        pedestal) or the overview's (on the table) goes into the bin too: left there, the
+        camera would keep finding it. One the overview sees in the bin already stays there."""
         for name, estimate in list(self.locator.passed_over):
-            if name != "camera2":
+            if name not in ("camera2", OVERVIEW) or self.locator.in_bin(
+                estimate.T_world_part[:2, 3]
+            ):
                 continue
             outcome = self._drop_to_bin(part, estimate)
             status = None if outcome is None else outcome.status
