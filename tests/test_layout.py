@@ -135,7 +135,7 @@ def _without_overview(text: str) -> str:
 def test_the_overview_camera_is_optional_and_looks_down_at_the_table(tmp_path):
     spec = load_cell_config().overview
     assert spec is not None and spec.name == "overview"
-    assert spec.T_world_camera[2, 2] < -0.99
+    assert spec.T_world_camera[2, 2] < -0.8  # it looks down, from the side away from the arm
     text = _without_overview(DEFAULT_CELL_CONFIG.read_text())
     assert "[overview]" not in text
     assert load_cell_config(_write(tmp_path, text)).overview is None
@@ -148,7 +148,7 @@ def test_the_overview_camera_is_optional_and_looks_down_at_the_table(tmp_path):
         ("width = 200", 'width = "wide"', "overview.width"),
         ("far = 2.0", "far = 0.4", "overview.far"),
         ("far = 2.0", "far = 2.0\nzoom = 2", "overview.zoom"),
-        ("fov_deg = 26.0\n", "", "overview.fov_deg"),
+        ("fov_deg = 30.0\n", "", "overview.fov_deg"),
     ],
 )
 def test_bad_overview_names_the_field(tmp_path, old, new, field):

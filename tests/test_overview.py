@@ -25,7 +25,7 @@ def _events(folder):
     return [json.loads(line) for line in (folder / "events.jsonl").read_text().splitlines()]
 
 
-def _run(tmp_path, config, faults, seed=3):
+def _run(tmp_path, config, faults, seed=1):
     from cell.run import CellRun, RunOptions
 
     run = CellRun(config, RunOptions(out=tmp_path, parts=1, seed=seed), faults=faults)

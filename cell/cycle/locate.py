@@ -155,6 +155,7 @@ class PartLocator:
         the cell lost before) is passed over with a ``wrong_part_seen`` event."""
         from perception.exceptions import PerceptionError
 
+        clipped = None
         for name, frame in self._frames():
             try:
                 estimate = self.perception.locate(name, frame)
@@ -166,8 +167,13 @@ class PartLocator:
                                     xyz=estimate.T_world_part[:3, 3])  # fmt: skip
                 self.passed_over.append((name, estimate))
                 continue
+            if name in STATIONS and getattr(estimate, "clipped", False) and clipped is None:
+                # Only part of it is in this view (it touches the border: a sliver a grasp
+                # misses, soak seed 1, part 84); the overview may see it whole.
+                clipped = (name, frame, estimate)
+                continue
             return name, frame, estimate
-        return None
+        return clipped
 
     def locate(self, camera: str, frame, R_world_part_expected=None):
         """The perception's estimate of the part in ``frame``, or ``None``.

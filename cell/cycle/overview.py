@@ -4,12 +4,12 @@ Where it sits: :class:`cell.cycle.locate.PartLocator` asks it for a part only wh
 camera 1 did not find it (a part dropped in transfer lands where neither station camera looks).
 Its empty scene is learned at start-up, with the arm at home, like the station cameras'.
 
-The arm at home stands in its view. Its empty scene is learned with it there, but the arm never
-stops on exactly the same pixels, and the silhouette's edge pixels then stand out of the empty
-scene like a part. So the camera looks at the table only: pixels whose empty scene lies higher
-than :data:`TOP_Z_M` above the table (the arm), and :data:`MARGIN_PX` around them, are outside
-its region of interest (their depth is blanked, NaN, before perception sees the frame). With the
-arm away from home it sees the arm itself, so it is not asked then.
+The arm at home may stand in its view. Its empty scene is learned with it there, but the arm
+never stops on exactly the same pixels, and the silhouette's edge pixels then stand out of the
+empty scene like a part. So the camera looks at the table only: pixels whose empty scene lies
+higher than :data:`TOP_Z_M` above the table (the arm), and :data:`MARGIN_PX` around them, are
+outside its region of interest (their depth is blanked, NaN, before perception sees the frame).
+With the arm away from home it would see the arm itself, so it is not asked then.
 
 The belt's slab moves between parts (it runs a transport, then wraps), and where it lies now
 the empty scene had table: a slab-high object. So points of a frame that lie in the slab's

@@ -223,6 +223,10 @@ class RemovalMotions:
             outcome = self._drop_to_bin(part, estimate)
             status = None if outcome is None else outcome.status
             self.recorder.event("debris_binned", status=status, xyz=estimate.T_world_part[:3, 3])
+            if status is MotionStatus.DONE and self.locator.overview is not None:
+                # It stays in the bin for good (the cell removes only its own part there):
+                # the overview, which sees into the bin, learns the bin with it.
+                self.locator.overview.refit()
             if status is MotionStatus.ABORTED:
                 self.tool.release()
                 self.home(label="recovery")

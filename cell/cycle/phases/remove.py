@@ -53,6 +53,9 @@ def finish_part(env: CycleEnv, part: PartContext, outcome: str) -> dict:
         )
         fallen = xyz[2] < -0.1
     record = env.recorder.part_done(part, outcome, lost=present and not in_bin)
+    if present and not in_bin:
+        # Ground truth, for the record only (where a lost part lies): nothing decides on it.
+        env.recorder.event("part_lost", truth_xyz=xyz)
     if in_bin or fallen:
         world.remove_part(part.body)
     env.motion.part_done(part)
