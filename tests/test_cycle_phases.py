@@ -382,7 +382,8 @@ def test_dead_reckoning_only_where_camera_2_sees_the_commanded_height(top_z, dea
         hints.append(R_world_part_expected)
         return measured
 
-    env.locator = _locator(locate=locate, find=lambda: ("camera2", "frame", measured))
+    seen = lambda: ("camera2", "frame", measured)  # noqa: E731
+    env.locator = _locator(locate=locate, find=seen, find_at_station=seen)
     env.perception = SimpleNamespace(observe=lambda frames, camera: fresh)
     part = _placed_part(0.02)
     assert on_perceive(env, part) == "perceived"
@@ -442,3 +443,31 @@ def test_cycle_breakdown_is_the_attempts_share_and_the_rest_is_waiting():
     # Only what moved in this attempt, by kind; the cycle's remaining seconds are waits.
     assert out == {"approach": 0.5, "return": 0.75, "transfer": 1.0, "wait": 0.25}
     assert cycle_breakdown(now, now, 0.5) == {"wait": 0.5}
+
+
+class _BinWorld:
+    """Bodies at fixed positions (the bin of ``_env`` is at (0, 0.5), 0.2 x 0.2 x 0.1 m)."""
+
+    def __init__(self, poses):
+        self.poses = dict(poses)
+        self.parts = list(self.poses)
+        self.sim_time = 0.0
+
+    def part_pose(self, body):
+        return np.asarray(self.poses[body], float), np.array([0.0, 0.0, 0.0, 1.0])
+
+    def remove_part(self, body):
+        self.parts.remove(body)
+
+
+def test_a_part_end_empties_the_bin_of_debris_binned_before():
+    env = _env(FakeMotion(remove=RemoveOutcome(True)))
+    # 1: this part, on the table (lost); 2: debris binned earlier, in the bin; 3: debris on
+    # the table; 4: above the bin, higher than its rim (not in it).
+    env.world = _BinWorld({1: (0.4, 0.0, 0.02), 2: (0.02, 0.48, 0.02), 3: (0.3, 0.2, 0.02),
+                           4: (0.0, 0.5, 0.15)})  # fmt: skip
+    assert on_reject(env, PartContext(0, body=1)) == "rejected"
+    assert env.recorder.done == [(0, "reject")]
+    assert env.world.parts == [1, 3, 4]  # only what lies in the bin (below its rim) left
+    lost = [d for k, d in env.recorder.events if k == "part_lost"]
+    assert len(lost) == 1 and np.allclose(lost[0]["truth_xyz"], env.world.poses[1])

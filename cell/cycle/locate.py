@@ -134,6 +134,17 @@ class PartLocator:
         found = self.find()
         return found if found is not None and found[0] in STATIONS else None
 
+    def overview_sighting(self):
+        """``("overview", frame, estimate)`` of the part meant, whole in the overview's view,
+        or ``None`` (no overview, the arm away from home, not seen, or another part)."""
+        frame = self.overview.frame() if self.overview is not None else None
+        estimate = None if frame is None else self.locate("overview", frame)
+        if estimate is None or getattr(estimate, "clipped", False):
+            return None
+        if self.last_known is not None and self.last_known.mismatch(estimate) is not None:
+            return None
+        return "overview", frame, estimate
+
     def in_bin(self, xy) -> bool:
         """``xy`` [m, world] lies within the reject bin's footprint."""
         b = self.config.reject_bin
@@ -155,7 +166,6 @@ class PartLocator:
         the cell lost before) is passed over with a ``wrong_part_seen`` event."""
         from perception.exceptions import PerceptionError
 
-        clipped = None
         for name, frame in self._frames():
             try:
                 estimate = self.perception.locate(name, frame)
@@ -167,13 +177,8 @@ class PartLocator:
                                     xyz=estimate.T_world_part[:3, 3])  # fmt: skip
                 self.passed_over.append((name, estimate))
                 continue
-            if name in STATIONS and getattr(estimate, "clipped", False) and clipped is None:
-                # Only part of it is in this view (it touches the border: a sliver a grasp
-                # misses, soak seed 1, part 84); the overview may see it whole.
-                clipped = (name, frame, estimate)
-                continue
             return name, frame, estimate
-        return clipped
+        return None
 
     def locate(self, camera: str, frame, R_world_part_expected=None):
         """The perception's estimate of the part in ``frame``, or ``None``.

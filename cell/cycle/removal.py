@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from cell.cycle.context import PartContext, Where
-from cell.cycle.locate import DROP_TOL_M, SEEN_TOL_M
+from cell.cycle.locate import DROP_TOL_M, SEEN_TOL_M, STATIONS
 from cell.cycle.overview import NAME as OVERVIEW
 from cell.cycle.ports import MotionStatus, RemoveOutcome
 
@@ -179,6 +179,11 @@ class RemovalMotions:
             self.world.stop_belt()
             self.world.wait(0.15)
             found = self.locator.find()
+        if found is not None and found[0] in STATIONS and getattr(found[2], "clipped", False):
+            # Only part of it lies in the station camera's view (it touches the border: a
+            # sliver a grasp misses, soak seed 1, part 84): the overview's whole view, where
+            # it has one, places the grasp.
+            found = self.locator.overview_sighting() or found
         known = self.locator.last_known
         if found is None and known is not None:
             # Lost honestly: where it was lost, and that no camera sees it there.

@@ -58,7 +58,23 @@ def finish_part(env: CycleEnv, part: PartContext, outcome: str) -> dict:
         env.recorder.event("part_lost", truth_xyz=xyz)
     if in_bin or fallen:
         world.remove_part(part.body)
+    _empty_bin(env)
     env.motion.part_done(part)
     env.locator.forget()
     env.parts_done += 1
     return record
+
+
+def _empty_bin(env: CycleEnv) -> None:
+    """Every other part in the reject bin leaves the world too: a part the cell lost earlier and
+    later binned as debris (its record was written then). Left there, binned parts pile up past
+    the bin's rim and the next part dropped on them lies above it."""
+    world, b = env.world, env.config.reject_bin
+    for body in list(world.parts):
+        xyz, _ = world.part_pose(body)
+        if (
+            abs(xyz[0] - b.xy[0]) < b.size_xyz[0] / 2
+            and abs(xyz[1] - b.xy[1]) < b.size_xyz[1] / 2
+            and xyz[2] < b.size_xyz[2]
+        ):
+            world.remove_part(body)
