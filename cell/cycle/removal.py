@@ -229,8 +229,9 @@ class RemovalMotions:
             status = None if outcome is None else outcome.status
             self.recorder.event("debris_binned", status=status, xyz=estimate.T_world_part[:3, 3])
             if status is MotionStatus.DONE and self.locator.overview is not None:
-                # It stays in the bin for good (the cell removes only its own part there):
-                # the overview, which sees into the bin, learns the bin with it.
+                # It lies in the bin until the part's end empties the bin (phases/remove.py):
+                # the overview, which sees into the bin, learns the bin with it meanwhile, or
+                # it would find that part before the one meant.
                 self.locator.overview.refit()
             if status is MotionStatus.ABORTED:
                 self.tool.release()
