@@ -13,7 +13,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from cell.cycle.context import PartContext, Where
-from cell.cycle.locate import DROP_TOL_M, SEEN_TOL_M
+from cell.cycle.locate import DROP_TOL_M, SEEN_TOL_M, STATIONS
+from cell.cycle.overview import NAME as OVERVIEW
 from cell.cycle.ports import MotionStatus, RemoveOutcome
 
 if TYPE_CHECKING:
@@ -28,6 +29,9 @@ WIDER_GRASPS = (
 )
 STATION_RADIUS_M = 0.06  # [m] how near a station's centre the tool counts as over it
 BIN_TOOL_CLEARANCE_M = 0.12  # [m] the tool above the bin's drop height (the part hangs below)
+# An off-centre reject grasp's cup may reach this share of its radius past the face's edge: the
+# rest of its lip seals on the face (the cup's seal is the lip's contact, cell/tool.py).
+CUP_OVERHANG = 0.25
 
 
 class RemovalMotions:
@@ -65,7 +69,66 @@ class RemovalMotions:
                 if wider or shape:
                     self.recorder.event("reject_wider_grasp", options=wider, hull=bool(shape))
                 return plan
+        if self.config.arm.tool == "suction":
+            plan = self._plan_off_centre(part, estimate, tried)
+            if plan is not None:
+                return plan
         self.recorder.event("reject_infeasible", reasons=tried)
+        return None
+
+    def _plan_off_centre(self, part: PartContext, estimate, tried: dict):
+        """The reject plan with the cup off the centre of the part's top face, or ``None``.
+
+        A part lying against the pedestal: every roll of a centred grasp puts the hand on the
+        pedestal. The cup goes to a point of the top face away from it instead: the planner
+        is given the part's box cut on the pedestal's side (same top, same orientation), whose
+        top centre is that point; the cup's lip still lies on the real face (at most
+        :data:`CUP_OVERHANG` of its radius past the face's edge). The directions along the
+        box's level axes are tried farthest from the pedestal first, then the nearer offset
+        before the farther. A lying prism's top is a band along its axis (x): only that axis.
+        """
+        from dataclasses import replace
+
+        from kinematics.exceptions import KinematicsError, NoFeasiblePlanError
+        from kinematics.reorient import PartBox
+
+        b = self.config.reject_bin
+        R = np.asarray(estimate.T_world_part[:3, :3], float)
+        e = np.asarray(estimate.extents_xyz, float)
+        centre = np.asarray(estimate.T_world_part[:3, 3], float)
+        cup_r = self.config.suction.radius
+        lying_prism = getattr(estimate, "prism_sides", None) is not None and not getattr(
+            estimate, "prism_standing", None
+        )
+        axes = [a for a in range(3) if abs(R[2, a]) < 0.5 and (a == 0 or not lying_prism)]
+        away = centre[:2] - np.asarray(self.config.place.xy, float)
+        away = away / max(float(np.linalg.norm(away)), 1e-9)
+        moves = sorted(((a, s) for a in axes for s in (1.0, -1.0)),
+                       key=lambda m: -m[1] * float(R[:2, m[0]] @ away))  # fmt: skip
+        for a, sign in moves:
+            most = 0.5 * e[a] - (1.0 - CUP_OVERHANG) * cup_r  # [m] the cup's centre off centre
+            for offset in (0.5 * most, most):
+                if offset < 0.002:
+                    continue
+                T = np.array(estimate.T_world_part, float)
+                T[:3, 3] = centre + sign * offset * R[:, a]
+                cut = e.copy()
+                cut[a] = e[a] - 2.0 * offset  # the cut box's top centre is the cup's point
+                label = f"off-centre {'+-'[sign < 0]}{'xyz'[a]} {1000 * offset:.0f} mm"
+                for wider in ({}, WIDER_GRASPS[0]):
+                    options = replace(self.planner.options, **wider) if wider else None
+                    try:
+                        plan = self.planner.plan_reject(
+                            PartBox(T, cut), self.q(), b.xy, b.drop_height, options=options
+                        )
+                    except KinematicsError as error:
+                        why = error.reasons if isinstance(error, NoFeasiblePlanError) else error
+                        tried[f"{label} {wider or 'planner'}"] = str(why)[:300]
+                        continue
+                    part.planning_ms.append(1000 * plan.planning_time)
+                    self.recorder.event("reject_off_centre", axis="xyz"[a], sign=sign,
+                                        offset_m=offset, options=wider)  # fmt: skip
+                    return plan
         return None
 
     def _drop_to_bin(self, part: PartContext, estimate) -> ExecOutcome | None:
@@ -116,11 +179,28 @@ class RemovalMotions:
             self.world.stop_belt()
             self.world.wait(0.15)
             found = self.locator.find()
+        if found is not None and found[0] in STATIONS and getattr(found[2], "clipped", False):
+            # Only part of it lies in the station camera's view (it touches the border: a
+            # sliver a grasp misses, soak seed 1, part 84): the overview's whole view, where
+            # it has one, places the grasp.
+            found = self.locator.overview_sighting() or found
         known = self.locator.last_known
         if found is None and known is not None:
             # Lost honestly: where it was lost, and that no camera sees it there.
-            self.recorder.event("part_not_found", xy=known.xy, tol_m=known.tol_m,
-                                reason="no camera sees the part where it was lost")  # fmt: skip
+            why = "no camera sees the part where it was lost"
+            if self.locator.in_bin(known.xy):
+                # Let go over the bin (a recovery carried it there): not lost in the cell.
+                why = "let go over the reject bin; no camera sees it (in the bin, or beside it)"
+            self.recorder.event("part_not_found", xy=known.xy, tol_m=known.tol_m, reason=why)
+        if (
+            found is not None
+            and found[0] == OVERVIEW
+            and self.locator.in_bin(found[2].T_world_part[:2, 3])
+        ):
+            # The overview camera sees it in the bin already (let go over it): nothing to move.
+            where = found[0]
+            self.recorder.event("part_in_bin", camera=where, xyz=found[2].T_world_part[:3, 3])
+            done, found = True, None
         if found is not None:
             where, frame, estimate = found
             outcome = self._drop_to_bin(part, estimate)
@@ -138,13 +218,21 @@ class RemovalMotions:
 
     def _bin_debris(self, part: PartContext) -> None:
         """A part lost before that the search passed over in camera 2's view (beside the
-        pedestal) goes into the bin too: left there, camera 2 would keep finding it."""
+        pedestal) or the overview's (on the table) goes into the bin too: left there, the
+        camera would keep finding it. One the overview sees in the bin already stays there."""
         for name, estimate in list(self.locator.passed_over):
-            if name != "camera2":
+            if name not in ("camera2", OVERVIEW) or self.locator.in_bin(
+                estimate.T_world_part[:2, 3]
+            ):
                 continue
             outcome = self._drop_to_bin(part, estimate)
             status = None if outcome is None else outcome.status
             self.recorder.event("debris_binned", status=status, xyz=estimate.T_world_part[:3, 3])
+            if status is MotionStatus.DONE and self.locator.overview is not None:
+                # It lies in the bin until the part's end empties the bin (phases/remove.py):
+                # the overview, which sees into the bin, learns the bin with it meanwhile, or
+                # it would find that part before the one meant.
+                self.locator.overview.refit()
             if status is MotionStatus.ABORTED:
                 self.tool.release()
                 self.home(label="recovery")
