@@ -371,63 +371,14 @@ class CellRun:
 
     # ------------------------------------------------------------------ set-up
     def _check_reach(self, arm_name: object) -> None:
-        """Fail at start-up where the arm cannot reach a station (``cell arm check``'s reach
-        map, each station's first reachable grasp only), not by rejecting every part.
+        from cell.run_setup import check_reach
 
-        Raises:
-            CellConfigError: Naming the arm, the stations it cannot reach and the verdict.
-        """
-        from cell.arm_check import FAIL, station_reach
-
-        t0 = time.perf_counter()
-        rows = station_reach(self.model, self.collision, self.config, first_only=True)
-        self.reach_check_s = time.perf_counter() - t0
-        failed = [row for row in rows if row.verdict == FAIL]
-        if failed:
-            stations = ", ".join(row.name.removeprefix("reach_") for row in failed)
-            verdicts = "; ".join(f"{row.name}: {row.detail}" for row in failed)
-            raise CellConfigError(
-                f"arm {self.arm.name!r} cannot reach the {stations} station"
-                f"{'s' if len(failed) > 1 else ''} of this layout ({verdicts}); "
-                "see `cell arm check`",
-                file=self.config.file,
-                field="--arm" if self.options.arm is not None else "arm.config",
-                value=str(arm_name),
-            )
+        check_reach(self, arm_name)
 
     def _fit_backgrounds(self) -> None:
-        from cell.camera import Lighting, render
-        from perception.segmentation import Background
-        from perception.validation import Validator
+        from cell.run_setup import fit_backgrounds
 
-        w = self.world
-        w.wait(0.2)
-        empty = {}
-        for name, spec in (("camera1", self.config.camera1), ("camera2", self.config.camera2)):
-            empty[name] = [w.render(spec) for _ in range(EMPTY_FRAMES)]
-            self.perception.fit_background(name, empty[name])
-        # Every arrival view is segmented against its own empty scene.
-        for view in self.config.arrival_views:
-            frames = [w.render_view(view) for _ in range(EMPTY_FRAMES)]
-            self.perception.fit_background(view.spec.name, frames)
-        empty2 = render(w.client, self.config.camera2, Lighting("controlled"))
-        # The validator keeps its own model of the empty station (any perception service may
-        # be plugged in; camera 2's verdict does not depend on it).
-        self.validator = Validator(
-            empty2,
-            Background.fit(empty["camera2"]),
-            threshold=self.config.cycle.validation_threshold,
-        )
-        from cell.services import TargetInfo
-        from perception.colour import chroma_histogram
-
-        infos = []
-        height = float(self.config.camera2.eye_xyz[2] - self.config.place.top_z)
-        for pid, meta in self.metas.items():
-            t = self.validator.add_target(pid, meta.target_image_path)
-            appearance = chroma_histogram(t.raw_rgb, t.mask)
-            infos.append(TargetInfo(pid, t.size_norm, t.yaw_rad, t.square, appearance, height))
-        self.targets_info = infos
+        fit_backgrounds(self)
 
     # ------------------------------------------------------------------ guards
 
