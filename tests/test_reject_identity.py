@@ -96,20 +96,7 @@ class _Planner:
 def test_the_reject_never_bins_another_part_in_place_of_the_one_meant():
     debris = _estimate(0.35, 0.20)
     locator, _ = _locator({"camera2": debris})
-    q = np.zeros(2)
-    world = SimpleNamespace(joint_state=lambda: SimpleNamespace(q=q), belt_position=1.0,
-                            belt_length=1.0, steps=0, render=lambda spec: spec.name)  # fmt: skip
-    model = SimpleNamespace(q_min=-np.ones(2), q_max=np.ones(2), q_home=q)
-    planner, rec = _Planner(), _Recorder()
-    config = SimpleNamespace(
-        input_xy=(0.45, -0.3),
-        arm=SimpleNamespace(tool="suction"),
-        suction=SimpleNamespace(radius=0.012),
-        place=SimpleNamespace(xy=(0.35, 0.20)),
-        reject_bin=SimpleNamespace(xy=(0, 0.4), size_xyz=(0.2, 0.2, 0.08), drop_height=0.1),
-    )
-    ex = PlannedMotionExecutor(world, config, model, None,
-                               planner, None, None, locator, rec)  # fmt: skip
+    ex, planner, rec = _executor(locator)
     part = PartContext(7, observation=object(), estimate=_estimate(0.45, -0.30))
     locator.note_estimate(part.estimate, DROP_TOL_M)
     outcome = ex.remove(part, "reject")

@@ -64,6 +64,19 @@ def taught(tmp_path_factory):
     run.close()
 
 
+def _first_decision_right(run, seed: int, index: int, part_type: str):
+    """Test arrival ``index`` of ``seed``'s set: its first candidate is of ``part_type`` and
+    right (ground truth); the candidates and which are right."""
+    from cell.experiments.recognition import draw_test_arrivals
+
+    arrival = draw_test_arrivals(run.part_types, run.metas, 100, seed)[index]
+    assert arrival.part_type == part_type
+    _, cands, right = _decide(run, arrival)
+    run.learner.learner._cycle = None
+    assert cands[0].part_type == part_type and right[0], (index, math.degrees(arrival.yaw_rad))
+    return cands, right
+
+
 def _decide(run, arrival):
     from cell.experiments.recognition import _show_test_part, score_rotation
 
@@ -82,13 +95,8 @@ def _decide(run, arrival):
 # render noise of the arrivals shown before it moves by about 3 in cost.)
 @pytest.mark.parametrize("index", [3, 48, 49])
 def test_a_taught_learner_turns_the_cap_onto_the_banded_third(taught, index):
-    from cell.experiments.recognition import draw_test_arrivals
 
-    arrival = draw_test_arrivals(taught.part_types, taught.metas, 100, 7)[index]
-    assert arrival.part_type == "WP1.5"
-    _, cands, right = _decide(taught, arrival)
-    taught.learner.learner._cycle = None
-    assert cands[0].part_type == "WP1.5" and right[0], (index, math.degrees(arrival.yaw_rad))
+    cands, right = _first_decision_right(taught, 7, index, "WP1.5")
     # The memory's recalls (carried by a yaw known to a sixth turn) do not come first wrong.
     recalled = [ok for c, ok in zip(cands, right, strict=True) if c.source == "memory"]
     assert not recalled or recalled[0] or cands[0].source != "memory"
@@ -124,13 +132,8 @@ def taught_wp34(tmp_path_factory):
 # seen under the uncontrolled light, put a third-turned cap first (both failed before).
 @pytest.mark.parametrize("index", [26, 31])
 def test_sides_that_differ_order_the_thirds(taught_wp34, index):
-    from cell.experiments.recognition import draw_test_arrivals
 
-    arrival = draw_test_arrivals(taught_wp34.part_types, taught_wp34.metas, 100, 13)[index]
-    assert arrival.part_type == "WP3.4"
-    _, cands, right = _decide(taught_wp34, arrival)
-    taught_wp34.learner.learner._cycle = None
-    assert cands[0].part_type == "WP3.4" and right[0], (index, math.degrees(arrival.yaw_rad))
+    _first_decision_right(taught_wp34, 13, index, "WP3.4")
 
 
 def test_faces_alike_reads_the_body_colour_only():
