@@ -203,3 +203,33 @@ def test_a_part_dropped_where_camera_2_sees_it_is_found_there_and_not_lost(tmp_p
     assert located and located[0]["data"]["camera"] == "camera2", after
     done = next(e["data"] for e in events if e["event"] == "part_done")
     assert not done["lost"], done
+
+
+def test_a_reject_whose_cup_misses_looks_again_and_tries_once_more():
+    from cell.cycle.motion import ExecOutcome
+    from cell.cycle.ports import MotionStatus
+
+    meant = _estimate(0.30, 0.05)
+    locator, world = _locator({"camera2": meant})
+    ex, _, rec = _executor(locator)
+    tries = []
+
+    def drop(part, estimate):
+        tries.append(estimate)
+        world.steps += 1  # the motions ran: the next search renders again
+        status = MotionStatus.MISSED if len(tries) == 1 else MotionStatus.DONE
+        return ExecOutcome(status)
+
+    ex._drop_to_bin = drop
+    part = PartContext(3, observation=object(), estimate=meant)
+    locator.note_estimate(meant, DROP_TOL_M)
+    outcome = ex.remove(part, "reject")
+    assert len(tries) == 2 and outcome.into_bin
+    assert ("reject_grip_missed", {"retried": True}) in rec.events
+    # A second miss is not retried again: one more look, not a loop.
+    tries.clear()
+    ex._drop_to_bin = lambda part, estimate: (
+        tries.append(estimate),
+        ExecOutcome(MotionStatus.MISSED),
+    )[1]
+    assert not ex.remove(part, "reject").into_bin and len(tries) == 2

@@ -204,6 +204,15 @@ class RemovalMotions:
         if found is not None:
             where, frame, estimate = found
             outcome = self._drop_to_bin(part, estimate)
+            if outcome is not None and outcome.status is MotionStatus.MISSED:
+                # The cup found nothing where the part was seen (a pose estimate off a tipped
+                # or slanted part; the 1000-part soak lost parts so): the arm is home again,
+                # so the cameras look once more and the fresh sighting is tried, once.
+                again = self.locator.find()
+                self.recorder.event("reject_grip_missed", retried=again is not None)
+                if again is not None:
+                    where, frame, estimate = again
+                    outcome = self._drop_to_bin(part, estimate)
             if outcome is not None and outcome.status is MotionStatus.ABORTED:
                 self.tool.release()
                 self.home(label="recovery")
