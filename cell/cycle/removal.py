@@ -179,11 +179,7 @@ class RemovalMotions:
             self.world.stop_belt()
             self.world.wait(0.15)
             found = self.locator.find()
-        if found is not None and found[0] in STATIONS and getattr(found[2], "clipped", False):
-            # Only part of it lies in the station camera's view (it touches the border: a
-            # sliver a grasp misses, soak seed 1, part 84): the overview's whole view, where
-            # it has one, places the grasp.
-            found = self.locator.overview_sighting() or found
+        found = self._whole_view(found)
         known = self.locator.last_known
         if found is None and known is not None:
             # Lost honestly: where it was lost, and that no camera sees it there.
@@ -208,7 +204,7 @@ class RemovalMotions:
                 # The cup found nothing where the part was seen (a pose estimate off a tipped
                 # or slanted part; the 1000-part soak lost parts so): the arm is home again,
                 # so the cameras look once more and the fresh sighting is tried, once.
-                again = self.locator.find()
+                again = self._whole_view(self.locator.find())
                 self.recorder.event("reject_grip_missed", retried=again is not None)
                 if again is not None:
                     where, frame, estimate = again
@@ -224,6 +220,14 @@ class RemovalMotions:
             self.world.wait(2.5 * self.world.belt_length / self.config.conveyor.speed)
             self.world.stop_belt()
         return RemoveOutcome(done, seen_by=where, left_in_view=not done)
+
+    def _whole_view(self, found):
+        """``found`` (a search's sighting, or ``None``), or the overview's sighting of the part
+        where only part of it lies in the station camera's view (it touches the border: a
+        sliver a grasp misses, soak seed 1, part 84) and the overview has one."""
+        if found is not None and found[0] in STATIONS and getattr(found[2], "clipped", False):
+            return self.locator.overview_sighting() or found
+        return found
 
     def _bin_debris(self, part: PartContext) -> None:
         """A part lost before that the search passed over in camera 2's view (beside the

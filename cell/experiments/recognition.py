@@ -302,7 +302,7 @@ def evaluate_checkpoint(run, arrivals: Sequence[TestArrival], learning: str, par
                                       score.yaw_error_deg),
                         source=decision.source, decided_type=decision.part_type,
                         face_up=face_brought_up(meta, quat_rest, R_delta),
-                        target_at_arrival=arrival_target_side(meta, quat_rest),
+                        target_at_arrival=sighting.target_at_arrival,
                         tilt_deg=round(score.tilt_deg, 1),
                         yaw_error_deg=round(score.yaw_error_deg, 1),
                     )  # fmt: skip

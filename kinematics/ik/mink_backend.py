@@ -200,8 +200,6 @@ class MinkIK(IKSolver):
         :meth:`kinematics.ik.qp.QPIK._descend`."""
         max_iterations = max_iterations or options.max_iterations
         configuration = self.configuration
-        data = configuration.data
-        site_id = self._site_id
         p_target, R_target = T[:3, 3], T[:3, :3]
         position_tolerance_sq = options.position_tolerance**2
         rotation_tolerance_sq = options.rotation_tolerance**2
@@ -228,9 +226,7 @@ class MinkIK(IKSolver):
             if error_sq < best_sq:
                 best_sq, best_q = error_sq, q
             if error_sq <= check_sq:
-                d = p_target - data.site_xpos[site_id]
-                w = pin.log3(R_target.dot(data.site_xmat[site_id].reshape(3, 3).T))
-                position_sq, rotation_sq = d.dot(d), w.dot(w)
+                position_sq, rotation_sq = self._tool_errors_sq(p_target, R_target)
                 if position_sq <= position_tolerance_sq and rotation_sq <= rotation_tolerance_sq:
                     return q, True, iteration + 1, error_sq, (position_sq, rotation_sq)
             if iteration % _STALL_WINDOW == 0:
@@ -283,7 +279,6 @@ class MinkIK(IKSolver):
         """
         configuration = self.configuration
         data = configuration.data
-        site_id = self._site_id
         p_target, R_target = T[:3, 3], T[:3, :3]
         position_tolerance_sq = options.position_tolerance**2
         rotation_tolerance_sq = options.rotation_tolerance**2
@@ -310,9 +305,7 @@ class MinkIK(IKSolver):
                 W[:, held] = 0.0
             error_sq = w.dot(w)
             if error_sq <= check_sq:
-                d = p_target - data.site_xpos[site_id]
-                r = pin.log3(R_target.dot(data.site_xmat[site_id].reshape(3, 3).T))
-                position_sq, rotation_sq = d.dot(d), r.dot(r)
+                position_sq, rotation_sq = self._tool_errors_sq(p_target, R_target)
                 if position_sq <= position_tolerance_sq and rotation_sq <= rotation_tolerance_sq:
                     return self._into_box(
                         configuration.q, T, tasks, options, deadline, tick, iteration + 1,
@@ -335,6 +328,14 @@ class MinkIK(IKSolver):
             mujoco.mj_kinematics(mj_model, data)
             mujoco.mj_comPos(mj_model, data)
         return self._clamped(configuration.q), False, used, math.inf, None
+
+    def _tool_errors_sq(self, p_target: np.ndarray, R_target: np.ndarray) -> tuple[float, float]:
+        """The tool site's exact squared position [m^2] and rotation [rad^2] errors at the
+        current configuration (success is decided on these, not on mink's residual)."""
+        data, site_id = self.configuration.data, self._site_id
+        d = p_target - data.site_xpos[site_id]
+        r = pin.log3(R_target.dot(data.site_xmat[site_id].reshape(3, 3).T))
+        return float(d.dot(d)), float(r.dot(r))
 
     @staticmethod
     def se3(T: np.ndarray) -> mink.SE3:

@@ -149,10 +149,12 @@ def rank_by_views(w: CostWeights, box, observation, candidates: list[Candidate],
 
     scores = [agreement(c) for c in candidates]
     groups = [_cap_group(corners, target_corners or {}, c) for c in candidates]
-    groups = [
-        None if g is None or _sides_order_thirds(box, models, np.asarray(c.R_delta) @ R_pick) else g
-        for c, g in zip(candidates, groups, strict=True)
-    ]
+    # One answer per group: its members send the same cap up, so the same faces stand sideways.
+    sides_order: dict[tuple, bool] = {}
+    for c, g in zip(candidates, groups, strict=True):
+        if g is not None and g not in sides_order:
+            sides_order[g] = _sides_order_thirds(box, models, np.asarray(c.R_delta) @ R_pick)
+    groups = [None if g is None or sides_order[g] else g for g in groups]
     if any(g is not None for g in groups):
         caps = []
         for c, g in zip(candidates, groups, strict=True):

@@ -311,6 +311,15 @@ class FaceModels:
             self._by_goal = (box, {})
         return self._by_goal[1]
 
+    def directions(self, sig) -> np.ndarray:
+        """A shortlisted signature's face directions at its goal, (m, 3), made once per
+        signature while the shortlist stands."""
+        hit = self._directions.get(id(sig))
+        if hit is None or hit[0] is not sig:
+            hit = (sig, np.array([gs for gs, _ in sig], float).reshape(-1, 3))
+            self._directions[id(sig)] = hit
+        return hit[1]
+
     def _signature(self, k: int) -> list[tuple[np.ndarray, ColourSet]]:
         part = self.parts[k]
         hit = self._sets.get(id(part))
@@ -415,14 +424,11 @@ def _box_base_colour(box: BoxViews, models: FaceModels):
     return cache["base"]
 
 
-def _predicted_agreement(colours: ColourSet, g: np.ndarray, sig, base,
-                         dots: np.ndarray | None = None) -> float | None:  # fmt: skip
-    """A seen face (colours in the goal's axes, facing ``g`` at the goal) against a signature:
-    its face facing the same way, else its faces within :data:`NEAR_DIRECTION` pooled (the
-    seen colours scored against them, one way); ``None`` when none faces near ``g``.
-    ``dots``: the signature's face directions dotted with ``g``, when the caller has them."""
-    if dots is None:
-        dots = np.array([float(np.dot(gs, g)) for gs, _ in sig])
+def _predicted_agreement(colours: ColourSet, sig, base, dots: np.ndarray) -> float | None:
+    """A seen face (colours in the goal's axes) against a signature, given ``dots``, the
+    signature's face directions dotted with the seen face's direction at the goal: its face
+    facing the same way, else its faces within :data:`NEAR_DIRECTION` pooled (the seen
+    colours scored against them, one way); ``None`` when none faces near it."""
     if not len(dots):
         return None
     best = int(np.argmax(dots))
@@ -433,15 +439,6 @@ def _predicted_agreement(colours: ColourSet, g: np.ndarray, sig, base,
     near = [sig[i][1] for i in np.flatnonzero(dots > NEAR_DIRECTION)]
     pooled = ColourSet(*(np.concatenate([getattr(c, f) for c in near]) for f in ColourSet._fields))
     return face_agreement(colours, pooled, base, both=False)
-
-
-def _directions(models: FaceModels, sig) -> np.ndarray:
-    """A signature's face directions at its goal, (m, 3), made once per signature."""
-    hit = models._directions.get(id(sig))
-    if hit is None or hit[0] is not sig:
-        hit = (sig, np.array([gs for gs, _ in sig], float).reshape(-1, 3))
-        models._directions[id(sig)] = hit
-    return hit[1]
 
 
 def up_face_agreement(
@@ -491,9 +488,9 @@ def view_agreement(
         for sig in models.shortlist(box).get(part_type, ()) if len(models) else ():
             t, m = 0.0, 0
             # Every seen face's direction against every face of the signature, at once.
-            dots = _directions(models, sig) @ seen_g.T
-            for j, (colours, g) in enumerate(seen):
-                a = _predicted_agreement(colours, g, sig, base, dots[:, j])
+            dots = models.directions(sig) @ seen_g.T
+            for j, (colours, _) in enumerate(seen):
+                a = _predicted_agreement(colours, sig, base, dots[:, j])
                 if a is not None:
                     t += 2.0 * a - 1.0
                     m += 1
